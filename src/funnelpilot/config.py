@@ -1,0 +1,316 @@
+"""Scenario configs: every setting declared once, with its unit, default and valid range, validated on load.
+
+``load_config(path)`` reads YAML, refuses unknown keys, wrong types and out-of-range values with a
+``ConfigError`` that names the key (the CLI turns it into one line and exit status 2), fills defaults and returns
+a nested dict with the same keys as the file. Degrees appear only in keys that say ``_deg``; the consumers convert.
+``docs/parameters.md`` is generated from ``SCHEMA`` by ``parameter_table()``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from funnelpilot.expressions import ExpressionError, parse_expression
+
+
+class ConfigError(ValueError):
+    """A config was refused; the message names the offending key."""
+
+
+@dataclass(frozen=True)
+class Param:
+    """One setting: kind ("float", "vec3", "expr3", "str", "bool", "enum", "int", "vec2"), default, unit, range."""
+
+    kind: str
+    default: Any
+    unit: str
+    doc: str
+    low: float | None = None  # inclusive lower bound
+    high: float | None = None  # inclusive upper bound
+    low_open: bool = False  # lower bound exclusive
+    choices: tuple[str, ...] = ()
+    nullable: bool = False
+
+
+REQUIRED = object()
+_V0 = [0.0, 0.0, 0.0]
+
+SCHEMA: dict[str, dict[str, Any]] = {
+    "scenario": {
+        "name": Param("str", "", "", "scenario name (default: the file's stem)"),
+        "duration_s": Param("float", REQUIRED, "s", "length of the run", low=0.0, low_open=True, high=3600.0),
+        "dt_s": Param("float", 0.001, "s", "control period and integration step", low=1e-5, high=0.1),
+        "model": Param("enum", "rigid-body", "", "plant model", choices=("rigid-body", "euler-chain")),
+        "disturbance_kind": Param(
+            "enum", "torque", "", "what the disturbance expressions are", choices=("torque", "acceleration")
+        ),
+        "initial_attitude_deg": Param("vec3", _V0, "deg", "initial roll, pitch, yaw"),
+        "initial_body_rates_deg_s": Param("vec3", _V0, "deg/s", "initial body rates p, q, r"),
+        "reference_deg": Param("expr3", REQUIRED, "deg", "reference roll, pitch, yaw as expressions in t [s]"),
+        "disturbance": Param(
+            "expr3",
+            None,
+            "N m or rad/s^2",
+            "disturbance in SI: torque [N m] or angular acceleration [rad/s^2]",
+            nullable=True,
+        ),
+        "disturbance_deg_s2": Param(
+            "expr3",
+            None,
+            "deg/s^2",
+            "angular-acceleration disturbance in deg/s^2 (kind acceleration only)",
+            nullable=True,
+        ),
+    },
+    "plant": {
+        "inertia": Param(
+            "vec3", REQUIRED, "kg m^2", "nominal inertia J_Theta, known to the controller", low=0.0, low_open=True
+        ),
+        "inertia_uncertainty": Param("vec3", _V0, "kg m^2", "inertia uncertainty J*, unknown to the controller"),
+        "torque_limit_nm": Param(
+            "vec3", None, "N m", "actuator torque saturation (null: none)", low=0.0, low_open=True, nullable=True
+        ),
+    },
+    "controller": {
+        "usde": {"k": Param("float", 0.01, "s", "USDE filter constant k (4)", low=0.0, low_open=True, high=10.0)},
+        "funnel": {
+            "alpha_deg": Param("float", 5.0, "deg", "funnel alpha (17)", low=0.0, low_open=True),
+            "l": Param("float", 0.6, "1/s", "funnel decay rate l (17)", low=0.0, low_open=True),
+            "gamma_deg": Param(
+                "float", 0.3, "deg", "funnel gamma (17), the steady-state bound", low=0.0, low_open=True
+            ),
+        },
+        "gains": {
+            "k_theta": Param("vec3", [1.0, 1.0, 1.0], "1/s", "k_Theta (21)", low=0.0, low_open=True),
+            "k_omega": Param("vec3", [4.0, 4.0, 4.0], "1/s", "k_omega (24)", low=0.0, low_open=True),
+            "cross_term_deg_s2": Param(
+                "float", 0.0, "deg/s^2", "backstepping cross-term weight w (0: paper's 24)", low=0.0
+            ),
+        },
+        "torque_limit_nm": Param(
+            "vec3", None, "N m", "the law's own torque limit (null: the plant's)", low=0.0, low_open=True, nullable=True
+        ),
+        "pitch_limit_deg": Param("float", 85.0, "deg", "pitch at which Gamma is clipped", low=1.0, high=89.9),
+        "hua2018": Param("dict", {}, "", "gains of the hua2018 baseline (docs/baselines.md)"),
+        "pid": Param("dict", {}, "", "gains of the PX4-style pid baseline (docs/baselines.md)"),
+    },
+    "metrics": {
+        "convergence_threshold_deg": Param(
+            "float", 0.1, "deg", "|e| band for the convergence time", low=0.0, low_open=True
+        ),
+        "precision_window_s": Param(
+            "vec2",
+            None,
+            "s",
+            "window [start, end] for tracking std/RMS (null: the second half of the run)",
+            nullable=True,
+        ),
+    },
+    "offboard": {
+        "rate_loop_time_constant_s": Param(
+            "vec3", [0.07, 0.07, 0.3], "s", "nominal T_r of the autopilot's rate loop", low=0.0, low_open=True
+        ),
+        "rate_limit_deg_s": Param(
+            "vec3", [220.0, 220.0, 200.0], "deg/s", "body-rate setpoint limits", low=0.0, low_open=True
+        ),
+        "hover_thrust": Param("float", 0.5, "", "normalized hover thrust", low=0.0, high=1.0),
+        "tilt_compensation": Param("bool", True, "", "divide thrust by cos(roll) cos(pitch)"),
+        "attitude_rate_hz": Param("float", 250.0, "Hz", "ATTITUDE rate asked of the autopilot", low=1.0, high=2000.0),
+        "stale_timeout_s": Param("float", 0.5, "s", "stop when no ATTITUDE for this long", low=0.0, low_open=True),
+        "on_exit": Param("enum", "hold", "", "hand-back on exit", choices=("hold", "zero-rates")),
+    },
+    "mock": {
+        "rate_gains": Param("dict", {}, "", "the mock autopilot's rate loop gains p, i, d, ff (3 each)"),
+        "torque_per_unit_nm": Param(
+            "vec3", [3.0, 3.0, 1.0], "N m", "torque at normalized torque 1", low=0.0, low_open=True
+        ),
+        "noise_deg": Param("float", 0.0, "deg", "attitude noise (1 sigma)", low=0.0),
+        "latency_s": Param("float", 0.0, "s", "telemetry latency", low=0.0, high=1.0),
+        "loss_ratio": Param("float", 0.0, "", "packet loss ratio", low=0.0, high=0.9),
+        "seed": Param("int", 0, "", "random seed of the noise and loss"),
+        "guid_options": Param("int", 8, "", "ArduPilot GUID_OPTIONS (bit 3: thrust is thrust)", low=0, high=65535),
+    },
+}
+
+#: The configs shipped with the package (used when no ``--config`` is given).
+BUNDLED = {"demo": "demo.yaml", "paper": "paper.yaml"}
+
+
+def _fail(key: str, message: str) -> ConfigError:
+    return ConfigError(f"{key}: {message}")
+
+
+def _number(key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise _fail(key, f"expected a number, got {value!r}")
+    if not math.isfinite(value):
+        raise _fail(key, f"expected a finite number, got {value!r}")
+    return float(value)
+
+
+def _check_range(key: str, p: Param, x: float) -> None:
+    if p.low is not None and (x < p.low or (p.low_open and x == p.low)):
+        raise _fail(key, f"must be {'>' if p.low_open else '>='} {p.low:g}, got {x:g}")
+    if p.high is not None and x > p.high:
+        raise _fail(key, f"must be <= {p.high:g}, got {x:g}")
+
+
+def _coerce(key: str, p: Param, value: Any) -> Any:
+    if value is None:
+        if p.nullable:
+            return None
+        raise _fail(key, "must be given (null is not allowed)")
+    if p.kind in ("float", "int"):
+        x = _number(key, value)
+        if p.kind == "int" and not float(x).is_integer():
+            raise _fail(key, f"expected an integer, got {value!r}")
+        _check_range(key, p, x)
+        return int(x) if p.kind == "int" else x
+    if p.kind in ("vec3", "vec2"):
+        n = 3 if p.kind == "vec3" else 2
+        if isinstance(value, (int, float)) and not isinstance(value, bool) and n == 3:
+            value = [value] * 3
+        if not isinstance(value, list) or len(value) != n:
+            raise _fail(key, f"expected a list of {n} numbers, got {value!r}")
+        xs = [_number(f"{key}[{i}]", v) for i, v in enumerate(value)]
+        for i, x in enumerate(xs):
+            _check_range(f"{key}[{i}]", p, x)
+        return xs
+    if p.kind == "expr3":
+        if not isinstance(value, list) or len(value) != 3:
+            raise _fail(key, f"expected a list of 3 expressions in t, got {value!r}")
+        for i, text in enumerate(value):
+            try:
+                parse_expression(text, f"{key}[{i}]")
+            except ExpressionError as exc:
+                raise ConfigError(str(exc)) from None
+        return [str(v) for v in value]
+    if p.kind == "str":
+        if not isinstance(value, str):
+            raise _fail(key, f"expected text, got {value!r}")
+        return value
+    if p.kind == "bool":
+        if not isinstance(value, bool):
+            raise _fail(key, f"expected true or false, got {value!r}")
+        return value
+    if p.kind == "enum":
+        if value not in p.choices:
+            raise _fail(key, f"must be one of {', '.join(p.choices)}, got {value!r}")
+        return value
+    if p.kind == "dict":
+        if not isinstance(value, dict):
+            raise _fail(key, f"expected a mapping, got {value!r}")
+        return dict(value)
+    raise AssertionError(p.kind)
+
+
+def _walk(schema: dict[str, Any], data: Any, prefix: str) -> dict[str, Any]:
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise _fail(prefix.rstrip(".") or "config", f"expected a mapping, got {data!r}")
+    unknown = sorted(set(map(str, data)) - set(schema))
+    if unknown:
+        raise _fail(prefix + unknown[0], f"unknown key (known here: {', '.join(schema)})")
+    out: dict[str, Any] = {}
+    for name, spec in schema.items():
+        key = prefix + name
+        if isinstance(spec, dict):
+            out[name] = _walk(spec, data.get(name), key + ".")
+        elif name in data:
+            out[name] = _coerce(key, spec, data[name])
+        elif spec.default is REQUIRED:
+            raise _fail(key, "missing (required)")
+        else:
+            out[name] = spec.default if not isinstance(spec.default, (list, dict)) else type(spec.default)(spec.default)
+    return out
+
+
+def validate(data: Any, name: str = "") -> dict[str, Any]:
+    """Validate a parsed YAML document; return the nested dict with defaults filled. Raises ConfigError."""
+    cfg = _walk(SCHEMA, data, "")
+    sc, ctl = cfg["scenario"], cfg["controller"]
+    if not sc["name"]:
+        sc["name"] = name or "scenario"
+    if sc["disturbance"] is not None and sc["disturbance_deg_s2"] is not None:
+        raise _fail("scenario.disturbance_deg_s2", "give either scenario.disturbance or this, not both")
+    if sc["disturbance_deg_s2"] is not None and sc["disturbance_kind"] != "acceleration":
+        raise _fail("scenario.disturbance_deg_s2", "needs scenario.disturbance_kind: acceleration")
+    if sc["dt_s"] > sc["duration_s"]:
+        raise _fail("scenario.dt_s", f"must not exceed scenario.duration_s ({sc['duration_s']:g} s)")
+    fun = ctl["funnel"]
+    if fun["alpha_deg"] < fun["gamma_deg"]:
+        raise _fail(
+            "controller.funnel.alpha_deg",
+            f"must be >= controller.funnel.gamma_deg (17): {fun['alpha_deg']:g} < {fun['gamma_deg']:g}",
+        )
+    j = [a + b for a, b in zip(cfg["plant"]["inertia"], cfg["plant"]["inertia_uncertainty"])]
+    if min(j) <= 0:
+        raise _fail("plant.inertia_uncertainty", f"makes the true inertia non-positive: {j}")
+    e0 = initial_error_deg(cfg)
+    bound = fun["alpha_deg"] + fun["gamma_deg"]
+    worst = max(range(3), key=lambda i: abs(e0[i]))
+    if abs(e0[worst]) >= bound:
+        raise _fail(
+            "scenario.initial_attitude_deg",
+            f"initial error {e0[worst]:g} deg on axis {('roll', 'pitch', 'yaw')[worst]} is not inside the funnel "
+            f"|e(0)| < alpha + gamma = {bound:g} deg (17)",
+        )
+    return cfg
+
+
+def initial_error_deg(cfg: dict[str, Any]) -> list[float]:
+    """e(0) = Theta(0) - r(0) per axis, wrapped to [-180, 180) [deg]."""
+    sc = cfg["scenario"]
+    refs = [parse_expression(x)(0.0) for x in sc["reference_deg"]]
+    return [((a - r + 180.0) % 360.0) - 180.0 for a, r in zip(sc["initial_attitude_deg"], refs)]
+
+
+def load_config(path: str | Path | None = None) -> dict[str, Any]:
+    """Read and validate a YAML config; ``None`` or a bundled name ("demo", "paper") loads the packaged one."""
+    if path is None or str(path) in BUNDLED:
+        name = "demo" if path is None else str(path)
+        text = resources.files("funnelpilot").joinpath("data", BUNDLED[name]).read_text()
+        source = f"bundled {name}"
+    else:
+        p = Path(path)
+        try:
+            text = p.read_text()
+        except OSError as exc:
+            raise ConfigError(f"{path}: cannot read config ({exc.strerror or exc})") from None
+        except UnicodeDecodeError as exc:
+            raise ConfigError(f"{path}: not a text file (byte {exc.start})") from None
+        name, source = p.stem, str(path)
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        raise ConfigError(f"{source}: malformed YAML{where}: {getattr(exc, 'problem', exc)}") from None
+    try:
+        return validate(data, name)
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
+
+
+def parameter_table() -> str:
+    """The Markdown table of every setting (for docs/parameters.md)."""
+    rows = ["| key | unit | default | meaning |", "|---|---|---|---|"]
+
+    def walk(schema: dict[str, Any], prefix: str) -> None:
+        for name, spec in schema.items():
+            if isinstance(spec, dict):
+                walk(spec, prefix + name + ".")
+                continue
+            default = "required" if spec.default is REQUIRED else spec.default
+            rng = f" ({', '.join(spec.choices)})" if spec.choices else ""
+            rows.append(f"| `{prefix}{name}` | {spec.unit} | {default} | {spec.doc}{rng} |")
+
+    walk(SCHEMA, "")
+    return "\n".join(rows) + "\n"

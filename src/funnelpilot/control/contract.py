@@ -1,0 +1,49 @@
+"""The contract every controller honours (the law, ``hua2018`` and ``pid``).
+
+- ``reset(t_s, state, reference)``: start (or restart) at time ``t_s`` [s] from ``state``; the funnel and the
+  reference both start here.
+- ``step(t_s, state, reference) -> Command``: one control period. ``t_s`` comes from the caller (the simulation
+  clock or the autopilot's ``time_boot_ms``), never from a wall clock. A step whose state holds a non-finite value
+  is refused as a measurement: the previous command is returned and ``status()["rejected"]`` counts it.
+- ``status() -> dict``: the controller's internals after the last step, as arrays (3,) or (3, N), for logging.
+
+Arrays are component-first, shape (3,) for one vehicle or (3, N) for a batch; the same code serves both.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+
+from funnelpilot.types import Command, Reference, VehicleState
+
+
+class Controller(Protocol):
+    """See the module docstring."""
+
+    name: str
+
+    def reset(self, t_s: float, state: VehicleState, reference: Reference) -> None: ...
+
+    def step(self, t_s: float, state: VehicleState, reference: Reference) -> Command: ...
+
+    def status(self) -> dict[str, np.ndarray]: ...
+
+
+def per_axis(values, like: np.ndarray) -> np.ndarray:
+    """A gain or limit given per axis (scalar, (3,) or (3, N)) shaped to broadcast against ``like`` (3,) / (3, N)."""
+    arr = np.asarray(values, dtype=float)
+    if arr.ndim == 0:
+        arr = np.full(3, float(arr))
+    return arr if arr.ndim == like.ndim else arr.reshape((3,) + (1,) * (like.ndim - 1))
+
+
+def finite(state: VehicleState) -> bool:
+    """True when every value of the state is finite."""
+    return bool(np.isfinite(state.euler_rad).all() and np.isfinite(state.body_rates_rad_s).all())
+
+
+def zero_command(like: np.ndarray) -> Command:
+    """The all-zero command shaped like ``like``."""
+    return Command(np.zeros_like(like, dtype=float), np.zeros_like(like, dtype=float))

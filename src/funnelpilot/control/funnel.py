@@ -1,0 +1,105 @@
+"""The funnel, eqs. (17)-(21), with the derivative of |e| taken correctly.
+
+Funnel function (17): theta_b(t) = alpha exp(-l t) + gamma [rad], per axis.
+Funnel variable (18): zeta = e / sqrt(D), D = theta_b - |e|.
+
+The paper's (19)-(20) differentiate |e| as |e_dot|; the right derivative is sign(e) e_dot, which makes its mu
+depend on e_dot. Collecting the e_dot terms (docs/derivation.md, "The funnel") gives the same form (20),
+zeta_dot = chi (e_dot + mu), with
+
+    chi = dzeta/de = (2 theta_b - |e|) / (2 D^(3/2)),     mu = -e theta_b_dot / (2 theta_b - |e|),
+
+and the virtual control (21), tau = r_dot - k_theta zeta / chi - mu, then reads
+
+    tau = r_dot + g,   g = e (theta_b_dot - 2 k_theta D) / (2 theta_b - |e|),
+
+so that with e_dot = z + tau - r_dot the closed loop is exactly (25): zeta_dot = -k_theta zeta + chi z. Unlike zeta
+and chi, g stays bounded as |e| -> theta_b (it tends to e theta_b_dot / theta_b). The law needs tau_dot = r_ddot +
+g_dot, computed here analytically from e, e_dot and the funnel's own derivatives (no numerical differentiation).
+
+Outside the funnel the formulas lose their meaning; the law restarts the funnel before that (``restart``).
+All functions are array-generic: scalars, (3,) or (3, N).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: |e| / theta_b at which the law restarts the funnel (the formulas hold up to 1; keep a margin).
+RESTART_RATIO = 0.98
+#: |e| / theta_b right after a restart that had to widen alpha.
+RESTART_TARGET_RATIO = 0.5
+#: Smallest D = theta_b - |e| used in zeta and chi [rad], so that the status stays finite.
+D_FLOOR_RAD = 1e-9
+
+
+class Funnel:
+    """theta_b(t) = alpha exp(-l (t - t0)) + gamma (17), per axis, with its own start time t0."""
+
+    def __init__(self, alpha_rad, l_per_s, gamma_rad) -> None:
+        alpha, l_, gamma = (np.asarray(v, dtype=float) for v in (alpha_rad, l_per_s, gamma_rad))
+        if np.any(~(gamma > 0)):
+            raise ValueError(f"funnel.gamma must be > 0, got {gamma!r}")
+        if np.any(~(alpha >= gamma)):
+            raise ValueError(f"funnel.alpha must be >= funnel.gamma (17), got alpha={alpha!r}, gamma={gamma!r}")
+        if np.any(~(l_ > 0)):
+            raise ValueError(f"funnel.l must be > 0, got {l_!r}")
+        self.alpha_rad, self.l_per_s, self.gamma_rad = alpha, l_, gamma
+
+    def start(self, t_s: float, error_rad: np.ndarray) -> np.ndarray:
+        """Start the funnel at ``t_s`` for this initial error; returns a mask of axes whose alpha had to be widened.
+
+        The paper requires |e(0)| < alpha + gamma; where it does not hold, alpha is widened so that
+        |e| = RESTART_TARGET_RATIO * theta_b(t0) instead of dividing by zero.
+        """
+        self.t0_s = np.full(np.shape(error_rad), float(t_s))
+        self.alpha_eff = np.broadcast_to(_col(self.alpha_rad, error_rad), np.shape(error_rad)).copy()
+        return self.restart(t_s, error_rad, np.abs(error_rad) >= RESTART_RATIO * self.bound(t_s)[0])
+
+    def restart(self, t_s: float, error_rad: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        """Restart the axes in ``mask`` at ``t_s``: t0 = t_s and alpha widened if |e| needs it. Returns ``mask``."""
+        if np.any(mask):
+            gamma = np.broadcast_to(_col(self.gamma_rad, error_rad), np.shape(error_rad))
+            alpha = np.broadcast_to(_col(self.alpha_rad, error_rad), np.shape(error_rad))
+            widened = np.maximum(alpha, np.abs(error_rad) / RESTART_TARGET_RATIO - gamma)
+            self.alpha_eff = np.where(mask, widened, self.alpha_eff)
+            self.t0_s = np.where(mask, t_s, self.t0_s)
+        return mask
+
+    def bound(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """theta_b, theta_b_dot, theta_b_ddot at ``t_s`` (17) [rad, rad/s, rad/s^2]."""
+        l_ = _col(self.l_per_s, self.t0_s)
+        decay = self.alpha_eff * np.exp(-l_ * np.maximum(t_s - self.t0_s, 0.0))
+        return decay + _col(self.gamma_rad, self.t0_s), -l_ * decay, l_ * l_ * decay
+
+
+def virtual_control(e, e_dot, theta_b, theta_b_dot, theta_b_ddot, k_theta):
+    """g = tau - r_dot of (21) and its time derivative g_dot [rad/s, rad/s^2].
+
+    g = e (theta_b_dot - 2 k_theta D) / M with D = theta_b - |e|, M = 2 theta_b - |e|;
+    g_dot = dg/de e_dot + dg/dtheta_b theta_b_dot + (e / M) theta_b_ddot, where
+    dg/de = ((theta_b_dot - 2 k theta_b + 4 k |e|) M + |e| (theta_b_dot - 2 k D)) / M^2 and
+    dg/dtheta_b = -2 e (k |e| + theta_b_dot) / M^2 (docs/derivation.md).
+    """
+    a = np.abs(e)
+    d = theta_b - a
+    m = 2.0 * theta_b - a
+    inner = theta_b_dot - 2.0 * k_theta * d
+    g = e * inner / m
+    m2 = m * m
+    dg_de = ((theta_b_dot - 2.0 * k_theta * theta_b + 4.0 * k_theta * a) * m + a * inner) / m2
+    dg_dtheta = -2.0 * e * (k_theta * a + theta_b_dot) / m2
+    return g, dg_de * e_dot + dg_dtheta * theta_b_dot + e / m * theta_b_ddot
+
+
+def funnel_variable(e, theta_b):
+    """zeta (18) and chi = dzeta/de of the corrected (20); D is floored at D_FLOOR_RAD so both stay finite."""
+    a = np.abs(e)
+    d = np.maximum(theta_b - a, D_FLOOR_RAD)
+    sqrt_d = np.sqrt(d)
+    return e / sqrt_d, (2.0 * theta_b - a) / (2.0 * d * sqrt_d)
+
+
+def _col(values: np.ndarray, like) -> np.ndarray:
+    like_ndim = np.ndim(like)
+    return values if values.ndim == like_ndim or values.ndim == 0 else values.reshape((3,) + (1,) * (like_ndim - 1))

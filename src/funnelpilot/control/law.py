@@ -1,0 +1,122 @@
+"""The USDE-funnel attitude law of Gao, Zhen, Zhang and Liu (2022), eqs. (6), (17)-(24), as corrected.
+
+Per axis: e = Theta - r, the virtual control tau = r_dot + g (21, funnel.py), z = Omega2 - tau (22), and
+
+    u = -k_omega z + tau_dot - Delta_hat - w chi zeta                                 (24, corrected)
+
+The paper's (24) writes r_dot where the closed loop (26) needs tau_dot (r_dot is not even an acceleration); with
+tau_dot and w = 0, z_dot = u + Delta - tau_dot = -k_omega z + Delta_tilde, which is (26). With w > 0 [rad/s^2] the
+backstepping cross term cancels chi zeta z in V = sum(w zeta^2 + z^2)/2, so (26) becomes z_dot = -k_omega z -
+w chi zeta + Delta_tilde and V stays bounded, which is what keeps |e| < theta_b (docs/derivation.md). u is an
+Euler-angle acceleration [rad/s^2]; the rigid body receives the torque
+
+    F = J_Theta Gamma^-1(Theta) u                                          (from u = Gamma J_Theta^-1 F)
+
+(the paper's u = J_Theta^-1 Gamma F after (2) has the factors swapped: Theta_ddot = Gamma omega_dot + ...).
+
+Defined everywhere (docs/derivation.md, "Where the law is defined"):
+- near theta = +-90 deg Gamma is evaluated at the pitch clipped to +-``pitch_limit_rad``;
+- F is saturated at +-``torque_limit_nm`` and the USDE is fed the u that was applied, so it does not wind up;
+- when |e| reaches RESTART_RATIO * theta_b on an axis, that axis's funnel restarts (and widens if it must);
+- a state holding NaN or inf is refused: the previous command is returned and counted in ``status()["rejected"]``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from funnelpilot.control.contract import finite, per_axis, zero_command
+from funnelpilot.control.funnel import RESTART_RATIO, Funnel, funnel_variable, virtual_control
+from funnelpilot.control.usde import USDE
+from funnelpilot.types import Command, Reference, VehicleState
+from funnelpilot.vehicle.kinematics import PITCH_LIMIT_RAD, body_to_euler_rates, euler_to_body_rates, wrap_pi
+
+
+class UsdeFunnelLaw:
+    """The law. Gains per axis; ``inertia_nominal`` is J_Theta [kg m^2]."""
+
+    name = "usde-funnel"
+
+    def __init__(
+        self,
+        *,
+        k_s: float,
+        alpha_rad,
+        l_per_s,
+        gamma_rad,
+        k_theta,
+        k_omega,
+        inertia_nominal,
+        cross_weight_rad_s2: float = 0.0,
+        torque_limit_nm=np.inf,
+        pitch_limit_rad: float = PITCH_LIMIT_RAD,
+    ) -> None:
+        self.usde = USDE(k_s)
+        self.funnel = Funnel(alpha_rad, l_per_s, gamma_rad)
+        for key, value in (("k_theta", k_theta), ("k_omega", k_omega), ("inertia", inertia_nominal)):
+            if np.any(~(np.asarray(value, dtype=float) > 0)):
+                raise ValueError(f"{key} must be > 0 on every axis, got {value!r}")
+        if not cross_weight_rad_s2 >= 0:
+            raise ValueError(f"cross term weight must be >= 0, got {cross_weight_rad_s2!r}")
+        self.k_theta, self.k_omega = k_theta, k_omega
+        self.cross_weight_rad_s2 = float(cross_weight_rad_s2)
+        self.inertia_nominal = inertia_nominal
+        self.torque_limit_nm = torque_limit_nm
+        self.pitch_limit_rad = float(pitch_limit_rad)
+        self._status: dict[str, np.ndarray] = {}
+
+    def reset(self, t_s: float, state: VehicleState, reference: Reference) -> None:
+        """Start the USDE and the funnel at ``t_s``; axes whose |e| lies outside alpha + gamma get a wider alpha."""
+        like = state.euler_rad
+        self._k_theta = per_axis(self.k_theta, like)
+        self._k_omega = per_axis(self.k_omega, like)
+        self._j = per_axis(self.inertia_nominal, like)
+        self._limit = per_axis(self.torque_limit_nm, like)
+        omega2 = body_to_euler_rates(state.euler_rad, state.body_rates_rad_s, self.pitch_limit_rad)
+        self.usde.reset(t_s, omega2)
+        self.widened_at_start = self.funnel.start(t_s, wrap_pi(state.euler_rad - reference.euler_rad))
+        self.restarts = np.asarray(self.widened_at_start, dtype=int) * 0
+        self.rejected = 0
+        self._last = zero_command(like)
+
+    def step(self, t_s: float, state: VehicleState, reference: Reference) -> Command:
+        """One control period at time ``t_s`` [s]: eqs. (6), (17)-(24), then F and its saturation."""
+        if not finite(state):
+            self.rejected += 1
+            return self._last
+        euler = state.euler_rad
+        omega2 = body_to_euler_rates(euler, state.body_rates_rad_s, self.pitch_limit_rad)  # Omega2 = Gamma omega (3)
+        delta_hat = self.usde.update(t_s, omega2)  # (6)
+        e = wrap_pi(euler - reference.euler_rad)  # e = Omega1 - r
+        e_dot = omega2 - reference.euler_rates_rad_s
+        theta_b, theta_b_dot, theta_b_ddot = self.funnel.bound(t_s)  # (17)
+        leaving = np.abs(e) >= RESTART_RATIO * theta_b
+        if leaving.any():
+            self.restarts = self.restarts + self.funnel.restart(t_s, e, leaving)
+            theta_b, theta_b_dot, theta_b_ddot = self.funnel.bound(t_s)
+        g, g_dot = virtual_control(e, e_dot, theta_b, theta_b_dot, theta_b_ddot, self._k_theta)
+        tau = reference.euler_rates_rad_s + g  # (21)
+        tau_dot = reference.euler_accel_rad_s2 + g_dot
+        z = omega2 - tau  # (22)
+        u = -self._k_omega * z + tau_dot - delta_hat  # (24), corrected
+        if self.cross_weight_rad_s2 > 0.0:
+            zeta, chi = funnel_variable(e, theta_b)  # (18), (20) corrected
+            u = u - self.cross_weight_rad_s2 * chi * zeta
+        torque = self._j * euler_to_body_rates(euler, u, self.pitch_limit_rad)  # F = J_Theta Gamma^-1 u
+        torque_applied = np.clip(torque, -self._limit, self._limit)
+        if torque_applied is not torque and not np.array_equal(torque_applied, torque):
+            u = body_to_euler_rates(euler, torque_applied / self._j, self.pitch_limit_rad)
+        self.usde.hold_input(u)
+        self._last = Command(torque_applied, u)
+        self._status = {"e": e, "theta_b": theta_b, "z": z, "tau": tau, "delta_hat": delta_hat, "u": u}
+        return self._last
+
+    def status(self) -> dict[str, np.ndarray]:
+        """e, theta_b, zeta, chi, margin = 1 - |e|/theta_b, z, tau, delta_hat, u after the last step (SI units)."""
+        s = dict(self._status)
+        if s:
+            s["zeta"], s["chi"] = funnel_variable(s["e"], s["theta_b"])
+            s["margin"] = 1.0 - np.abs(s["e"]) / s["theta_b"]
+        s["restarts"] = self.restarts
+        s["rejected"] = np.asarray(self.rejected)
+        return s

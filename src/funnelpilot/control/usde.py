@@ -1,0 +1,65 @@
+"""The unknown-system-dynamics estimator (USDE), eqs. (4)-(6).
+
+Filters (4): k dOmega2f/dt + Omega2f = Omega2 and k duf/dt + uf = u, then (6): Delta_hat = (Omega2 - Omega2f)/k - uf.
+Omega2 are Euler-angle rates [rad/s], u the commanded Euler-angle acceleration [rad/s^2], k the filter constant [s].
+
+Discretisation (docs/derivation.md, "USDE in discrete time"): both filters are integrated exactly between samples,
+Omega2 as a first-order hold (linear between its samples) and u as the zero-order hold the plant really sees, so
+the estimate does not depend on the sample period beyond the interpolation of Omega2. Start-up: the paper sets
+Omega2f(0) = 0, which makes Delta_hat(0) = Omega2(0)/k, a spike of 100 rad/s^2 per rad/s at k = 0.01. Here
+Omega2f(0) = Omega2(0) and uf(0) = 0, so Delta_hat(0) = 0 (no prior knowledge of Delta) and Theorem 3 applies
+from t = 0 with Delta_tilde(0) = Delta(0).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+class USDE:
+    """Estimate Delta of eq. (3) from Euler-angle rates and the applied u (eqs. 4-6)."""
+
+    def __init__(self, k_s: float) -> None:
+        if not (k_s > 0 and math.isfinite(k_s)):
+            raise ValueError(f"usde.k must be a positive number of seconds, got {k_s!r}")
+        self.k_s = float(k_s)
+        self.estimate: np.ndarray | None = None  #: Delta_hat after the last update [rad/s^2]
+
+    def reset(self, t_s: float, euler_rates_rad_s: np.ndarray) -> None:
+        """Start at ``t_s`` with Omega2f = Omega2 and uf = 0, so that Delta_hat = 0 (no start-up spike)."""
+        self._t = float(t_s)
+        self._omega2 = np.array(euler_rates_rad_s, dtype=float)
+        self._omega2_f = self._omega2.copy()
+        self._u = np.zeros_like(self._omega2)
+        self._u_f = np.zeros_like(self._omega2)
+        self.estimate = np.zeros_like(self._omega2)
+
+    def update(self, t_s: float, euler_rates_rad_s: np.ndarray) -> np.ndarray:
+        """Advance the filters (4) to ``t_s`` with the new sample Omega2(t_s) and return Delta_hat (6) [rad/s^2].
+
+        A sample at or before the previous time (a duplicate or time running backwards) leaves the filters as
+        they are and returns the previous estimate.
+        """
+        h = t_s - self._t
+        if not h > 0.0:
+            return self.estimate
+        k = self.k_s
+        a = math.exp(-h / k)
+        b = 1.0 - a
+        omega2 = euler_rates_rad_s
+        # (4), exact for Omega2 linear over [t - h, t]: x(h) = v1 - k s + a (x0 - v0 + k s), s = (v1 - v0)/h
+        ks = (k / h) * (omega2 - self._omega2)
+        self._omega2_f = omega2 - ks + a * (self._omega2_f - self._omega2 + ks)
+        # (4), exact for u held over [t - h, t]
+        self._u_f = self._u_f + b * (self._u - self._u_f)
+        self._omega2 = omega2
+        self._t = float(t_s)
+        # (6)
+        self.estimate = (omega2 - self._omega2_f) / k - self._u_f
+        return self.estimate
+
+    def hold_input(self, u_rad_s2: np.ndarray) -> None:
+        """Record u [rad/s^2], the Euler-angle acceleration applied from now until the next update."""
+        self._u = u_rad_s2

@@ -1,0 +1,152 @@
+"""From a validated config to the parts of a run: reference, disturbance, plant, controllers, initial state.
+
+This is wiring, not math: every value is converted to SI and radians here, once.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from funnelpilot.config import ConfigError
+from funnelpilot.expressions import parse_expression
+from funnelpilot.types import Reference, VehicleState
+from funnelpilot.vehicle.rigid_body import EulerChain, RigidBody
+
+DEG = np.pi / 180.0
+CONTROLLERS = ("usde-funnel", "hua2018", "pid")
+
+
+class ReferenceSignal:
+    """r(t), r_dot(t), r_ddot(t) from three expressions in degrees; called with t [s], returns a Reference [rad]."""
+
+    def __init__(self, texts: list[str], key: str = "scenario.reference_deg") -> None:
+        exprs = [parse_expression(x, f"{key}[{i}]") for i, x in enumerate(texts)]
+        self._levels = [exprs, [e.derivative() for e in exprs]]
+        self._levels.append([e.derivative() for e in self._levels[1]])
+
+    def __call__(self, t_s: float) -> Reference:
+        r, rd, rdd = (np.array([f(t_s) for f in level]) * DEG for level in self._levels)
+        return Reference(r, rd, rdd)
+
+
+class Signal3:
+    """Three expressions in t evaluated to an array (3,), times ``scale`` (a unit conversion)."""
+
+    def __init__(self, texts: list[str], key: str, scale: float = 1.0) -> None:
+        self._exprs = [parse_expression(x, f"{key}[{i}]") for i, x in enumerate(texts)]
+        self._scale = scale
+
+    def __call__(self, t_s: float) -> np.ndarray:
+        return np.array([f(t_s) for f in self._exprs]) * self._scale
+
+
+def disturbance(cfg: dict[str, Any]) -> Callable[[float], np.ndarray]:
+    """The scenario's disturbance in SI (N m, or rad/s^2 for kind acceleration)."""
+    sc = cfg["scenario"]
+    if sc["disturbance_deg_s2"] is not None:
+        return Signal3(sc["disturbance_deg_s2"], "scenario.disturbance_deg_s2", DEG)
+    if sc["disturbance"] is not None:
+        return Signal3(sc["disturbance"], "scenario.disturbance")
+    return lambda t_s: np.zeros(3)
+
+
+def build_plant(cfg: dict[str, Any], inertia_uncertainty=None, dist=None):
+    """The plant of ``scenario.model`` with the config's inertia, uncertainty, disturbance and torque limit."""
+    pl, sc = cfg["plant"], cfg["scenario"]
+    j_star = pl["inertia_uncertainty"] if inertia_uncertainty is None else inertia_uncertainty
+    dist = disturbance(cfg) if dist is None else dist
+    if sc["model"] == "euler-chain":
+        return EulerChain(np.array(pl["inertia"]), np.asarray(j_star), dist, sc["disturbance_kind"])
+    limit = None if pl["torque_limit_nm"] is None else np.array(pl["torque_limit_nm"])
+    return RigidBody(np.array(pl["inertia"]), np.asarray(j_star), dist, sc["disturbance_kind"], limit)
+
+
+def initial_state(cfg: dict[str, Any]) -> VehicleState:
+    """Theta(0) and omega(0) [rad, rad/s]."""
+    sc = cfg["scenario"]
+    return VehicleState(np.array(sc["initial_attitude_deg"]) * DEG, np.array(sc["initial_body_rates_deg_s"]) * DEG)
+
+
+def torque_limit(cfg: dict[str, Any]) -> np.ndarray:
+    """The controller's torque limit [N m]: its own, else the plant's, else none (inf)."""
+    lim = cfg["controller"]["torque_limit_nm"] or cfg["plant"]["torque_limit_nm"]
+    return np.full(3, np.inf) if lim is None else np.array(lim)
+
+
+def build_law(cfg: dict[str, Any]):
+    """The USDE-funnel law from ``controller``: usde.k, funnel, gains, limits."""
+    from funnelpilot.control.law import UsdeFunnelLaw
+
+    ctl = cfg["controller"]
+    return UsdeFunnelLaw(
+        k_s=ctl["usde"]["k"],
+        alpha_rad=ctl["funnel"]["alpha_deg"] * DEG,
+        l_per_s=ctl["funnel"]["l"],
+        gamma_rad=ctl["funnel"]["gamma_deg"] * DEG,
+        k_theta=np.array(ctl["gains"]["k_theta"]),
+        k_omega=np.array(ctl["gains"]["k_omega"]),
+        cross_weight_rad_s2=ctl["gains"]["cross_term_deg_s2"] * DEG,
+        inertia_nominal=np.array(cfg["plant"]["inertia"]),
+        torque_limit_nm=torque_limit(cfg),
+        pitch_limit_rad=ctl["pitch_limit_deg"] * DEG,
+    )
+
+
+def build_controller(name: str, cfg: dict[str, Any]):
+    """One of CONTROLLERS, configured from ``cfg``; a bad gain key is a ConfigError naming it."""
+    if name == "usde-funnel":
+        return build_law(cfg)
+    ctl = cfg["controller"]
+    common = {"inertia_nominal": np.array(cfg["plant"]["inertia"]), "torque_limit_nm": torque_limit(cfg)}
+    if name == "hua2018":
+        from funnelpilot.control.hua2018 import Hua2018, Hua2018Gains
+
+        gains = _gains(Hua2018Gains, ctl["hua2018"], "controller.hua2018")
+        return Hua2018(gains=gains, **common)
+    if name == "pid":
+        from funnelpilot.control.pid import PX4Cascade
+
+        return _construct(PX4Cascade, ctl["pid"], "controller.pid", common)
+    raise ConfigError(f"--controller: unknown controller {name!r} (known: {', '.join(CONTROLLERS)})")
+
+
+def _gains(cls, values: dict[str, Any], key: str):
+    fields = getattr(cls, "__dataclass_fields__", {})
+    for name in values:
+        if name not in fields:
+            raise ConfigError(f"{key}.{name}: unknown key (known here: {', '.join(fields)})")
+    try:
+        return cls(**values)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{key}: {exc}") from None
+
+
+def _construct(cls, values: dict[str, Any], key: str, common: dict[str, Any]):
+    try:
+        return cls(**common, **values)
+    except TypeError as exc:
+        raise ConfigError(f"{key}: {exc}") from None
+    except ValueError as exc:
+        raise ConfigError(f"{key}: {exc}") from None
+
+
+@dataclass(frozen=True)
+class FunnelSpec:
+    """The configured funnel (17) used to judge every controller: alpha, l, gamma [rad, 1/s, rad]."""
+
+    alpha_rad: float
+    l_per_s: float
+    gamma_rad: float
+
+    @classmethod
+    def from_config(cls, cfg: dict[str, Any]) -> FunnelSpec:
+        f = cfg["controller"]["funnel"]
+        return cls(f["alpha_deg"] * DEG, f["l"], f["gamma_deg"] * DEG)
+
+    def bound(self, t_s):
+        """theta_b(t) [rad]."""
+        return self.alpha_rad * np.exp(-self.l_per_s * np.asarray(t_s)) + self.gamma_rad

@@ -1,0 +1,197 @@
+"""The offline simulator: a controller, a plant and a reference, stepped on the simulation clock.
+
+``simulate`` runs one vehicle and returns a ``SimResult`` of time-first arrays; ``simulate_batch`` runs N vehicles
+at once, with the same controller and plant code on (3, N) arrays, and returns per-vehicle funnel ratios only.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from funnelpilot import metrics
+from funnelpilot.scenario import (
+    DEG,
+    FunnelSpec,
+    ReferenceSignal,
+    build_controller,
+    build_plant,
+    disturbance,
+    initial_state,
+)
+from funnelpilot.types import VehicleState
+from funnelpilot.vehicle.kinematics import wrap_pi
+
+#: Wall time per simulated step below which no progress bar is shown (runs estimated under a second).
+_BAR_STEPS = 4000
+
+
+@dataclass
+class SimResult:
+    """One run. Arrays are time-first: t (T,), the others (T, 3), SI units and radians."""
+
+    controller: str
+    t_s: np.ndarray
+    euler_rad: np.ndarray
+    reference_rad: np.ndarray
+    error_rad: np.ndarray
+    theta_b_rad: np.ndarray
+    u_rad_s2: np.ndarray
+    torque_nm: np.ndarray
+    delta_true: np.ndarray
+    delta_hat: np.ndarray | None
+    status: str = "ok"  #: "ok", or why the run ended early ("non-finite state", "diverged")
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def axes(self, threshold_rad: float, window_s=None) -> dict[str, dict[str, float | None]]:
+        """Per-axis metrics (metrics.axis_metrics)."""
+        return metrics.axis_metrics(
+            self.t_s, self.error_rad, self.theta_b_rad, self.u_rad_s2, self.torque_nm, threshold_rad, window_s
+        )
+
+
+def _progress(total: int, enabled: bool, desc: str):
+    if not enabled or total < _BAR_STEPS:
+        return None
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        return None
+    return tqdm(total=total, desc=desc, unit="step", leave=False, mininterval=0.5)
+
+
+def simulate(cfg: dict[str, Any], controller_name: str = "usde-funnel", progress: bool = False) -> SimResult:
+    """Run the config's scenario with one controller and record everything."""
+    sc = cfg["scenario"]
+    dt, n = sc["dt_s"], int(round(sc["duration_s"] / sc["dt_s"])) + 1
+    ctl = build_controller(controller_name, cfg)
+    plant = build_plant(cfg)
+    ref = ReferenceSignal(sc["reference_deg"])
+    funnel = FunnelSpec.from_config(cfg)
+    state = initial_state(cfg)
+    rec = {k: np.full((n, 3), np.nan) for k in ("euler", "ref", "u", "torque", "dtrue", "dhat")}
+    t = np.arange(n) * dt
+    ctl.reset(0.0, state, ref(0.0))
+    status, bar, last = "ok", _progress(n, progress, controller_name), n
+    for k in range(n):
+        tk = float(t[k])
+        r = ref(tk)
+        cmd = ctl.step(tk, state, r)
+        rec["euler"][k], rec["ref"][k] = state.euler_rad, r.euler_rad
+        rec["u"][k], rec["torque"][k] = cmd.euler_accel_rad_s2, cmd.torque_nm
+        rec["dtrue"][k] = plant.lumped_disturbance(state, cmd, tk)
+        dh = ctl.status().get("delta_hat")
+        if dh is not None:
+            rec["dhat"][k] = dh
+        state = plant.step(state, cmd, tk, dt)
+        if bar is not None and k % 500 == 0:
+            bar.update(500)
+        if not (np.isfinite(state.euler_rad).all() and np.isfinite(state.body_rates_rad_s).all()):
+            status, last = "non-finite state", k + 1
+            break
+        if np.abs(state.body_rates_rad_s).max() > 1e3:
+            status, last = "diverged", k + 1
+            break
+    if bar is not None:
+        bar.close()
+    sl = slice(0, last)
+    error = wrap_pi(rec["euler"][sl] - rec["ref"][sl])
+    theta_b = np.repeat(funnel.bound(t[sl])[:, None], 3, axis=1)
+    return SimResult(
+        controller_name,
+        t[sl],
+        rec["euler"][sl],
+        rec["ref"][sl],
+        error,
+        theta_b,
+        rec["u"][sl],
+        rec["torque"][sl],
+        rec["dtrue"][sl],
+        rec["dhat"][sl] if controller_name != "pid" else None,
+        status,
+    )
+
+
+def summary(cfg: dict[str, Any], results: list[SimResult]) -> dict[str, Any]:
+    """The JSON object of ``funnelpilot sim --json``."""
+    m = cfg["metrics"]
+    thr = m["convergence_threshold_deg"] * DEG
+    window = tuple(m["precision_window_s"]) if m["precision_window_s"] else None
+    out: dict[str, Any] = {"scenario": cfg["scenario"]["name"], "controllers": {}}
+    for res in results:
+        axes = res.axes(thr, window)
+        out["controllers"][res.controller] = {
+            "axes": axes,
+            "funnel_held": metrics.funnel_held(axes),
+            "status": res.status,
+        }
+    out["definitions"] = {
+        "convergence_threshold_deg": m["convergence_threshold_deg"],
+        "precision_window_s": list(window)
+        if window
+        else [cfg["scenario"]["duration_s"] / 2, cfg["scenario"]["duration_s"]],
+        "tracking_std": "standard deviation of e over the window",
+        "iae_u": "integral of |u| dt, u in rad/s^2 (iae_u_deg_s: in deg/s^2)",
+    }
+    return out
+
+
+@dataclass
+class BatchResult:
+    """N runs: per-vehicle max |e|/theta_b (N,), how many held, and the throughput."""
+
+    max_ratio: np.ndarray
+    held: int
+    steps: int
+    wall_s: float
+
+    @property
+    def vehicle_steps_per_s(self) -> float:
+        return self.max_ratio.size * self.steps / self.wall_s
+
+
+def randomised(cfg: dict[str, Any], n: int, seed: int = 0, spread: float = 0.5):
+    """N scenario variants: inertia uncertainty in [0, 2] x nominal J*, disturbance amplitudes in [1-spread,
+    1+spread], initial attitudes uniform inside 80 % of the funnel around r(0). Returns (J* (3,N), amp (3,N),
+    VehicleState (3,N))."""
+    rng = np.random.default_rng(seed)
+    j_star = np.array(cfg["plant"]["inertia_uncertainty"])[:, None] * rng.uniform(0.0, 2.0, (3, n))
+    amp = rng.uniform(1.0 - spread, 1.0 + spread, (3, n))
+    f = cfg["controller"]["funnel"]
+    r0 = ReferenceSignal(cfg["scenario"]["reference_deg"])(0.0).euler_rad
+    e0 = rng.uniform(-0.8, 0.8, (3, n)) * (f["alpha_deg"] + f["gamma_deg"]) * DEG
+    return j_star, amp, VehicleState(r0[:, None] + e0, np.zeros((3, n)))
+
+
+def simulate_batch(cfg: dict[str, Any], n: int, seed: int = 0, controller_name: str = "usde-funnel") -> BatchResult:
+    """N randomised runs of the scenario at once (the same controller and plant code on (3, N) arrays)."""
+    sc = cfg["scenario"]
+    dt, steps = sc["dt_s"], int(round(sc["duration_s"] / sc["dt_s"])) + 1
+    j_star, amp, state = randomised(cfg, n, seed)
+    base = disturbance(cfg)
+    plant = build_plant(cfg, inertia_uncertainty=j_star, dist=lambda t_s: base(t_s)[:, None] * amp)
+    ctl = build_controller(controller_name, cfg)
+    ref = ReferenceSignal(sc["reference_deg"])
+    funnel = FunnelSpec.from_config(cfg)
+    worst = np.zeros(n)
+    t0 = time.perf_counter()
+    ctl.reset(0.0, state, _column_ref(ref(0.0)))
+    for k in range(steps):
+        tk = k * dt
+        r = ref(tk)
+        cmd = ctl.step(tk, state, _column_ref(r))
+        ratio = np.abs(wrap_pi(state.euler_rad - r.euler_rad[:, None])).max(axis=0) / funnel.bound(tk)
+        np.maximum(worst, ratio, out=worst)
+        state = plant.step(state, cmd, tk, dt)
+    wall = time.perf_counter() - t0
+    worst[~np.isfinite(worst)] = np.inf
+    return BatchResult(worst, int(np.sum(worst < 1.0)), steps, wall)
+
+
+def _column_ref(r):
+    from funnelpilot.types import Reference
+
+    return Reference(r.euler_rad[:, None], r.euler_rates_rad_s[:, None], r.euler_accel_rad_s2[:, None])

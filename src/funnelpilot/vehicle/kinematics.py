@@ -1,0 +1,108 @@
+"""Euler-angle kinematics, eq. (1): Theta_dot = Gamma(Theta) omega.
+
+Theta = (phi, theta, psi) are ZYX Euler angles [rad]; omega = (p, q, r) are body rates [rad/s]; Theta_dot are
+Euler-angle rates [rad/s]. The two kinds of rate are different things and every name here says which one it holds.
+Arrays are component-first, shape (3,) or (3, N).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Pitch beyond which Gamma is evaluated at this bound instead [rad] (Gamma has sec(theta); see docs/derivation.md).
+PITCH_LIMIT_RAD = np.deg2rad(85.0)
+
+
+def vec3(a, b, c) -> np.ndarray:
+    """Stack three components into shape (3,) or (3, N) (cheaper than np.stack for small arrays)."""
+    out = np.empty((3,) + np.shape(a))
+    out[0], out[1], out[2] = a, b, c
+    return out
+
+
+def _trig(euler_rad: np.ndarray, pitch_limit_rad: float | None):
+    angles = euler_rad[:2]
+    if pitch_limit_rad is not None and np.abs(euler_rad[1]).max() > pitch_limit_rad:
+        angles = vec3(euler_rad[0], np.clip(euler_rad[1], -pitch_limit_rad, pitch_limit_rad), 0.0)[:2]
+    s, c = np.sin(angles), np.cos(angles)
+    return s[0], c[0], s[1], c[1]
+
+
+def body_to_euler_rates(
+    euler_rad: np.ndarray, body_rates_rad_s: np.ndarray, pitch_limit_rad: float | None = None
+) -> np.ndarray:
+    """Euler-angle rates Theta_dot = Gamma(Theta) omega, eq. (1) [rad/s].
+
+    Gamma = [1, tan(theta) sin(phi), tan(theta) cos(phi); 0, cos(phi), -sin(phi); 0, sin(phi)/cos(theta),
+    cos(phi)/cos(theta)]. With ``pitch_limit_rad`` the pitch is clipped to +-limit first, so the result stays
+    bounded near theta = +-90 deg.
+    """
+    sphi, cphi, sth, cth = _trig(euler_rad, pitch_limit_rad)
+    p, q, r = body_rates_rad_s[0], body_rates_rad_s[1], body_rates_rad_s[2]
+    a = sphi * q + cphi * r
+    return vec3(p + sth / cth * a, cphi * q - sphi * r, a / cth)
+
+
+def euler_to_body_rates(
+    euler_rad: np.ndarray, euler_rates_rad_s: np.ndarray, pitch_limit_rad: float | None = None
+) -> np.ndarray:
+    """Body rates omega = Gamma^-1(Theta) Theta_dot [rad/s].
+
+    Gamma^-1 = [1, 0, -sin(theta); 0, cos(phi), sin(phi) cos(theta); 0, -sin(phi), cos(phi) cos(theta)] is
+    finite everywhere (it only loses rank at theta = +-90 deg).
+    """
+    sphi, cphi, sth, cth = _trig(euler_rad, pitch_limit_rad)
+    dphi, dth, dpsi = euler_rates_rad_s[0], euler_rates_rad_s[1], euler_rates_rad_s[2]
+    return vec3(dphi - sth * dpsi, cphi * dth + sphi * cth * dpsi, -sphi * dth + cphi * cth * dpsi)
+
+
+def euler_accel(euler_rad: np.ndarray, body_rates_rad_s: np.ndarray, body_accel_rad_s2: np.ndarray) -> np.ndarray:
+    """Euler-angle acceleration d/dt(Gamma omega) = Gamma omega_dot + Gamma_dot omega [rad/s^2] (the left of eq. 3)."""
+    phi, theta = euler_rad[0], euler_rad[1]
+    sphi, cphi, sth, cth = np.sin(phi), np.cos(phi), np.sin(theta), np.cos(theta)
+    q, r = body_rates_rad_s[1], body_rates_rad_s[2]
+    euler_rates = body_to_euler_rates(euler_rad, body_rates_rad_s)
+    dphi, dth = euler_rates[0], euler_rates[1]
+    a = sphi * q + cphi * r
+    da_dangles = (cphi * q - sphi * r) * dphi  # d(a)/dt from the angles only
+    gamma_omega_dot = body_to_euler_rates(euler_rad, body_accel_rad_s2)
+    return gamma_omega_dot + np.stack(
+        (
+            dth / cth**2 * a + sth / cth * da_dangles,
+            (-sphi * q - cphi * r) * dphi,
+            da_dangles / cth + a * sth / cth**2 * dth,
+        )
+    )
+
+
+def wrap_pi(angle_rad: np.ndarray) -> np.ndarray:
+    """Wrap angles to [-pi, pi) [rad]."""
+    a = np.asarray(angle_rad)
+    return a - _TWO_PI * np.floor((a + np.pi) * _INV_TWO_PI)
+
+
+_TWO_PI = 2.0 * np.pi
+_INV_TWO_PI = 1.0 / _TWO_PI
+
+
+def euler_to_quaternion(euler_rad: np.ndarray) -> np.ndarray:
+    """ZYX Euler angles [rad] to the unit quaternion (w, x, y, z), body to NED."""
+    hr, hp, hy = 0.5 * euler_rad[0], 0.5 * euler_rad[1], 0.5 * euler_rad[2]
+    cr, sr, cp, sp, cy, sy = np.cos(hr), np.sin(hr), np.cos(hp), np.sin(hp), np.cos(hy), np.sin(hy)
+    return np.stack(
+        (
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        )
+    )
+
+
+def quaternion_to_euler(quat_wxyz: np.ndarray) -> np.ndarray:
+    """Unit quaternion (w, x, y, z) to ZYX Euler angles [rad]; pitch is clipped to +-90 deg at the singularity."""
+    w, x, y, z = quat_wxyz[0], quat_wxyz[1], quat_wxyz[2], quat_wxyz[3]
+    roll = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return np.stack((roll, pitch, yaw))

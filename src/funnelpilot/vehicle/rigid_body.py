@@ -1,0 +1,145 @@
+"""The attitude plants: the rigid body of eq. (1) and the chain of integrators of eq. (3).
+
+Both offer ``step(state, command, t_s, dt_s) -> VehicleState`` with the command held over the step (zero-order
+hold, as a digital controller applies it) and a classical fourth-order Runge-Kutta integrator, and
+``lumped_disturbance(state, command, t_s)``, the true Delta of eq. (3) that the USDE estimates.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from funnelpilot.types import Command, VehicleState
+from funnelpilot.vehicle.kinematics import body_to_euler_rates, euler_accel, euler_to_body_rates, vec3
+
+#: A disturbance as a function of time [s] returning an array broadcastable to (3,) or (3, N).
+Disturbance = Callable[[float], np.ndarray]
+
+
+def no_disturbance(t_s: float) -> np.ndarray:
+    """The null disturbance."""
+    return np.zeros(3)
+
+
+def column(values: np.ndarray, like: np.ndarray) -> np.ndarray:
+    """Per-axis ``values`` of shape (3,) or (3, N) made to broadcast against ``like`` of shape (3,) or (3, N)."""
+    return values if values.ndim == like.ndim else values.reshape((3,) + (1,) * (like.ndim - 1))
+
+
+@dataclass
+class RigidBody:
+    """J omega_dot = -omega x J omega + F + d, Theta_dot = Gamma(Theta) omega (eq. 1).
+
+    ``inertia_nominal`` is J_Theta and ``inertia_uncertainty`` J* [kg m^2], each shape (3,) or (3, N); the true
+    inertia is J = J_Theta + J*. ``disturbance`` gives d [N m] when ``disturbance_kind`` is "torque", or a body
+    angular acceleration a [rad/s^2] (applied as d = J a) when it is "acceleration". ``torque_limit_nm`` saturates F
+    per axis (None: no limit).
+    """
+
+    inertia_nominal: np.ndarray
+    inertia_uncertainty: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    disturbance: Disturbance = no_disturbance
+    disturbance_kind: str = "torque"
+    torque_limit_nm: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        self.inertia_nominal = np.asarray(self.inertia_nominal, dtype=float)
+        self.inertia_uncertainty = np.asarray(self.inertia_uncertainty, dtype=float)
+        self.inertia = column(self.inertia_nominal, self.inertia_uncertainty) + self.inertia_uncertainty
+        if self.inertia.shape[0] != 3 or np.any(self.inertia <= 0):
+            raise ValueError(f"inertia must be three positive values per vehicle, got {self.inertia!r}")
+        if self.disturbance_kind not in ("torque", "acceleration"):
+            raise ValueError(f"disturbance_kind must be 'torque' or 'acceleration', got {self.disturbance_kind!r}")
+        if self.torque_limit_nm is not None:
+            self.torque_limit_nm = np.asarray(self.torque_limit_nm, dtype=float)
+
+    def disturbance_torque(self, t_s: float, like: np.ndarray) -> np.ndarray:
+        """d(t) [N m], broadcast like ``like``."""
+        d = np.asarray(self.disturbance(t_s), dtype=float)
+        return d if self.disturbance_kind == "torque" else column(self.inertia, like) * d
+
+    def applied_torque(self, command: Command) -> np.ndarray:
+        """F after the plant's own saturation [N m]."""
+        if self.torque_limit_nm is None:
+            return command.torque_nm
+        lim = column(self.torque_limit_nm, command.torque_nm)
+        return np.clip(command.torque_nm, -lim, lim)
+
+    def body_accel(self, body_rates: np.ndarray, torque_nm: np.ndarray, dist_nm: np.ndarray) -> np.ndarray:
+        """omega_dot = J^-1 (-omega x J omega + F + d) [rad/s^2] (eq. 1), J diagonal."""
+        j = column(self.inertia, body_rates)
+        p, q, r = body_rates[0], body_rates[1], body_rates[2]
+        gyro = vec3((j[2] - j[1]) * q * r, (j[0] - j[2]) * p * r, (j[1] - j[0]) * p * q)  # omega x J omega
+        return (torque_nm + dist_nm - gyro) / j
+
+    def step(self, state: VehicleState, command: Command, t_s: float, dt_s: float) -> VehicleState:
+        """Advance by ``dt_s`` [s] with F held over the step (RK4)."""
+        torque = self.applied_torque(command)
+        h = dt_s
+        e0, w0 = state.euler_rad, state.body_rates_rad_s
+        d0 = self.disturbance_torque(t_s, w0)
+        dm = self.disturbance_torque(t_s + 0.5 * h, w0)
+        d1 = self.disturbance_torque(t_s + h, w0)
+        k1e, k1w = body_to_euler_rates(e0, w0), self.body_accel(w0, torque, d0)
+        e, w = e0 + 0.5 * h * k1e, w0 + 0.5 * h * k1w
+        k2e, k2w = body_to_euler_rates(e, w), self.body_accel(w, torque, dm)
+        e, w = e0 + 0.5 * h * k2e, w0 + 0.5 * h * k2w
+        k3e, k3w = body_to_euler_rates(e, w), self.body_accel(w, torque, dm)
+        e, w = e0 + h * k3e, w0 + h * k3w
+        k4e, k4w = body_to_euler_rates(e, w), self.body_accel(w, torque, d1)
+        s = h / 6.0
+        return VehicleState(e0 + s * (k1e + 2.0 * (k2e + k3e) + k4e), w0 + s * (k1w + 2.0 * (k2w + k3w) + k4w))
+
+    def lumped_disturbance(self, state: VehicleState, command: Command, t_s: float) -> np.ndarray:
+        """The true Delta of eq. (3): d/dt(Gamma omega) - u, with u = Gamma J_Theta^-1 F [rad/s^2]."""
+        torque = self.applied_torque(command)
+        w = state.body_rates_rad_s
+        wdot = self.body_accel(w, torque, self.disturbance_torque(t_s, w))
+        u = body_to_euler_rates(state.euler_rad, torque / column(self.inertia_nominal, w))
+        return euler_accel(state.euler_rad, w, wdot) - u
+
+
+@dataclass
+class EulerChain:
+    """The chain of integrators, eq. (3): Omega1_dot = Omega2, Omega2_dot = u + Delta.
+
+    The plant integrates Euler angles and Euler-angle rates and reports body rates omega = Gamma^-1 Omega2, so that
+    controllers see the same ``VehicleState`` as on the rigid body. ``disturbance`` is Delta [rad/s^2] when
+    ``disturbance_kind`` is "acceleration", or a torque d [N m] applied as Delta = d / J when it is "torque"
+    (J = J_Theta + J*, per axis).
+    """
+
+    inertia_nominal: np.ndarray
+    inertia_uncertainty: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    disturbance: Disturbance = no_disturbance
+    disturbance_kind: str = "acceleration"
+
+    def __post_init__(self) -> None:
+        j_star = np.asarray(self.inertia_uncertainty, dtype=float)
+        self.inertia = column(np.asarray(self.inertia_nominal, dtype=float), j_star) + j_star
+        if self.disturbance_kind not in ("torque", "acceleration"):
+            raise ValueError(f"disturbance_kind must be 'torque' or 'acceleration', got {self.disturbance_kind!r}")
+
+    def delta(self, t_s: float, like: np.ndarray) -> np.ndarray:
+        """Delta(t) of eq. (3) [rad/s^2]."""
+        d = np.asarray(self.disturbance(t_s), dtype=float)
+        return d if self.disturbance_kind == "acceleration" else d / column(self.inertia, like)
+
+    def step(self, state: VehicleState, command: Command, t_s: float, dt_s: float) -> VehicleState:
+        """Advance by ``dt_s`` [s] with u held: exact for the double integrator, Simpson's rule for Delta."""
+        h = dt_s
+        euler = state.euler_rad
+        rates = body_to_euler_rates(euler, state.body_rates_rad_s)
+        u = command.euler_accel_rad_s2
+        d0, dm, d1 = self.delta(t_s, euler), self.delta(t_s + 0.5 * h, euler), self.delta(t_s + h, euler)
+        acc_mean = u + (d0 + 4.0 * dm + d1) / 6.0  # (1/h) * integral of Omega2_dot over the step
+        acc_first = u + (d0 + 2.0 * dm) / 3.0  # (2/h^2) * integral of (h - s) Omega2_dot(s) ds
+        new_euler = euler + h * rates + 0.5 * h * h * acc_first
+        return VehicleState(new_euler, euler_to_body_rates(new_euler, rates + h * acc_mean))
+
+    def lumped_disturbance(self, state: VehicleState, command: Command, t_s: float) -> np.ndarray:
+        """Delta(t) [rad/s^2]."""
+        return self.delta(t_s, state.euler_rad) + np.zeros_like(state.euler_rad)
