@@ -58,7 +58,7 @@ class RigidBody:
 
     def disturbance_torque(self, t_s: float, like: np.ndarray) -> np.ndarray:
         """d(t) [N m], broadcast like ``like``."""
-        d = np.asarray(self.disturbance(t_s), dtype=float)
+        d = column(np.asarray(self.disturbance(t_s), dtype=float), like)
         return d if self.disturbance_kind == "torque" else column(self.inertia, like) * d
 
     def applied_torque(self, command: Command) -> np.ndarray:
@@ -125,7 +125,7 @@ class EulerChain:
 
     def delta(self, t_s: float, like: np.ndarray) -> np.ndarray:
         """Delta(t) of eq. (3) [rad/s^2]."""
-        d = np.asarray(self.disturbance(t_s), dtype=float)
+        d = column(np.asarray(self.disturbance(t_s), dtype=float), like)
         return d if self.disturbance_kind == "acceleration" else d / column(self.inertia, like)
 
     def step(self, state: VehicleState, command: Command, t_s: float, dt_s: float) -> VehicleState:
