@@ -1,0 +1,118 @@
+"""The autopilot's inner body-rate loop, as PX4's ``RateControl`` (src/lib/rate_control) computes it.
+
+Per axis, with the rate error e_w = w_sp - w [rad/s] and the measured angular acceleration a = dw/dt [rad/s^2]:
+
+    torque = P e_w + I_state - D a + FF w_sp            (normalized torque, then clipped to [-1, 1])
+    I_state <- clip(I_state + i_factor I e_w dt, -int_limit, +int_limit)
+
+as in ``RateControl::update`` / ``updateIntegral``:
+- the output uses the integral *before* this sample's update (PX4 updates it after computing the torque);
+- anti-windup: the integral is clipped to +-``int_limit`` (MC_RR_INT_LIM, MC_PR_INT_LIM, MC_YR_INT_LIM, default
+  0.3), and while the previous output was saturated at +1 (-1) the rate error is not let to push it further
+  (PX4 takes these flags from the control allocator; here the [-1, 1] clip of this loop stands in for it);
+- i_factor = max(0, 1 - (e_w / 400 deg/s)^2) reduces the I gain for large rate errors, as PX4 does;
+- D acts on the measured rate only (derivative on measurement, hence the minus sign), computed here as the
+  difference of successive body-rate samples divided by ``dt_s`` (PX4 additionally low-passes it with
+  IMU_DGYRO_CUTOFF; this loop does not filter it);
+- P, I and D are multiplied by ``k`` (MC_ROLLRATE_K etc., the "ideal form" gain); FF is not.
+
+PX4 defaults (``px4_default()``): roll/pitch P=0.15 I=0.2 D=0.003 FF=0, yaw P=0.2 I=0.1 D=0 FF=0, K=1,
+integrator limit 0.3.
+
+Pure and array-generic: rates of shape (3,) for one vehicle or (3, N) for a batch; gains scalar, (3,) or (3, N).
+This module imports nothing from ``funnelpilot.control`` so that the mock autopilot can use it as its plant-side
+rate loop.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Rate error at which PX4's i_factor reaches zero [rad/s] (``math::radians(400.f)`` in ``updateIntegral``).
+I_FACTOR_RATE_RAD_S = np.deg2rad(400.0)
+
+#: PX4 default rate-loop gains per axis (roll, pitch, yaw): MC_*RATE_P, _I, _D, _FF and MC_*R_INT_LIM.
+PX4_RATE_P = (0.15, 0.15, 0.2)
+PX4_RATE_I = (0.2, 0.2, 0.1)
+PX4_RATE_D = (0.003, 0.003, 0.0)
+PX4_RATE_FF = (0.0, 0.0, 0.0)
+PX4_RATE_INT_LIM = (0.3, 0.3, 0.3)
+
+
+def _axis(values, like: np.ndarray) -> np.ndarray:
+    """A per-axis value (scalar, (3,) or (3, N)) shaped to broadcast against ``like`` of shape (3,) or (3, N)."""
+    arr = np.asarray(values, dtype=float)
+    if arr.ndim == 0:
+        arr = np.full(3, float(arr))
+    return arr if arr.ndim == like.ndim else arr.reshape((3,) + (1,) * (like.ndim - 1))
+
+
+class RateLoop:
+    """PX4's body-rate PID with feed-forward; output a normalized torque in [-1, 1] per axis.
+
+    ``p`` [1/(rad/s)], ``i`` [1/rad], ``d`` [1/(rad/s^2)], ``ff`` [1/(rad/s)] and ``int_limit`` [-] are per axis
+    (scalar, (3,) or (3, N)); ``k`` [-] multiplies p, i and d as MC_*RATE_K does.
+    """
+
+    def __init__(self, p=PX4_RATE_P, i=PX4_RATE_I, d=PX4_RATE_D, ff=PX4_RATE_FF, int_limit=PX4_RATE_INT_LIM, k=1.0):
+        for key, value in (("p", p), ("i", i), ("d", d), ("ff", ff), ("int_limit", int_limit), ("k", k)):
+            arr = np.asarray(value, dtype=float)
+            if not np.all(np.isfinite(arr)) or np.any(arr < 0):
+                raise ValueError(f"rate loop {key} must be finite and >= 0 on every axis, got {value!r}")
+            if arr.ndim > 0 and arr.shape[0] != 3:
+                raise ValueError(f"rate loop {key} must be a scalar or have 3 rows (roll, pitch, yaw), got {value!r}")
+        self.p, self.i, self.d, self.ff, self.int_limit, self.k = p, i, d, ff, int_limit, k
+        self.reset()
+
+    @classmethod
+    def px4_default(cls) -> RateLoop:
+        """The loop with PX4's default parameters (see the module docstring)."""
+        return cls()
+
+    def reset(self) -> None:
+        """Forget the integral, the previous rate sample and the saturation flags; shapes are set by the next update."""
+        self.integral: np.ndarray | None = None  #: I state [normalized torque]
+        self.angular_accel: np.ndarray | None = None  #: the last measured dw/dt used by the D term [rad/s^2]
+        self.output: np.ndarray | None = None  #: the last (clipped) normalized torque
+        self._rate_prev: np.ndarray | None = None
+        self._sat_pos: np.ndarray | None = None
+        self._sat_neg: np.ndarray | None = None
+
+    def _start(self, like: np.ndarray) -> None:
+        k = _axis(self.k, like)
+        self._p, self._i, self._d = k * _axis(self.p, like), k * _axis(self.i, like), k * _axis(self.d, like)
+        self._ff = _axis(self.ff, like)
+        self._lim = _axis(self.int_limit, like)
+        self.integral = np.zeros_like(like, dtype=float)
+        self.angular_accel = np.zeros_like(like, dtype=float)
+        self._sat_pos = np.zeros(like.shape, dtype=bool)
+        self._sat_neg = np.zeros(like.shape, dtype=bool)
+
+    def update(self, rate_sp_rad_s: np.ndarray, rate_rad_s: np.ndarray, dt_s: float) -> np.ndarray:
+        """One sample: body-rate setpoint and measurement [rad/s], time since the previous sample [s].
+
+        Returns the normalized torque (3,) or (3, N) clipped to [-1, 1]. With ``dt_s <= 0`` (a duplicate sample) the
+        integral, the derivative and the stored rate sample are left unchanged; the output is recomputed from them.
+        """
+        rate_sp = np.asarray(rate_sp_rad_s, dtype=float)
+        rate = np.asarray(rate_rad_s, dtype=float)
+        if self.integral is None:
+            self._start(rate)
+        advance = dt_s > 0.0
+        if advance and self._rate_prev is not None:
+            self.angular_accel = (rate - self._rate_prev) / dt_s
+        error = rate_sp - rate
+        raw = self._p * error + self.integral - self._d * self.angular_accel + self._ff * rate_sp
+        if advance:
+            e_i = np.where(self._sat_pos, np.minimum(error, 0.0), error)
+            e_i = np.where(self._sat_neg, np.maximum(e_i, 0.0), e_i)
+            i_factor = np.maximum(0.0, 1.0 - (e_i / I_FACTOR_RATE_RAD_S) ** 2)
+            candidate = self.integral + i_factor * self._i * e_i * dt_s
+            self.integral = np.where(np.isfinite(candidate), np.clip(candidate, -self._lim, self._lim), self.integral)
+            self._rate_prev = rate.copy()
+        if self._rate_prev is None:
+            self._rate_prev = rate.copy()
+        self.output = np.clip(raw, -1.0, 1.0)
+        self._sat_pos = raw >= 1.0
+        self._sat_neg = raw <= -1.0
+        return self.output
