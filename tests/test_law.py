@@ -264,3 +264,37 @@ def test_funnel_refuses_bad_parameters():
         Funnel(0.1, 0.6, 0.0)
     with pytest.raises(ValueError, match="l"):
         Funnel(0.3, -1, 0.2)
+
+
+@pytest.mark.parametrize(
+    "reading, cross_deg_s2",
+    [("paper.yaml", 1.0), ("paper-rad.yaml", 1.0), ("paper-torque.yaml", 1.0)],
+)
+def test_theorem4_funnel_invariance_over_randomised_scenarios(reading, cross_deg_s2):
+    """Randomised inertia uncertainty (0-2x), disturbance amplitudes (+-50 %) and initial errors (inside 80 % of
+    the funnel): with the backstepping cross term the law keeps |e| < theta_b on every run, even with the
+    disturbances read 57x (rad/s^2) and 330x (torques) larger than the paper's deg/s^2."""
+    from funnelpilot.config import load_config
+    from funnelpilot.sim import simulate_batch
+
+    from .conftest import ROOT
+
+    cfg = load_config(ROOT / "configs" / reading)
+    cfg["scenario"]["duration_s"] = 3.0
+    cfg["controller"]["gains"]["cross_term_deg_s2"] = cross_deg_s2
+    res = simulate_batch(cfg, 48, seed=7)
+    assert res.held == 48, res.max_ratio.max()
+
+
+def test_without_cross_term_the_large_disturbance_breaks_the_funnel():
+    """The control case for the test above: the paper's (24) without the cross term leaves the funnel from some
+    of the same randomised starts, even with the paper's own small disturbance (docs/derivation.md, section 4)."""
+    from funnelpilot.config import load_config
+    from funnelpilot.sim import simulate_batch
+
+    from .conftest import ROOT
+
+    cfg = load_config(ROOT / "configs" / "paper.yaml")
+    cfg["scenario"]["duration_s"] = 3.0
+    res = simulate_batch(cfg, 48, seed=7)
+    assert res.held < 48

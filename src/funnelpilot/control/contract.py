@@ -40,8 +40,8 @@ def per_axis(values, like: np.ndarray) -> np.ndarray:
 
 
 def finite(state: VehicleState) -> bool:
-    """True when every value of the state is finite."""
-    return bool(np.isfinite(state.euler_rad).all() and np.isfinite(state.body_rates_rad_s).all())
+    """True when every value of the state is finite (a sum is NaN or inf as soon as one term is)."""
+    return bool(np.isfinite(state.euler_rad.sum() + state.body_rates_rad_s.sum()))
 
 
 def zero_command(like: np.ndarray) -> Command:

@@ -54,6 +54,7 @@ class Funnel:
         """
         self.t0_s = np.full(np.shape(error_rad), float(t_s))
         self.alpha_eff = np.broadcast_to(_col(self.alpha_rad, error_rad), np.shape(error_rad)).copy()
+        self._l, self._gamma = _col(self.l_per_s, error_rad), _col(self.gamma_rad, error_rad)
         return self.restart(t_s, error_rad, np.abs(error_rad) >= RESTART_RATIO * self.bound(t_s)[0])
 
     def restart(self, t_s: float, error_rad: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -68,9 +69,9 @@ class Funnel:
 
     def bound(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """theta_b, theta_b_dot, theta_b_ddot at ``t_s`` (17) [rad, rad/s, rad/s^2]."""
-        l_ = _col(self.l_per_s, self.t0_s)
+        l_ = self._l
         decay = self.alpha_eff * np.exp(-l_ * np.maximum(t_s - self.t0_s, 0.0))
-        return decay + _col(self.gamma_rad, self.t0_s), -l_ * decay, l_ * l_ * decay
+        return decay + self._gamma, -l_ * decay, l_ * l_ * decay
 
 
 def virtual_control(e, e_dot, theta_b, theta_b_dot, theta_b_ddot, k_theta):

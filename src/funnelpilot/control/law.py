@@ -72,6 +72,7 @@ class UsdeFunnelLaw:
         self._k_omega = per_axis(self.k_omega, like)
         self._j = per_axis(self.inertia_nominal, like)
         self._limit = per_axis(self.torque_limit_nm, like)
+        self._limited = bool(np.isfinite(self._limit).any())
         omega2 = body_to_euler_rates(state.euler_rad, state.body_rates_rad_s, self.pitch_limit_rad)
         self.usde.reset(t_s, omega2)
         self.widened_at_start = self.funnel.start(t_s, wrap_pi(state.euler_rad - reference.euler_rad))
@@ -103,11 +104,11 @@ class UsdeFunnelLaw:
             zeta, chi = funnel_variable(e, theta_b)  # (18), (20) corrected
             u = u - self.cross_weight_rad_s2 * chi * zeta
         torque = self._j * euler_to_body_rates(euler, u, self.pitch_limit_rad)  # F = J_Theta Gamma^-1 u
-        torque_applied = np.clip(torque, -self._limit, self._limit)
-        if torque_applied is not torque and not np.array_equal(torque_applied, torque):
-            u = body_to_euler_rates(euler, torque_applied / self._j, self.pitch_limit_rad)
+        if self._limited and (np.abs(torque) > self._limit).any():
+            torque = np.clip(torque, -self._limit, self._limit)
+            u = body_to_euler_rates(euler, torque / self._j, self.pitch_limit_rad)
         self.usde.hold_input(u)
-        self._last = Command(torque_applied, u)
+        self._last = Command(torque, u)
         self._status = {"e": e, "theta_b": theta_b, "z": z, "tau": tau, "delta_hat": delta_hat, "u": u}
         return self._last
 

@@ -22,7 +22,10 @@ def vec3(a, b, c) -> np.ndarray:
 
 def _trig(euler_rad: np.ndarray, pitch_limit_rad: float | None):
     angles = euler_rad[:2]
-    if pitch_limit_rad is not None and np.abs(euler_rad[1]).max() > pitch_limit_rad:
+    pitch = euler_rad[1]
+    if pitch_limit_rad is not None and (
+        abs(pitch) > pitch_limit_rad if pitch.ndim == 0 else (np.abs(pitch) > pitch_limit_rad).any()
+    ):
         angles = vec3(euler_rad[0], np.clip(euler_rad[1], -pitch_limit_rad, pitch_limit_rad), 0.0)[:2]
     s, c = np.sin(angles), np.cos(angles)
     return s[0], c[0], s[1], c[1]
