@@ -134,3 +134,10 @@ def test_sim_json_and_table_and_plots(tmp_path):
         check=True,
     ).stdout
     assert "Convergence time [s]" in table and "usde-funnel" in table and "Funnel held" in table
+
+
+def test_parameter_doc_is_generated_from_the_schema():
+    from funnelpilot.config import parameter_table
+
+    text = (ROOT / "docs" / "parameters.md").read_text()
+    assert parameter_table() in text, "docs/parameters.md is stale: regenerate it from funnelpilot.config"
