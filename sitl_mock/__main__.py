@@ -1,0 +1,91 @@
+"""``python -m sitl_mock --flavor px4|ardupilot ...``: run the mock autopilot (see docs/mock.md)."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+
+from funnelpilot.config import ConfigError
+from sitl_mock.server import MockServer, ServerOptions, parse_address
+from sitl_mock.settings import ARDUPILOT, FLAVORS, PX4, load_settings
+from sitl_mock.vehicle import MockVehicle
+
+#: Default (bind, target) per flavour: PX4 SITL's offboard/API link; ArduPilot SITL's usual GCS output.
+DEFAULT_ADDRESSES = {
+    PX4: ("0.0.0.0:14580", "127.0.0.1:14540"),
+    ARDUPILOT: ("127.0.0.1:14555", "127.0.0.1:14550"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m sitl_mock",
+        description="A pure-Python mock PX4 / ArduPilot autopilot: attitude dynamics over MAVLink 2 on UDP.",
+    )
+    p.add_argument("--flavor", choices=FLAVORS, default=PX4, help="autopilot to imitate (default px4)")
+    p.add_argument("--config", default=None, help="scenario YAML (default: the bundled demo config)")
+    clock = p.add_mutually_exclusive_group()
+    clock.add_argument("--lockstep", action="store_true", help="step only when the client answers each ATTITUDE")
+    clock.add_argument("--realtime", action="store_true", help="step on the wall clock (the default)")
+    p.add_argument("--speed", type=float, default=1.0, help="sim seconds per wall second on the wall clock")
+    p.add_argument("--bind", default=None, help="HOST:PORT to listen on (port 0: any free port)")
+    p.add_argument("--target", default=None, help="HOST:PORT to send telemetry to ('none': only the last sender)")
+    p.add_argument("--duration", type=float, default=None, help="stop after this much sim time [s]")
+    p.add_argument("--log", default=None, help="CSV file of what was flown, one row per physics step")
+    p.add_argument("--sysid", type=int, default=1, help="MAVLink system id (default 1)")
+    p.add_argument(
+        "--param", action="append", default=[], metavar="NAME=VALUE", help="set a parameter at boot (repeatable)"
+    )
+    p.add_argument("--armed", action="store_true", help="boot armed (for clients that never arm)")
+    return p
+
+
+def parse_params(items: list[str]) -> dict[str, float]:
+    """["NAME=VALUE", ...] -> {NAME: VALUE}; raises ValueError."""
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or not name:
+            raise ValueError(f"--param expects NAME=VALUE, got {item!r}")
+        out[name.strip().upper()] = float(value)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    bind_text, target_text = DEFAULT_ADDRESSES[args.flavor]
+    try:
+        if not args.speed > 0:
+            raise ValueError(f"--speed must be > 0, got {args.speed}")
+        if args.duration is not None and not args.duration > 0:
+            raise ValueError(f"--duration must be > 0, got {args.duration}")
+        if not 1 <= args.sysid <= 255:
+            raise ValueError(f"--sysid must be 1..255, got {args.sysid}")
+        bind = parse_address(args.bind or bind_text)
+        target_text = args.target or target_text
+        target = None if target_text.lower() == "none" else parse_address(target_text)
+        settings = load_settings(args.config, args.flavor, params=parse_params(args.param), armed_at_boot=args.armed)
+        vehicle = MockVehicle(settings)
+        options = ServerOptions(
+            bind=bind,
+            target=target,
+            lockstep=args.lockstep,
+            speed=args.speed,
+            duration_s=args.duration,
+            log_path=args.log,
+            sysid=args.sysid,
+        )
+        server = MockServer(vehicle, options)
+    except (ConfigError, ValueError, OSError) as exc:
+        print(f"sitl_mock: error: {exc}", file=sys.stderr)
+        return 2
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, frame: server.request_stop(signal.Signals(signum).name))
+    print(server.start_line(), flush=True)
+    print(server.run(), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

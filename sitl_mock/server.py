@@ -1,0 +1,399 @@
+"""The imperative shell: one UDP socket, the wall clock, the lockstep and the CSV log around a ``MockVehicle``.
+
+Telemetry goes to the configured target and to the address that last sent us a datagram (so ``udpout:`` clients
+work); replies (COMMAND_ACK, PARAM_VALUE, ...) go to the sender. Clocks:
+
+- wall clock (``--realtime``, and ``--lockstep`` before the client engages): physics steps follow the wall clock
+  times ``speed``;
+- lockstep: once setpoints flow (one arrived within ``lockstep_timeout_s`` of wall time) and an attitude stream is on,
+  the mock sends an ATTITUDE (or, if ATTITUDE is off, ATTITUDE_QUATERNION) and then waits until a SET_ATTITUDE_TARGET
+  arrives before it steps on; if none comes within ``lockstep_timeout_s`` it falls back to the wall clock until the
+  next setpoint.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import select
+import socket
+import sys
+import time
+from dataclasses import dataclass
+from typing import IO, Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from sitl_mock.vehicle import STREAMABLE, MockVehicle, StepRecord
+from sitl_mock.wire import (
+    MAV_CMD_GET_MESSAGE_INTERVAL,
+    MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+    MAV_CMD_REQUEST_MESSAGE,
+    MSG_AUTOPILOT_VERSION,
+    Codec,
+    command_params,
+    param_name,
+    setpoint_fields,
+)
+
+Address = tuple[str, int]
+
+#: Most physics steps taken between two looks at the socket.
+MAX_BATCH = 64
+#: Longest sleep between two looks at the socket and the stop flag [s].
+MAX_WAIT_S = 0.05
+#: When the wall clock runs this far [s of wall time] ahead of the sim, the sim gives up catching up.
+MAX_LAG_S = 0.25
+#: ArduPilot's REQUEST_DATA_STREAM ids and the streamed messages they cover.
+DATA_STREAMS = {
+    mavlink.MAV_DATA_STREAM_ALL: STREAMABLE,
+    mavlink.MAV_DATA_STREAM_EXTRA1: (mavlink.MAVLINK_MSG_ID_ATTITUDE,),
+}
+
+LOG_COLUMNS = (
+    "t_s",
+    "roll_rad",
+    "pitch_rad",
+    "yaw_rad",
+    "p_rad_s",
+    "q_rad_s",
+    "r_rad_s",
+    "p_sp_rad_s",
+    "q_sp_rad_s",
+    "r_sp_rad_s",
+    "tau_x_nm",
+    "tau_y_nm",
+    "tau_z_nm",
+    "d_x_nm",
+    "d_y_nm",
+    "d_z_nm",
+    "delta_roll_rad_s2",
+    "delta_pitch_rad_s2",
+    "delta_yaw_rad_s2",
+    "armed",
+    "custom_mode",
+)
+
+
+def parse_address(text: str) -> Address:
+    """ "HOST:PORT" -> (host, port); raises ValueError."""
+    host, sep, port = text.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 <= int(port) < 65536:
+        raise ValueError(f"expected HOST:PORT, got {text!r}")
+    return host, int(port)
+
+
+def format_address(address: Address) -> str:
+    return f"{address[0]}:{address[1]}"
+
+
+@dataclass
+class ServerOptions:
+    """The shell's settings: addresses, clock, stop condition, log."""
+
+    bind: Address
+    target: Address | None
+    lockstep: bool = False
+    speed: float = 1.0  #: sim seconds per wall second on the wall clock
+    duration_s: float | None = None  #: stop after this much sim time [s]
+    log_path: str | None = None
+    sysid: int = 1
+    lockstep_timeout_s: float = 0.2  #: wall time to wait for the client's setpoint [s]
+
+
+class CsvLog:
+    """What was flown, one row per physics step (see ``LOG_COLUMNS``)."""
+
+    def __init__(self, path: str) -> None:
+        self._file: IO[str] = open(path, "w", newline="")  # noqa: SIM115 - closed in close()
+        self._writer = csv.writer(self._file)
+        self._writer.writerow(LOG_COLUMNS)
+
+    def write(self, rec: StepRecord) -> None:
+        nan3 = (float("nan"),) * 3
+        d = nan3 if rec.disturbance_nm is None else rec.disturbance_nm
+        delta = nan3 if rec.delta_rad_s2 is None else rec.delta_rad_s2
+        values = (*rec.euler_rad, *rec.body_rates_rad_s, *rec.rate_sp_rad_s, *rec.torque_nm, *d, *delta)
+        self._writer.writerow(
+            [f"{rec.t_s:.6f}", *(f"{float(x):.9g}" for x in values), int(rec.armed), int(rec.custom_mode)]
+        )
+
+    def close(self) -> None:
+        self._file.close()
+
+
+class MockServer:
+    """The UDP loop around one vehicle. ``run()`` returns the one-line summary; ``request_stop`` ends it."""
+
+    def __init__(self, vehicle: MockVehicle, options: ServerOptions, err: IO[str] | None = None) -> None:
+        self.vehicle = vehicle
+        self.options = options
+        self.err = err if err is not None else sys.stderr
+        self.codec = Codec(options.sysid)
+        self.target: Address | None = None  #: the target with its host resolved (compared with senders)
+        if options.target is not None:
+            try:
+                self.target = (socket.gethostbyname(options.target[0]), options.target[1])
+            except OSError as exc:
+                raise ValueError(f"cannot resolve the target host {options.target[0]!r} ({exc})") from None
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(options.bind)
+        self.sock.setblocking(False)
+        self.address: Address = self.sock.getsockname()[:2]
+        self.peer: Address | None = None  #: who last sent us a datagram
+        self.stop_reason: str | None = None
+        self.setpoints = 0  #: SET_ATTITUDE_TARGET messages for us (lost ones included): the lockstep's counter
+        self.lockstep_timeouts = 0
+        self._last_setpoint_wall: float | None = None
+        self._awaiting = False
+        self._await_since = 0.0
+        self._await_count = 0
+        self._wall0 = self._sim0 = 0.0
+        self._events_shown = 0
+        self._log = CsvLog(options.log_path) if options.log_path else None
+
+    # ------------------------------------------------------------------ public
+
+    def start_line(self) -> str:
+        target = format_address(self.target) if self.target else "(the last sender)"
+        return f"sitl_mock: {self.vehicle.flavor} listening on {format_address(self.address)} sending to {target}"
+
+    def request_stop(self, reason: str) -> None:
+        """Ask the loop to end (safe from a signal handler)."""
+        if self.stop_reason is None:
+            self.stop_reason = reason
+
+    def run(self) -> str:
+        """Serve until ``request_stop`` or ``duration_s`` of sim time; return the summary line."""
+        wall_start = time.monotonic()
+        try:
+            self._anchor(wall_start)
+            self._emit()
+            while self.stop_reason is None:
+                self._drain()
+                if self._done():
+                    break
+                self._tick(time.monotonic())
+        finally:
+            self.sock.close()
+            if self._log is not None:
+                self._log.close()
+        return self.summary(time.monotonic() - wall_start)
+
+    def summary(self, wall_s: float) -> str:
+        v = self.vehicle
+        return (
+            f"sitl_mock: {v.flavor} stopped ({self.stop_reason}) t={v.t_s:.3f} s steps={v.step_index} "
+            f"wall={wall_s:.2f} s setpoints={self.setpoints} obeyed={v.setpoints_obeyed} mode={v.mode_name} "
+            f"armed={'yes' if v.armed else 'no'} lockstep_timeouts={self.lockstep_timeouts}"
+        )
+
+    # ------------------------------------------------------------------ clock
+
+    def _done(self) -> bool:
+        d = self.options.duration_s
+        if d is not None and self.vehicle.t_s >= d - 1e-9:
+            self.request_stop("duration")
+        return self.stop_reason is not None
+
+    def _anchor(self, now: float) -> None:
+        self._wall0, self._sim0 = now, self.vehicle.t_s
+
+    def _locked(self, now: float) -> bool:
+        """True when the lockstep paces the sim: setpoints are flowing and an attitude stream is on."""
+        last = self._last_setpoint_wall
+        return (
+            self.options.lockstep
+            and self.vehicle.attitude_streaming
+            and last is not None
+            and now - last < self.options.lockstep_timeout_s
+        )
+
+    def _tick(self, now: float) -> None:
+        """One pass of the loop: wait for the client, step in lockstep, or step on the wall clock."""
+        if self._awaiting:
+            waited = now - self._await_since
+            if self.setpoints > self._await_count:
+                self._awaiting = False
+            elif waited > self.options.lockstep_timeout_s:
+                self._awaiting = False
+                self.lockstep_timeouts += 1
+                self._anchor(now)  # the client went quiet: back to the wall clock
+            else:
+                self._wait(min(self.options.lockstep_timeout_s - waited, MAX_WAIT_S))
+                return
+        if self._locked(now):
+            for _ in range(MAX_BATCH):
+                if self._step():
+                    self._awaiting = True
+                    self._await_since = time.monotonic()
+                    self._await_count = self.setpoints
+                    break
+                if self._done():
+                    break
+            self._anchor(time.monotonic())
+            return
+        dt = self.vehicle.dt_s
+        goal = self._sim0 + (now - self._wall0) * self.options.speed
+        steps = 0
+        while self.vehicle.t_s + dt <= goal + 1e-9 and steps < MAX_BATCH and not self._done():
+            self._step()
+            steps += 1
+        if steps == MAX_BATCH and goal - self.vehicle.t_s > MAX_LAG_S * self.options.speed:
+            self._anchor(now)  # cannot keep up: let the sim fall behind rather than burst
+        if steps == 0:
+            self._wait(min((self.vehicle.t_s + dt - goal) / self.options.speed, MAX_WAIT_S))
+
+    def _wait(self, timeout_s: float) -> None:
+        """Sleep until a datagram arrives or ``timeout_s`` [s] passes."""
+        if timeout_s > 0.0:
+            select.select([self.sock], [], [], timeout_s)
+
+    def _step(self) -> bool:
+        """One physics step and its telemetry; True if an attitude message went out."""
+        record = self.vehicle.step(truth=self._log is not None)
+        if self._log is not None:
+            self._log.write(record)
+        self._show_events()
+        return self._emit()
+
+    def _show_events(self) -> None:
+        events = self.vehicle.events
+        while self._events_shown < len(events):
+            print(f"sitl_mock: {events[self._events_shown]}", file=self.err, flush=True)
+            self._events_shown += 1
+
+    # ------------------------------------------------------------------ output
+
+    def _destinations(self) -> list[Address]:
+        dests = [self.target] if self.target else []
+        if self.peer is not None and self.peer not in dests:
+            dests.append(self.peer)
+        return dests
+
+    def _send(self, msg: Any, dests: list[Address]) -> None:
+        data = self.codec.pack(msg)
+        for dest in dests:
+            with contextlib.suppress(OSError):  # nobody listening (yet): UDP telemetry is best effort
+                self.sock.sendto(data, dest)
+
+    def _emit(self) -> bool:
+        """Send the telemetry due at this step; True if the lockstep's attitude message went out (not lost)."""
+        v = self.vehicle
+        lock_sent = False
+        lock_id = v.lockstep_message
+        dests = self._destinations()
+        for msg_id in v.due_messages():
+            if msg_id in STREAMABLE and v.drop_outgoing():
+                continue
+            msg = self.codec.telemetry(v, msg_id)
+            if msg is not None and dests:
+                self._send(msg, dests)
+                lock_sent = lock_sent or msg_id == lock_id
+        return lock_sent
+
+    # ------------------------------------------------------------------ input
+
+    def _drain(self) -> None:
+        """Handle every datagram waiting on the socket."""
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                return
+            self.peer = addr[:2]
+            for msg in self.codec.decode(data):
+                self._handle(msg, self.peer)
+
+    def _handle(self, msg: Any, sender: Address) -> None:
+        kind = msg.get_type()
+        if kind == "HEARTBEAT" or not self.codec.for_us(msg):
+            return
+        handler = {
+            "SET_ATTITUDE_TARGET": self._on_setpoint,
+            "COMMAND_LONG": self._on_command,
+            "COMMAND_INT": self._on_command,
+            "SET_MODE": self._on_set_mode,
+            "PARAM_REQUEST_READ": self._on_param_read,
+            "PARAM_REQUEST_LIST": self._on_param_list,
+            "PARAM_SET": self._on_param_set,
+            "REQUEST_DATA_STREAM": self._on_data_stream,
+            "TIMESYNC": self._on_timesync,
+        }.get(kind)
+        if handler is not None:
+            handler(msg, sender)
+            self._show_events()
+
+    def _on_setpoint(self, msg: Any, sender: Address) -> None:
+        self.setpoints += 1
+        self._last_setpoint_wall = time.monotonic()
+        if self.vehicle.drop_incoming():
+            return
+        self.vehicle.set_attitude_target(*setpoint_fields(msg))
+
+    def _ack(self, msg: Any, command: int, result: int, sender: Address) -> None:
+        self._send(self.codec.command_ack(command, result, msg.get_srcSystem(), msg.get_srcComponent()), [sender])
+
+    def _on_command(self, msg: Any, sender: Address) -> None:
+        v = self.vehicle
+        params = command_params(msg)
+        result = v.command(msg.command, params)
+        if result is not None:
+            self._ack(msg, msg.command, result, sender)
+            return
+        reply = None
+        if msg.command == MAV_CMD_REQUEST_MESSAGE:
+            reply = self.codec.telemetry(v, int(params[0]))
+        elif msg.command == MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            reply = self.codec.telemetry(v, MSG_AUTOPILOT_VERSION)
+        elif msg.command == MAV_CMD_GET_MESSAGE_INTERVAL:
+            reply = self.codec.message_interval(int(params[0]), v.message_interval_us(int(params[0])))
+        ok = reply is not None
+        self._ack(msg, msg.command, mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_UNSUPPORTED, sender)
+        if ok:
+            self._send(reply, [sender])
+
+    def _on_set_mode(self, msg: Any, sender: Address) -> None:
+        v = self.vehicle
+        if msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            result = v.set_custom_mode(msg.custom_mode)
+        else:
+            result = mavlink.MAV_RESULT_DENIED
+        # ArduPilot acks SET_MODE with the message id; PX4 turns it into DO_SET_MODE and acks that.
+        command = mavlink.MAVLINK_MSG_ID_SET_MODE if v.flavor == "ardupilot" else mavlink.MAV_CMD_DO_SET_MODE
+        self._ack(msg, command, result, sender)
+
+    def _param_reply(self, name: str, sender: Address) -> None:
+        names = list(self.vehicle.params)
+        value, kind = self.vehicle.params[name]
+        self._send(self.codec.param_value(name, value, kind, len(names), names.index(name)), [sender])
+
+    def _on_param_read(self, msg: Any, sender: Address) -> None:
+        names = list(self.vehicle.params)
+        name = param_name(msg)
+        if msg.param_index >= 0:
+            name = names[msg.param_index] if msg.param_index < len(names) else ""
+        if name in self.vehicle.params:
+            self._param_reply(name, sender)
+
+    def _on_param_list(self, msg: Any, sender: Address) -> None:
+        for name in self.vehicle.params:
+            self._param_reply(name, sender)
+
+    def _on_param_set(self, msg: Any, sender: Address) -> None:
+        name = param_name(msg)
+        if self.vehicle.set_param(name, msg.param_value):
+            self._param_reply(name, sender)
+
+    def _on_data_stream(self, msg: Any, sender: Address) -> None:
+        if self.vehicle.flavor != "ardupilot":
+            return
+        for msg_id in DATA_STREAMS.get(msg.req_stream_id, ()):
+            on = msg.start_stop and msg.req_message_rate > 0
+            self.vehicle.set_message_interval(msg_id, 1e6 / msg.req_message_rate if on else -1)
+
+    def _on_timesync(self, msg: Any, sender: Address) -> None:
+        if msg.tc1 == 0:
+            self._send(self.codec.timesync(time.monotonic_ns(), msg.ts1), [sender])

@@ -1,0 +1,134 @@
+"""The mock's settings, taken from a funnelpilot scenario config (``funnelpilot.config.load_config``).
+
+Only the keys that describe the plant and the simulated autopilot are used: ``scenario.{dt_s, disturbance_kind,
+disturbance | disturbance_deg_s2, initial_attitude_deg, initial_body_rates_deg_s}``, ``plant.*``,
+``mock.*`` and ``offboard.{rate_limit_deg_s, hover_thrust}``. Everything here is pure.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from funnelpilot.config import ConfigError, load_config
+from funnelpilot.expressions import Expression, parse_expression
+from funnelpilot.vehicle import rate_loop
+
+PX4 = "px4"
+ARDUPILOT = "ardupilot"
+FLAVORS = (PX4, ARDUPILOT)
+
+#: ArduCopter's default rate-loop gains (ATC_RAT_RLL_*, ATC_RAT_PIT_*, ATC_RAT_YAW_*), roll, pitch, yaw.
+ARDUPILOT_RATE_GAINS: dict[str, tuple[float, float, float]] = {
+    "p": (0.135, 0.135, 0.18),
+    "i": (0.135, 0.135, 0.018),
+    "d": (0.0036, 0.0036, 0.0),
+    "ff": (0.0, 0.0, 0.0),
+    "int_limit": (0.5, 0.5, 0.5),  # ATC_RAT_*_IMAX
+}
+#: PX4's default rate-loop gains (MC_*RATE_P/I/D/FF, MC_*R_INT_LIM), used for keys absent from mock.rate_gains.
+PX4_RATE_GAINS: dict[str, tuple[float, float, float]] = {
+    "p": rate_loop.PX4_RATE_P,
+    "i": rate_loop.PX4_RATE_I,
+    "d": rate_loop.PX4_RATE_D,
+    "ff": rate_loop.PX4_RATE_FF,
+    "int_limit": rate_loop.PX4_RATE_INT_LIM,
+}
+_GAIN_KEYS = ("p", "i", "d", "ff", "int_limit")
+
+
+@dataclass(frozen=True)
+class MockSettings:
+    """Everything the simulated vehicle needs; SI units and radians unless a name says ``_deg``."""
+
+    flavor: str = PX4
+    dt_s: float = 0.004  #: physics step [s]
+    inertia: tuple[float, float, float] = (0.029, 0.029, 0.055)  #: nominal J_Theta [kg m^2]
+    inertia_uncertainty: tuple[float, float, float] = (0.0, 0.0, 0.0)  #: J* [kg m^2]
+    torque_limit_nm: tuple[float, float, float] | None = None  #: plant torque saturation [N m]
+    disturbance_kind: str = "torque"  #: "torque" [N m] or "acceleration" [rad/s^2]
+    disturbance: tuple[Expression, Expression, Expression] | None = None  #: d(t), t = sim time since boot [s]
+    initial_attitude_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    initial_body_rates_rad_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rate_gains: dict[str, tuple[float, float, float]] = field(default_factory=lambda: dict(PX4_RATE_GAINS))
+    torque_per_unit_nm: tuple[float, float, float] = (3.0, 3.0, 1.0)  #: torque at normalized torque 1 [N m]
+    rate_limit_deg_s: tuple[float, float, float] = (220.0, 220.0, 200.0)  #: body-rate setpoint limits [deg/s]
+    hover_thrust: float = 0.5  #: normalized hover thrust [-]
+    noise_deg: float = 0.0  #: 1-sigma noise on the reported attitude angles [deg]
+    latency_s: float = 0.0  #: age of the reported attitude [s] (rounded to whole steps)
+    loss_ratio: float = 0.0  #: probability that a telemetry message or an incoming setpoint is lost [-]
+    seed: int = 0  #: seed of the noise and loss generators
+    guid_options: int = 8  #: ArduPilot GUID_OPTIONS (bit 3 = 8: SET_ATTITUDE_TARGET thrust is thrust)
+    params: dict[str, float] = field(default_factory=dict)  #: parameter overrides by name (e.g. COM_OF_LOSS_T)
+    armed_at_boot: bool = False  #: start armed (for clients that never arm)
+
+
+def _vec3(cfg_key: str, value: Any) -> tuple[float, float, float]:
+    try:
+        xs = tuple(float(v) for v in value)
+    except TypeError:
+        xs = (float(value),) * 3
+    if len(xs) != 3 or not all(math.isfinite(x) for x in xs):
+        raise ConfigError(f"{cfg_key}: expected 3 finite numbers, got {value!r}")
+    return xs  # type: ignore[return-value]
+
+
+def rate_gains_for(flavor: str, cfg_gains: dict[str, Any] | None) -> dict[str, tuple[float, float, float]]:
+    """The inner rate-loop gains of ``flavor``: PX4 uses ``mock.rate_gains`` over PX4 defaults; ArduPilot uses
+    ArduCopter's defaults (ATC_RAT_RLL_P = 0.135, I = 0.135, D = 0.0036, ...) and ignores ``mock.rate_gains``."""
+    if flavor == ARDUPILOT:
+        return dict(ARDUPILOT_RATE_GAINS)
+    gains = dict(PX4_RATE_GAINS)
+    for key, value in (cfg_gains or {}).items():
+        if key not in _GAIN_KEYS:
+            raise ConfigError(f"mock.rate_gains.{key}: unknown key (known here: {', '.join(_GAIN_KEYS)})")
+        xs = _vec3(f"mock.rate_gains.{key}", value)
+        if any(x < 0 for x in xs):
+            raise ConfigError(f"mock.rate_gains.{key}: must be >= 0 on every axis, got {value!r}")
+        gains[key] = xs
+    return gains
+
+
+def settings_from_config(cfg: dict[str, Any], flavor: str, **overrides: Any) -> MockSettings:
+    """MockSettings of a validated config dict (as ``load_config`` returns) for ``flavor``; ``overrides`` replace
+    fields (e.g. ``params``, ``armed_at_boot``). Raises ``ConfigError`` naming the key."""
+    if flavor not in FLAVORS:
+        raise ConfigError(f"flavor: must be one of {', '.join(FLAVORS)}, got {flavor!r}")
+    sc, plant, mock, off = cfg["scenario"], cfg["plant"], cfg.get("mock", {}), cfg.get("offboard", {})
+    kind = sc.get("disturbance_kind", "torque")
+    disturbance = None
+    if sc.get("disturbance") is not None:
+        disturbance = tuple(parse_expression(x, f"scenario.disturbance[{i}]") for i, x in enumerate(sc["disturbance"]))
+    elif sc.get("disturbance_deg_s2") is not None:
+        kind = "acceleration"
+        texts = [f"({x})*pi/180" for x in sc["disturbance_deg_s2"]]
+        disturbance = tuple(parse_expression(x, f"scenario.disturbance_deg_s2[{i}]") for i, x in enumerate(texts))
+    limit = plant.get("torque_limit_nm")
+    values: dict[str, Any] = {
+        "flavor": flavor,
+        "dt_s": float(sc["dt_s"]),
+        "inertia": _vec3("plant.inertia", plant["inertia"]),
+        "inertia_uncertainty": _vec3("plant.inertia_uncertainty", plant.get("inertia_uncertainty", [0, 0, 0])),
+        "torque_limit_nm": None if limit is None else _vec3("plant.torque_limit_nm", limit),
+        "disturbance_kind": kind,
+        "disturbance": disturbance,
+        "initial_attitude_rad": tuple(math.radians(x) for x in sc.get("initial_attitude_deg", [0, 0, 0])),
+        "initial_body_rates_rad_s": tuple(math.radians(x) for x in sc.get("initial_body_rates_deg_s", [0, 0, 0])),
+        "rate_gains": rate_gains_for(flavor, mock.get("rate_gains")),
+        "torque_per_unit_nm": _vec3("mock.torque_per_unit_nm", mock.get("torque_per_unit_nm", [3.0, 3.0, 1.0])),
+        "rate_limit_deg_s": _vec3("offboard.rate_limit_deg_s", off.get("rate_limit_deg_s", [220.0, 220.0, 200.0])),
+        "hover_thrust": float(off.get("hover_thrust", 0.5)),
+        "noise_deg": float(mock.get("noise_deg", 0.0)),
+        "latency_s": float(mock.get("latency_s", 0.0)),
+        "loss_ratio": float(mock.get("loss_ratio", 0.0)),
+        "seed": int(mock.get("seed", 0)),
+        "guid_options": int(mock.get("guid_options", 8)),
+    }
+    values.update(overrides)
+    return MockSettings(**values)
+
+
+def load_settings(path: str | None, flavor: str, **overrides: Any) -> MockSettings:
+    """Read the config at ``path`` (None: the bundled demo config) and build the settings of ``flavor``."""
+    return settings_from_config(load_config(path), flavor, **overrides)

@@ -1,0 +1,585 @@
+"""The simulated vehicle: plant, inner rate loop, flight modes and failsafes of PX4 or ArduPilot. Pure, no sockets.
+
+``MockVehicle`` is a state machine stepping on sim time (``t_s = step_index * dt_s`` since boot). The shell feeds it
+decoded inputs (``set_attitude_target``, ``command``, ``set_mode``, ``set_param``) and calls ``step()`` once per
+physics step; after each step ``due_messages()`` says which telemetry is due and ``measured`` holds the attitude to
+report (delayed by ``latency_s`` and noisy by ``noise_deg``). Random draws (noise, loss) come from generators seeded
+with ``seed``, so a run is reproducible for the same inputs.
+
+Rules simulated:
+
+- PX4: SET_ATTITUDE_TARGET is stored in any mode and flown in OFFBOARD; OFFBOARD is refused (TEMPORARILY_REJECTED)
+  unless a setpoint arrived within the last 0.5 s; in OFFBOARD with no setpoint for COM_OF_LOSS_T (1 s) the vehicle
+  switches to AUTO.LOITER, where (as in every non-offboard mode) the body-rate setpoint is zero.
+- ArduPilot: SET_ATTITUDE_TARGET is obeyed only in GUIDED / GUIDED_NOGPS, needs all three rates or none and a
+  thrust; thrust is thrust if GUID_OPTIONS has bit 3 (8), else a climb rate (0.5 = hold altitude); with no setpoint
+  for GUID_TIMEOUT (3 s) the rates go to zero.
+- Both: setpoints are clipped to the rate limits (MC_*RATE_MAX / ATC_RATE_*_MAX [deg/s], 0 = none); disarmed, the
+  vehicle sits still (no torque, attitude held, rate loop reset). An attitude quaternion (type_mask without
+  ATTITUDE_IGNORE) is flown by a proportional attitude loop (MC_ROLL_P-like gains) plus the given rates.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from funnelpilot.types import Command, VehicleState
+from funnelpilot.vehicle.kinematics import euler_to_quaternion, quaternion_to_euler
+from funnelpilot.vehicle.rate_loop import RateLoop
+from funnelpilot.vehicle.rigid_body import RigidBody, no_disturbance
+from sitl_mock.settings import ARDUPILOT, PX4, MockSettings
+
+# --------------------------------------------------------------------------------------------------- constants
+
+MSG_HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT  # 0
+MSG_SYS_STATUS = mavlink.MAVLINK_MSG_ID_SYS_STATUS  # 1
+MSG_ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE  # 30
+MSG_ATTITUDE_QUATERNION = mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION  # 31
+MSG_ATTITUDE_TARGET = mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET  # 83
+#: Messages whose rate MAV_CMD_SET_MESSAGE_INTERVAL can change.
+STREAMABLE = (MSG_ATTITUDE, MSG_ATTITUDE_QUATERNION, MSG_ATTITUDE_TARGET)
+#: Messages the lockstep waits on, by preference: after one is sent, the next step waits for a setpoint.
+ATTITUDE_MESSAGES = (MSG_ATTITUDE, MSG_ATTITUDE_QUATERNION)
+#: Streams at boot [s] (absent: not streamed). ArduPilot streams nothing until asked.
+DEFAULT_INTERVALS_S: dict[str, dict[int, float]] = {
+    PX4: {MSG_ATTITUDE: 0.02, MSG_ATTITUDE_QUATERNION: 0.02, MSG_ATTITUDE_TARGET: 0.1},
+    ARDUPILOT: {},
+}
+
+MAV_RESULT_ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
+MAV_RESULT_TEMPORARILY_REJECTED = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+MAV_RESULT_DENIED = mavlink.MAV_RESULT_DENIED
+MAV_RESULT_UNSUPPORTED = mavlink.MAV_RESULT_UNSUPPORTED
+MAV_RESULT_FAILED = mavlink.MAV_RESULT_FAILED
+
+MAV_CMD_COMPONENT_ARM_DISARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM  # 400
+MAV_CMD_DO_SET_MODE = mavlink.MAV_CMD_DO_SET_MODE  # 176
+MAV_CMD_SET_MESSAGE_INTERVAL = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL  # 511
+
+FLAG_CUSTOM = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED  # 1
+FLAG_AUTO = mavlink.MAV_MODE_FLAG_AUTO_ENABLED  # 4
+FLAG_GUIDED = mavlink.MAV_MODE_FLAG_GUIDED_ENABLED  # 8
+FLAG_STABILIZE = mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED  # 16
+FLAG_MANUAL = mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED  # 64
+FLAG_ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED  # 128
+
+MASK_ROLL_RATE_IGNORE = mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE  # 1
+MASK_PITCH_RATE_IGNORE = mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE  # 2
+MASK_YAW_RATE_IGNORE = mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE  # 4
+MASK_THROTTLE_IGNORE = mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE  # 64
+MASK_ATTITUDE_IGNORE = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE  # 128
+RATE_IGNORE_BITS = (MASK_ROLL_RATE_IGNORE, MASK_PITCH_RATE_IGNORE, MASK_YAW_RATE_IGNORE)
+
+#: COMPONENT_ARM_DISARM param2 that forces arming.
+FORCE_ARM_MAGIC = {PX4: 21196, ARDUPILOT: 2989}
+
+# PX4 custom_mode = main << 16 | sub << 24 (px4_custom_mode union).
+PX4_MAIN_MODES = {
+    1: "MANUAL",
+    2: "ALTCTL",
+    3: "POSCTL",
+    4: "AUTO",
+    5: "ACRO",
+    6: "OFFBOARD",
+    7: "STABILIZED",
+    8: "RATTITUDE",
+}
+PX4_AUTO_SUB_MODES = {
+    1: "READY",
+    2: "TAKEOFF",
+    3: "LOITER",
+    4: "MISSION",
+    5: "RTL",
+    6: "LAND",
+    8: "FOLLOW",
+    9: "PRECLAND",
+}
+PX4_POSCTL, PX4_AUTO, PX4_OFFBOARD, PX4_AUTO_LOITER = 3, 4, 6, 3
+#: PX4 refuses OFFBOARD unless a setpoint arrived within this [s].
+PX4_OFFBOARD_FRESH_S = 0.5
+
+# ArduCopter flight-mode numbers.
+ARDUPILOT_MODES = {
+    0: "STABILIZE",
+    1: "ACRO",
+    2: "ALT_HOLD",
+    3: "AUTO",
+    4: "GUIDED",
+    5: "LOITER",
+    6: "RTL",
+    7: "CIRCLE",
+    9: "LAND",
+    11: "DRIFT",
+    13: "SPORT",
+    15: "AUTOTUNE",
+    16: "POSHOLD",
+    17: "BRAKE",
+    20: "GUIDED_NOGPS",
+    21: "SMART_RTL",
+}
+AP_STABILIZE, AP_GUIDED, AP_LOITER, AP_GUIDED_NOGPS = 0, 4, 5, 20
+AP_GUIDED_MODES = frozenset({AP_GUIDED, AP_GUIDED_NOGPS})
+#: GUID_OPTIONS bit 3: SET_ATTITUDE_TARGET thrust is thrust, not a climb rate.
+GUID_OPTIONS_THRUST = 8
+#: WPNAV_SPEED_UP / WPNAV_SPEED_DN defaults [m/s] used to turn thrust into a climb rate.
+AP_SPEED_UP_M_S, AP_SPEED_DN_M_S = 2.5, 1.5
+
+#: Attitude loop gains [1/s] for attitude setpoints: PX4 MC_ROLL_P/MC_PITCH_P/MC_YAW_P, ArduPilot ATC_ANG_*_P.
+ATTITUDE_P = {PX4: (6.5, 6.5, 2.8), ARDUPILOT: (4.5, 4.5, 4.5)}
+
+PARAM_REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
+PARAM_INT32 = mavlink.MAV_PARAM_TYPE_INT32
+
+
+def px4_custom_mode(main: int, sub: int = 0) -> int:
+    """PX4 custom_mode of a main and sub mode."""
+    return (int(main) << 16) | (int(sub) << 24)
+
+
+def px4_mode_of(custom_mode: int) -> tuple[int, int]:
+    """(main, sub) of a PX4 custom_mode."""
+    return (int(custom_mode) >> 16) & 0xFF, (int(custom_mode) >> 24) & 0xFF
+
+
+def mode_name(flavor: str, custom_mode: int) -> str:
+    """Readable mode name, e.g. "OFFBOARD", "AUTO.LOITER", "GUIDED"."""
+    if flavor == PX4:
+        main, sub = px4_mode_of(custom_mode)
+        name = PX4_MAIN_MODES.get(main, f"main{main}")
+        return f"{name}.{PX4_AUTO_SUB_MODES.get(sub, sub)}" if main == PX4_AUTO else name
+    return ARDUPILOT_MODES.get(int(custom_mode), f"mode{int(custom_mode)}")
+
+
+def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a * b of quaternions (w, x, y, z)."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return np.array(
+        (
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        )
+    )
+
+
+def attitude_error_rates(q_rad: np.ndarray, q_sp: np.ndarray, gains: np.ndarray) -> np.ndarray:
+    """Body-rate setpoint [rad/s] of a proportional attitude loop: gains * rotation vector of q^-1 q_sp."""
+    q_err = quat_multiply(q_rad * np.array((1.0, -1.0, -1.0, -1.0)), q_sp)
+    if q_err[0] < 0.0:
+        q_err = -q_err
+    return gains * 2.0 * q_err[1:]
+
+
+def canonical_euler(euler_rad: np.ndarray) -> np.ndarray:
+    """Euler angles in their canonical ranges (roll, yaw in [-pi, pi], pitch in [-pi/2, pi/2]) [rad]."""
+    return quaternion_to_euler(euler_to_quaternion(euler_rad))
+
+
+def default_params(settings: MockSettings) -> dict[str, tuple[float, int]]:
+    """The parameters the flavour answers: name -> (value, MAV_PARAM_TYPE)."""
+    rl = settings.rate_limit_deg_s
+    if settings.flavor == PX4:
+        params = {
+            "COM_OF_LOSS_T": (1.0, PARAM_REAL32),
+            "MC_ROLLRATE_MAX": (rl[0], PARAM_REAL32),
+            "MC_PITCHRATE_MAX": (rl[1], PARAM_REAL32),
+            "MC_YAWRATE_MAX": (rl[2], PARAM_REAL32),
+            "MPC_THR_HOVER": (settings.hover_thrust, PARAM_REAL32),
+        }
+    else:
+        params = {
+            "GUID_OPTIONS": (float(settings.guid_options), PARAM_INT32),
+            "GUID_TIMEOUT": (3.0, PARAM_REAL32),
+            "ATC_RATE_R_MAX": (rl[0], PARAM_REAL32),
+            "ATC_RATE_P_MAX": (rl[1], PARAM_REAL32),
+            "ATC_RATE_Y_MAX": (rl[2], PARAM_REAL32),
+            "MOT_THST_HOVER": (settings.hover_thrust, PARAM_REAL32),
+        }
+    for name, value in settings.params.items():
+        if name not in params:
+            raise ValueError(f"unknown {settings.flavor} parameter {name!r} (known: {', '.join(params)})")
+        params[name] = (float(value), params[name][1])
+    return params
+
+
+# ------------------------------------------------------------------------------------------------------ values
+
+
+@dataclass(frozen=True)
+class Target:
+    """An accepted SET_ATTITUDE_TARGET: body rates [rad/s], thrust [-1..1], attitude (w, x, y, z) or None."""
+
+    rates_rad_s: np.ndarray
+    thrust: float
+    attitude_q: np.ndarray | None
+    t_s: float  #: sim time it arrived [s]
+    climb_rate_m_s: float | None = None  #: ArduPilot, thrust read as a climb rate
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """What one physics step flew: state at ``t_s`` [s] and the inputs held over [t_s, t_s + dt]."""
+
+    t_s: float
+    euler_rad: np.ndarray
+    body_rates_rad_s: np.ndarray
+    rate_sp_rad_s: np.ndarray
+    torque_nm: np.ndarray  #: applied (saturated) torque F [N m]
+    disturbance_nm: np.ndarray | None  #: true d(t) [N m] (with ``truth=True``)
+    delta_rad_s2: np.ndarray | None  #: true lumped Delta of eq. (3) [rad/s^2] (with ``truth=True``)
+    armed: bool
+    custom_mode: int
+
+
+# ----------------------------------------------------------------------------------------------------- vehicle
+
+
+class MockVehicle:
+    """The simulated autopilot and airframe of one flavour ("px4" | "ardupilot")."""
+
+    def __init__(self, settings: MockSettings) -> None:
+        self.settings = settings
+        self.flavor = settings.flavor
+        self.dt_s = float(settings.dt_s)
+        dist = no_disturbance
+        if settings.disturbance is not None:
+            exprs = settings.disturbance
+            dist = lambda t: np.array([e(t) for e in exprs])  # noqa: E731
+        self.plant = RigidBody(
+            inertia_nominal=np.array(settings.inertia),
+            inertia_uncertainty=np.array(settings.inertia_uncertainty),
+            disturbance=dist,
+            disturbance_kind=settings.disturbance_kind,
+            torque_limit_nm=None if settings.torque_limit_nm is None else np.array(settings.torque_limit_nm),
+        )
+        g = settings.rate_gains
+        self.rate_loop = RateLoop(p=g["p"], i=g["i"], d=g["d"], ff=g["ff"], int_limit=g["int_limit"])
+        self.torque_per_unit_nm = np.array(settings.torque_per_unit_nm, dtype=float)
+        self.params = default_params(settings)
+        self.step_index = 0
+        self.state = VehicleState(
+            np.array(settings.initial_attitude_rad, dtype=float), np.array(settings.initial_body_rates_rad_s, float)
+        )
+        self.armed = bool(settings.armed_at_boot)
+        self.custom_mode = px4_custom_mode(PX4_POSCTL) if self.flavor == PX4 else AP_STABILIZE
+        self.target: Target | None = None
+        self.last_setpoint_t: float | None = None  #: sim time of the last setpoint that counts for the timeouts [s]
+        self.rate_sp_rad_s = np.zeros(3)  #: the body-rate setpoint flown in the last step [rad/s]
+        self.thrust = 0.0  #: the thrust flown in the last step [-]
+        self.torque_nm = np.zeros(3)  #: the applied torque of the last step [N m]
+        self.setpoints_received = 0
+        self.setpoints_obeyed = 0
+        self.events: list[str] = []
+        self.intervals_steps: dict[int, int] = {}
+        for msg_id, interval_s in DEFAULT_INTERVALS_S[self.flavor].items():
+            self.intervals_steps[msg_id] = self._steps(interval_s)
+        self._heartbeat_steps = self._steps(1.0)
+        noise_seq, out_seq, in_seq = np.random.SeedSequence(int(settings.seed)).spawn(3)
+        self._noise_rng = np.random.default_rng(noise_seq)
+        self._loss_out_rng = np.random.default_rng(out_seq)
+        self._loss_in_rng = np.random.default_rng(in_seq)
+        latency_steps = max(0, round(settings.latency_s / self.dt_s))
+        self._history: deque[VehicleState] = deque([self.state] * (latency_steps + 1), maxlen=latency_steps + 1)
+        self.measured = self._measure()
+
+    # ------------------------------------------------------------------ clock and status
+
+    @property
+    def t_s(self) -> float:
+        """Sim time since boot [s]."""
+        return self.step_index * self.dt_s
+
+    @property
+    def time_boot_ms(self) -> int:
+        """Sim time since boot [ms], as the uint32 of MAVLink."""
+        return round(self.step_index * self.dt_s * 1000.0) % (1 << 32)
+
+    @property
+    def mode_name(self) -> str:
+        return mode_name(self.flavor, self.custom_mode)
+
+    @property
+    def in_offboard(self) -> bool:
+        """True in the mode that flies SET_ATTITUDE_TARGET (PX4 OFFBOARD, ArduPilot GUIDED / GUIDED_NOGPS)."""
+        if self.flavor == PX4:
+            return px4_mode_of(self.custom_mode)[0] == PX4_OFFBOARD
+        return self.custom_mode in AP_GUIDED_MODES
+
+    @property
+    def base_mode(self) -> int:
+        """HEARTBEAT.base_mode: CUSTOM_MODE_ENABLED, SAFETY_ARMED when armed, and the mode's class flags."""
+        flags = FLAG_CUSTOM | (FLAG_ARMED if self.armed else 0)
+        if self.flavor == PX4:
+            main = px4_mode_of(self.custom_mode)[0]
+            if main in (PX4_AUTO, PX4_OFFBOARD):
+                flags |= FLAG_AUTO | FLAG_GUIDED | FLAG_STABILIZE
+            elif main in (2, 3):
+                flags |= FLAG_MANUAL | FLAG_STABILIZE | FLAG_GUIDED
+            else:
+                flags |= FLAG_MANUAL | (FLAG_STABILIZE if main != 5 else 0)
+        else:
+            if self.custom_mode != 1:  # every Copter mode but ACRO stabilizes
+                flags |= FLAG_STABILIZE
+            if self.custom_mode in AP_GUIDED_MODES or self.custom_mode == 3:
+                flags |= FLAG_GUIDED
+            if self.custom_mode in (0, 1, 2, 13, 16):
+                flags |= FLAG_MANUAL
+        return flags
+
+    @property
+    def system_status(self) -> int:
+        """MAV_STATE: ACTIVE when armed, STANDBY otherwise."""
+        return mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY
+
+    @property
+    def rate_limit_rad_s(self) -> np.ndarray:
+        """Setpoint limits from the MC_*RATE_MAX / ATC_RATE_*_MAX parameters [rad/s] (inf where the param is 0)."""
+        names = ("MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX")
+        if self.flavor == ARDUPILOT:
+            names = ("ATC_RATE_R_MAX", "ATC_RATE_P_MAX", "ATC_RATE_Y_MAX")
+        deg = np.array([self.params[n][0] for n in names])
+        return np.where(deg > 0.0, np.deg2rad(deg), np.inf)
+
+    def param(self, name: str) -> float:
+        return self.params[name][0]
+
+    def _steps(self, interval_s: float) -> int:
+        return max(1, round(interval_s / self.dt_s))
+
+    def _event(self, text: str) -> None:
+        self.events.append(f"t={self.t_s:.3f} {text}")
+
+    # ------------------------------------------------------------------ inputs
+
+    def set_attitude_target(self, type_mask: int, q: np.ndarray, rates_rad_s: np.ndarray, thrust: float) -> bool:
+        """Handle a SET_ATTITUDE_TARGET addressed to us; True if it is (or will be, PX4) flown."""
+        self.setpoints_received += 1
+        q = np.asarray(q, dtype=float)
+        rates = np.asarray(rates_rad_s, dtype=float)
+        if not (np.all(np.isfinite(rates)) and np.all(np.isfinite(q)) and np.isfinite(thrust)):
+            return False
+        attitude = None
+        if not type_mask & MASK_ATTITUDE_IGNORE:
+            norm = float(np.linalg.norm(q))
+            if abs(norm - 1.0) > 1e-3:
+                return False  # ill-defined quaternion: both autopilots drop the message
+            attitude = q / norm
+        ignored = [bool(type_mask & bit) for bit in RATE_IGNORE_BITS]
+        if self.flavor == PX4:
+            return self._px4_setpoint(type_mask, attitude, rates, ignored, thrust)
+        return self._ardupilot_setpoint(type_mask, attitude, rates, ignored, thrust)
+
+    def _px4_setpoint(self, type_mask, attitude, rates, ignored, thrust) -> bool:
+        rates = np.where(ignored, 0.0, rates)
+        keep = self.target.thrust if self.target is not None else self.param("MPC_THR_HOVER")
+        thrust = keep if type_mask & MASK_THROTTLE_IGNORE else float(np.clip(thrust, 0.0, 1.0))
+        self.target = Target(rates, thrust, attitude, self.t_s)
+        self.last_setpoint_t = self.t_s
+        if self.in_offboard:
+            self.setpoints_obeyed += 1
+        return self.in_offboard
+
+    def _ardupilot_setpoint(self, type_mask, attitude, rates, ignored, thrust) -> bool:
+        if not self.in_offboard or type_mask & MASK_THROTTLE_IGNORE:
+            return False
+        if any(ignored) and not all(ignored):  # rates ill-defined: Copter re-inits guided (hold) and drops it
+            self.target = None
+            return False
+        rates = np.zeros(3) if all(ignored) else rates
+        climb = None
+        if int(self.param("GUID_OPTIONS")) & GUID_OPTIONS_THRUST:
+            thrust = float(np.clip(thrust, -1.0, 1.0))
+        else:
+            x = float(np.clip(thrust, 0.0, 1.0))
+            climb = (x - 0.5) * 2.0 * (AP_SPEED_UP_M_S if x > 0.5 else AP_SPEED_DN_M_S)
+            thrust = self.param("MOT_THST_HOVER")  # no vertical model: the climb-rate loop holds hover thrust
+        self.target = Target(rates, thrust, attitude, self.t_s, climb)
+        self.last_setpoint_t = self.t_s
+        self.setpoints_obeyed += 1
+        return True
+
+    def command(self, command_id: int, params: tuple[float, ...]) -> int | None:
+        """Handle a COMMAND_LONG/INT state command; the MAV_RESULT, or None if not a command handled here."""
+        p = tuple(params) + (0.0,) * (7 - len(params))
+        if command_id == MAV_CMD_COMPONENT_ARM_DISARM:
+            return self.arm_disarm(p[0], p[1])
+        if command_id == MAV_CMD_DO_SET_MODE:
+            if not int(p[0]) & FLAG_CUSTOM:
+                return MAV_RESULT_DENIED
+            custom = px4_custom_mode(int(p[1]), int(p[2])) if self.flavor == PX4 else int(p[1])
+            return self.set_custom_mode(custom)
+        if command_id == MAV_CMD_SET_MESSAGE_INTERVAL:
+            return self.set_message_interval(int(p[0]), p[1])
+        return None
+
+    def arm_disarm(self, param1: float, param2: float = 0.0) -> int:
+        """MAV_CMD_COMPONENT_ARM_DISARM: param1 1 arm / 0 disarm; param2 the force magic (accepted, not needed)."""
+        if param1 not in (0.0, 1.0):
+            return MAV_RESULT_DENIED
+        arm = param1 == 1.0
+        if arm != self.armed:
+            self.armed = arm
+            self.rate_loop.reset()
+            forced = " (forced)" if int(param2) == FORCE_ARM_MAGIC[self.flavor] else ""
+            self._event(("armed" if arm else "disarmed") + forced)
+        return MAV_RESULT_ACCEPTED
+
+    def set_custom_mode(self, custom_mode: int) -> int:
+        """Switch to a flavour custom_mode (PX4 main << 16 | sub << 24, ArduPilot mode number); the MAV_RESULT."""
+        if self.flavor == PX4:
+            main, sub = px4_mode_of(custom_mode)
+            if main not in PX4_MAIN_MODES or (main == PX4_AUTO and sub not in PX4_AUTO_SUB_MODES):
+                return MAV_RESULT_DENIED
+            custom_mode = px4_custom_mode(main, sub if main == PX4_AUTO else 0)
+            if main == PX4_OFFBOARD and not self._px4_setpoint_fresh():
+                return MAV_RESULT_TEMPORARILY_REJECTED
+        elif custom_mode not in ARDUPILOT_MODES:
+            return MAV_RESULT_FAILED
+        if custom_mode != self.custom_mode:
+            self._event(f"mode {self.mode_name} -> {mode_name(self.flavor, custom_mode)}")
+            entering_guided = self.flavor == ARDUPILOT and custom_mode in AP_GUIDED_MODES
+            self.custom_mode = custom_mode
+            if entering_guided:  # ArduPilot starts guided holding attitude: old targets are forgotten
+                self.target = None
+        return MAV_RESULT_ACCEPTED
+
+    def _px4_setpoint_fresh(self) -> bool:
+        return self.last_setpoint_t is not None and self.t_s - self.last_setpoint_t <= PX4_OFFBOARD_FRESH_S + 1e-9
+
+    def set_message_interval(self, msg_id: int, interval_us: float) -> int:
+        """MAV_CMD_SET_MESSAGE_INTERVAL: interval [us], -1 = stop, 0 = the flavour's default; the MAV_RESULT."""
+        if msg_id not in STREAMABLE:
+            return MAV_RESULT_UNSUPPORTED
+        if interval_us < 0:
+            self.intervals_steps.pop(msg_id, None)
+        elif interval_us == 0:
+            default = DEFAULT_INTERVALS_S[self.flavor].get(msg_id)
+            if default is None:
+                self.intervals_steps.pop(msg_id, None)
+            else:
+                self.intervals_steps[msg_id] = self._steps(default)
+        else:
+            self.intervals_steps[msg_id] = self._steps(interval_us * 1e-6)
+        return MAV_RESULT_ACCEPTED
+
+    def message_interval_us(self, msg_id: int) -> int:
+        """The current interval of a stream [us] (-1: not streamed)."""
+        steps = self.intervals_steps.get(msg_id)
+        return -1 if steps is None else round(steps * self.dt_s * 1e6)
+
+    def set_param(self, name: str, value: float) -> bool:
+        """PARAM_SET of a known parameter (ints rounded); False if unknown."""
+        if name not in self.params:
+            return False
+        kind = self.params[name][1]
+        self.params[name] = (float(round(value)) if kind == PARAM_INT32 else float(value), kind)
+        return True
+
+    # ------------------------------------------------------------------ impairments
+
+    def drop_outgoing(self) -> bool:
+        """Whether the next telemetry message is lost (seeded; no draw when loss_ratio is 0)."""
+        return self.settings.loss_ratio > 0.0 and bool(self._loss_out_rng.random() < self.settings.loss_ratio)
+
+    def drop_incoming(self) -> bool:
+        """Whether the next incoming setpoint is lost (seeded; no draw when loss_ratio is 0)."""
+        return self.settings.loss_ratio > 0.0 and bool(self._loss_in_rng.random() < self.settings.loss_ratio)
+
+    def _measure(self) -> VehicleState:
+        """The reported state: delayed by latency_s, noise on the angles, angles in canonical ranges."""
+        old = self._history[0]
+        euler = old.euler_rad
+        if self.settings.noise_deg > 0.0:
+            euler = euler + self._noise_rng.normal(0.0, np.deg2rad(self.settings.noise_deg), 3)
+        return VehicleState(canonical_euler(euler), old.body_rates_rad_s.copy())
+
+    # ------------------------------------------------------------------ stepping
+
+    def _failsafes(self) -> None:
+        if self.flavor == PX4 and self.in_offboard:
+            loss_s = self.param("COM_OF_LOSS_T")
+            if self.last_setpoint_t is None or self.t_s - self.last_setpoint_t > loss_s + 1e-9:
+                self._event(f"offboard lost (no setpoint for {loss_s:g} s) -> AUTO.LOITER")
+                self.custom_mode = px4_custom_mode(PX4_AUTO, PX4_AUTO_LOITER)
+
+    def _following(self) -> Target | None:
+        """The target flown now, or None (hold: zero rates)."""
+        if not self.in_offboard or self.target is None:
+            return None
+        if self.flavor == ARDUPILOT and self.t_s - self.target.t_s > self.param("GUID_TIMEOUT") + 1e-9:
+            return None
+        return self.target
+
+    def flown_setpoint(self) -> tuple[np.ndarray, float]:
+        """The body-rate setpoint [rad/s] and thrust [-] the autopilot flies now."""
+        target = self._following()
+        if target is None:
+            hover = self.param("MPC_THR_HOVER" if self.flavor == PX4 else "MOT_THST_HOVER")
+            return np.zeros(3), (hover if self.armed else 0.0)
+        rates = target.rates_rad_s
+        if target.attitude_q is not None:
+            q = euler_to_quaternion(self.state.euler_rad)
+            rates = rates + attitude_error_rates(q, target.attitude_q, np.array(ATTITUDE_P[self.flavor]))
+        lim = self.rate_limit_rad_s
+        return np.clip(rates, -lim, lim), (target.thrust if self.armed else 0.0)
+
+    def step(self, truth: bool = False) -> StepRecord:
+        """Advance the sim by one physics step dt_s; ``truth`` also computes the true d and Delta for the log."""
+        self._failsafes()
+        t = self.t_s
+        state = self.state
+        rate_sp, thrust = self.flown_setpoint()
+        zero = np.zeros(3)
+        if self.armed:
+            unit = self.rate_loop.update(rate_sp, state.body_rates_rad_s, self.dt_s)
+            command = Command(self.plant.applied_torque(Command(unit * self.torque_per_unit_nm, zero)), zero)
+        else:
+            command = Command(zero, zero)
+        dist = delta = None
+        if truth:
+            dist = self.plant.disturbance_torque(t, state.body_rates_rad_s) + np.zeros(3)
+            delta = self.plant.lumped_disturbance(state, command, t)
+        if self.armed:
+            self.state = self.plant.step(state, command, t, self.dt_s)
+        else:
+            self.state = VehicleState(state.euler_rad, np.zeros(3))  # on the ground: nothing moves
+        self.rate_sp_rad_s, self.thrust, self.torque_nm = rate_sp, thrust, command.torque_nm
+        self.step_index += 1
+        self._history.append(self.state)
+        self.measured = self._measure()
+        return StepRecord(
+            t_s=t,
+            euler_rad=state.euler_rad,
+            body_rates_rad_s=state.body_rates_rad_s,
+            rate_sp_rad_s=rate_sp,
+            torque_nm=command.torque_nm,
+            disturbance_nm=dist,
+            delta_rad_s2=delta,
+            armed=self.armed,
+            custom_mode=self.custom_mode,
+        )
+
+    def due_messages(self) -> list[int]:
+        """Message ids due at the current step (HEARTBEAT and SYS_STATUS at 1 Hz sim time, then the streams)."""
+        k = self.step_index
+        due = [MSG_HEARTBEAT, MSG_SYS_STATUS] if k % self._heartbeat_steps == 0 else []
+        due += [
+            msg_id for msg_id in STREAMABLE if msg_id in self.intervals_steps and k % self.intervals_steps[msg_id] == 0
+        ]
+        return due
+
+    @property
+    def attitude_streaming(self) -> bool:
+        """True when ATTITUDE or ATTITUDE_QUATERNION is streamed."""
+        return self.lockstep_message is not None
+
+    @property
+    def lockstep_message(self) -> int | None:
+        """The message the lockstep waits on: ATTITUDE if streamed, else ATTITUDE_QUATERNION if streamed, else None."""
+        return next((m for m in ATTITUDE_MESSAGES if m in self.intervals_steps), None)

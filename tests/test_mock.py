@@ -1,0 +1,434 @@
+"""Tests of sitl_mock: the pure vehicle state machine, then the real thing over loopback UDP with pymavlink.
+
+The socket tests start ``python -m sitl_mock --lockstep --bind 127.0.0.1:0 --target 127.0.0.1:PORT`` as a
+subprocess, with a pymavlink ``udpin:`` connection on PORT as the offboard client.
+"""
+
+from __future__ import annotations
+
+import re
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink import mavutil
+
+from funnelpilot.config import load_config
+from sitl_mock.settings import ARDUPILOT, PX4, settings_from_config
+from sitl_mock.vehicle import (
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_TEMPORARILY_REJECTED,
+    MSG_ATTITUDE,
+    MSG_ATTITUDE_QUATERNION,
+    MockVehicle,
+    px4_custom_mode,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+DT_MS = 4  # scenario.dt_s of the demo config [ms]
+OFFBOARD = 6 << 16
+AUTO_LOITER = (4 << 16) | (3 << 24)
+POSCTL = 3 << 16
+START_LINE = re.compile(r"sitl_mock: (\w+) listening on ([\d.]+):(\d+) sending to ([\d.]+):(\d+)")
+RATES_ONLY = 128  # ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
+
+
+# ------------------------------------------------------------------------------------------------- pure core
+
+
+@pytest.fixture(scope="module")
+def demo_cfg():
+    return load_config(None)
+
+
+def make_vehicle(cfg, flavor: str, **overrides) -> MockVehicle:
+    return MockVehicle(settings_from_config(cfg, flavor, **overrides))
+
+
+def run_for(vehicle: MockVehicle, seconds: float) -> None:
+    for _ in range(round(seconds / vehicle.dt_s)):
+        vehicle.step()
+
+
+def test_settings_from_demo_config(demo_cfg):
+    px4 = settings_from_config(demo_cfg, PX4)
+    ap = settings_from_config(demo_cfg, ARDUPILOT)
+    assert px4.dt_s == pytest.approx(0.004)
+    assert px4.rate_gains["p"] == (0.15, 0.15, 0.2)
+    assert ap.rate_gains["p"][0] == 0.135 and ap.rate_gains["i"][0] == 0.135 and ap.rate_gains["d"][0] == 0.0036
+    assert px4.noise_deg == 0.0 and px4.latency_s == 0.0 and px4.loss_ratio == 0.0 and ap.guid_options == 8
+    assert len(px4.disturbance) == 3 and px4.disturbance[1](0.0) == pytest.approx(0.06)
+
+
+def test_px4_offboard_rules_and_loss_failsafe(demo_cfg):
+    v = make_vehicle(demo_cfg, PX4)
+    assert v.custom_mode == POSCTL and not v.armed
+    assert v.command(176, (1, 6, 0)) == MAV_RESULT_TEMPORARILY_REJECTED  # no setpoint yet
+    assert v.command(400, (1, 0)) == MAV_RESULT_ACCEPTED and v.armed
+    assert v.base_mode & 128 and v.base_mode & 1
+    assert v.set_attitude_target(RATES_ONLY, [1, 0, 0, 0], [0.5, 0, 0], 0.5) is False  # stored, not flown yet
+    run_for(v, 0.2)
+    assert np.all(v.rate_sp_rad_s == 0.0)  # POSCTL holds: zero rates
+    assert v.command(176, (1, 6, 0)) == MAV_RESULT_ACCEPTED  # the setpoint is 0.2 s old (< 0.5 s)
+    assert v.custom_mode == OFFBOARD
+    v.set_attitude_target(RATES_ONLY, [1, 0, 0, 0], [0.5, 0, 0], 0.5)
+    t_sp = v.t_s
+    v.step()
+    assert v.rate_sp_rad_s[0] == pytest.approx(0.5)
+    while v.custom_mode == OFFBOARD and v.t_s < 3.0:
+        v.step()
+    assert v.custom_mode == AUTO_LOITER
+    assert v.t_s - t_sp == pytest.approx(1.0 + 2 * v.dt_s, abs=1e-9)  # switched in the first step beyond 1 s
+    assert np.all(v.rate_sp_rad_s == 0.0)
+    assert any("AUTO.LOITER" in e for e in v.events)
+    assert v.command(176, (1, 6, 0)) == MAV_RESULT_TEMPORARILY_REJECTED  # the last setpoint is stale now
+
+
+def test_px4_rate_limit_and_disarmed_plant_is_still(demo_cfg):
+    v = make_vehicle(demo_cfg, PX4)
+    v.set_attitude_target(RATES_ONLY, [1, 0, 0, 0], [10.0, -10.0, 10.0], 0.5)
+    v.command(176, (1, 6, 0))
+    run_for(v, 0.1)
+    assert np.all(v.state.euler_rad == 0.0) and np.all(v.torque_nm == 0.0)  # disarmed: on the ground
+    v.command(400, (1, 0))
+    v.set_attitude_target(RATES_ONLY, [1, 0, 0, 0], [10.0, -10.0, 10.0], 0.5)
+    v.step()
+    assert v.rate_sp_rad_s == pytest.approx(np.deg2rad([220.0, -220.0, 200.0]))
+    assert v.set_param("MC_ROLLRATE_MAX", 90.0)
+    v.step()
+    assert v.rate_sp_rad_s[0] == pytest.approx(np.pi / 2)
+
+
+def test_px4_rate_setpoint_is_tracked(demo_cfg):
+    v = make_vehicle(demo_cfg, PX4, armed_at_boot=True)
+    v.set_attitude_target(RATES_ONLY, [1, 0, 0, 0], [0.5, -0.3, 0.4], 0.5)
+    v.command(176, (1, 6, 0))
+    for _ in range(250):
+        v.set_attitude_target(RATES_ONLY, [1, 0, 0, 0], [0.5, -0.3, 0.4], 0.5)
+        v.step()
+    assert v.state.body_rates_rad_s == pytest.approx([0.5, -0.3, 0.4], abs=0.08)
+    assert v.state.euler_rad[0] > 0.3 and v.state.euler_rad[1] < -0.15 and v.state.euler_rad[2] > 0.2
+
+
+def test_px4_attitude_setpoint_is_flown(demo_cfg):
+    v = make_vehicle(demo_cfg, PX4, armed_at_boot=True)
+    q_sp = [np.cos(0.1), np.sin(0.1), 0.0, 0.0]  # roll 0.2 rad
+    v.set_attitude_target(0, q_sp, [0, 0, 0], 0.5)
+    v.command(176, (1, 6, 0))
+    for _ in range(500):
+        v.set_attitude_target(0, q_sp, [0, 0, 0], 0.5)
+        v.step()
+    assert v.state.euler_rad[0] == pytest.approx(0.2, abs=0.02)
+
+
+def test_ardupilot_guided_rules(demo_cfg):
+    v = make_vehicle(demo_cfg, ARDUPILOT, armed_at_boot=True)
+    assert v.custom_mode == 0  # STABILIZE
+    assert v.set_attitude_target(RATES_ONLY, [1, 0, 0, 0], [0.5, 0, 0], 0.5) is False  # outside GUIDED
+    assert v.command(176, (1, 20, 0)) == MAV_RESULT_ACCEPTED and v.custom_mode == 20  # GUIDED_NOGPS
+    assert v.set_attitude_target(RATES_ONLY | 1, [1, 0, 0, 0], [0.5, 0, 0], 0.5) is False  # roll ignored only
+    assert v.set_attitude_target(RATES_ONLY | 64, [1, 0, 0, 0], [0.5, 0, 0], 0.5) is False  # thrust ignored
+    assert v.set_attitude_target(RATES_ONLY | 7, [1, 0, 0, 0], [0.5, 0, 0], 0.5) is True  # no rates: hold
+    v.step()
+    assert np.all(v.rate_sp_rad_s == 0.0)
+    assert v.set_attitude_target(RATES_ONLY, [1, 0, 0, 0], [0.5, 0, 0], 0.7) is True
+    v.step()
+    assert v.rate_sp_rad_s[0] == pytest.approx(0.5) and v.thrust == pytest.approx(0.7)  # GUID_OPTIONS 8: thrust
+    run_for(v, 3.0)
+    assert v.rate_sp_rad_s[0] == pytest.approx(0.5)  # GUID_TIMEOUT is 3 s: still within it
+    run_for(v, 0.02)
+    assert np.all(v.rate_sp_rad_s == 0.0) and v.custom_mode == 20  # timed out: hold, mode kept
+    v.set_param("GUID_OPTIONS", 0)
+    v.set_attitude_target(RATES_ONLY, [1, 0, 0, 0], [0.1, 0.1, 0.1], 1.0)
+    assert v.target.climb_rate_m_s == pytest.approx(2.5) and v.target.thrust == pytest.approx(0.5)
+    assert v.command(176, (1, 99, 0)) != MAV_RESULT_ACCEPTED  # no such mode
+
+
+def test_streams_per_flavor(demo_cfg):
+    px4, ap = make_vehicle(demo_cfg, PX4), make_vehicle(demo_cfg, ARDUPILOT)
+    assert MSG_ATTITUDE in px4.due_messages() and px4.attitude_streaming
+    assert ap.due_messages() == [0, 1] and not ap.attitude_streaming  # heartbeat + SYS_STATUS only
+    due = []
+    for _ in range(10):
+        px4.step()
+        due.append(MSG_ATTITUDE in px4.due_messages())
+    assert due == [False, False, False, False, True] * 2  # 50 Hz at dt = 4 ms
+    assert ap.set_message_interval(MSG_ATTITUDE, 4000) == MAV_RESULT_ACCEPTED
+    ap.step()
+    assert MSG_ATTITUDE in ap.due_messages() and MSG_ATTITUDE_QUATERNION not in ap.due_messages()
+    assert ap.lockstep_message == MSG_ATTITUDE
+    assert ap.set_message_interval(MSG_ATTITUDE_QUATERNION, 20000) == MAV_RESULT_ACCEPTED
+    assert ap.set_message_interval(MSG_ATTITUDE, -1) == MAV_RESULT_ACCEPTED
+    assert ap.lockstep_message == MSG_ATTITUDE_QUATERNION  # MAVSDK-style clients read the quaternion
+    assert ap.set_message_interval(MSG_ATTITUDE_QUATERNION, -1) == MAV_RESULT_ACCEPTED and not ap.attitude_streaming
+    assert ap.set_message_interval(33, 1000) != MAV_RESULT_ACCEPTED  # GLOBAL_POSITION_INT: not simulated
+
+
+def test_noise_latency_and_loss_are_seeded(demo_cfg):
+    def trace(**kw):
+        v = make_vehicle(demo_cfg, PX4, armed_at_boot=True, **kw)
+        v.set_attitude_target(RATES_ONLY, [1, 0, 0, 0], [0.5, 0, 0], 0.5)
+        v.set_custom_mode(OFFBOARD)
+        rows = []
+        for _ in range(50):
+            v.set_attitude_target(RATES_ONLY, [1, 0, 0, 0], [0.5, 0, 0], 0.5)
+            v.step()
+            rows.append((v.measured.euler_rad[0], v.state.euler_rad[0], v.drop_outgoing()))
+        return np.array(rows)
+
+    a, b, c = trace(noise_deg=1.0, seed=3), trace(noise_deg=1.0, seed=3), trace(noise_deg=1.0, seed=4)
+    assert np.array_equal(a, b) and not np.array_equal(a[:, 0], c[:, 0])
+    assert 0.005 < np.std(a[:, 0] - a[:, 1]) < 0.04  # ~1 deg of noise
+    lag = trace(latency_s=0.02)
+    assert np.allclose(lag[5:, 0], lag[:-5, 1], atol=1e-12) and not np.allclose(lag[:, 0], lag[:, 1])  # 5 steps
+    lossy = trace(loss_ratio=0.5, seed=1)
+    assert 10 < lossy[:, 2].sum() < 40 and np.array_equal(lossy, trace(loss_ratio=0.5, seed=1))
+
+
+def test_mock_never_imports_the_controller():
+    code = (
+        "import sys, sitl_mock, sitl_mock.__main__, sitl_mock.server, sitl_mock.wire\n"
+        "bad = [m for m in sys.modules if m.startswith('funnelpilot.control')]\n"
+        "assert not bad, bad\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT, timeout=30)
+
+
+# --------------------------------------------------------------------------------------------- over the wire
+
+
+class Mock:
+    """A mock subprocess and a pymavlink client (udpin on a free loopback port) talking to it."""
+
+    def __init__(self, flavor: str, *extra: str) -> None:
+        self.conn = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=255, source_component=190)
+        port = self.conn.port.getsockname()[1]
+        args = ["--flavor", flavor, "--lockstep", "--bind", "127.0.0.1:0", "--target", f"127.0.0.1:{port}"]
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "sitl_mock", *args, "--duration", "120", *extra],
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+        )
+        self.start_line = self.proc.stdout.readline()
+        match = START_LINE.match(self.start_line)
+        assert match, self.start_line
+        assert match.group(1) == flavor and int(match.group(5)) == port
+        self.mock_port = int(match.group(3))
+        self.first_heartbeat = self.recv("HEARTBEAT")  # udpin learns where to send from the first datagram
+
+    def recv(self, kind: str, timeout: float = 2.0, cond=None):
+        deadline = time.monotonic() + timeout
+        while (left := deadline - time.monotonic()) > 0:
+            msg = self.conn.recv_match(type=kind, blocking=True, timeout=left)
+            if msg is not None and (cond is None or cond(msg)):
+                return msg
+        raise AssertionError(f"no {kind} within {timeout} s")
+
+    def command(self, command: int, *params: float):
+        p = list(params) + [0.0] * (7 - len(params))
+        self.conn.mav.command_long_send(1, 1, command, 0, *p)
+        return self.recv("COMMAND_ACK", cond=lambda m: m.command == command)
+
+    def setpoint(self, rates=(0.0, 0.0, 0.0), thrust: float = 0.5, time_boot_ms: int = 0, mask: int = RATES_ONLY):
+        self.conn.mav.set_attitude_target_send(time_boot_ms, 1, 1, mask, [1, 0, 0, 0], *rates, thrust)
+
+    def fly(self, n: int, rates=(0.0, 0.0, 0.0), thrust: float = 0.5) -> list:
+        """Answer the newest ATTITUDE with a setpoint, ``n`` times; the ATTITUDE messages answered."""
+        seen = []
+        for _ in range(n):
+            msg = self.recv("ATTITUDE")
+            while (newer := self.conn.recv_match(type="ATTITUDE", blocking=False)) is not None:
+                msg = newer
+            seen.append(msg)
+            self.setpoint(rates, thrust, msg.time_boot_ms)
+        return seen
+
+    def close(self) -> str:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        try:
+            out, _ = self.proc.communicate(timeout=5)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            out, _ = self.proc.communicate()
+        self.conn.close()
+        return out
+
+
+@pytest.fixture
+def mock():
+    started = []
+
+    def start(flavor: str, *extra: str) -> Mock:
+        m = Mock(flavor, *extra)
+        started.append(m)
+        return m
+
+    yield start
+    for m in started:
+        m.close()
+
+
+@pytest.mark.parametrize(
+    ("flavor", "autopilot", "custom_mode", "force", "params"),
+    [
+        (PX4, 12, POSCTL, 21196, {"COM_OF_LOSS_T": 1.0, "MC_ROLLRATE_MAX": 220.0, "MC_YAWRATE_MAX": 200.0}),
+        (ARDUPILOT, 3, 0, 2989, {"GUID_OPTIONS": 8.0, "GUID_TIMEOUT": 3.0, "ATC_RATE_R_MAX": 220.0}),
+    ],
+)
+def test_heartbeat_arming_and_params(mock, flavor, autopilot, custom_mode, force, params):
+    m = mock(flavor)
+    hb = m.first_heartbeat
+    assert (hb.get_srcSystem(), hb.get_srcComponent()) == (1, 1)
+    assert (hb.type, hb.autopilot, hb.custom_mode, hb.mavlink_version) == (2, autopilot, custom_mode, 3)
+    assert hb.base_mode & 1 and not hb.base_mode & 128
+    ack = m.command(400, 1, force)
+    assert ack.result == 0 and (ack.target_system, ack.target_component) == (255, 190)
+    assert ack.get_srcComponent() == 1
+    assert m.recv("HEARTBEAT", cond=lambda h: h.base_mode & 128).custom_mode == custom_mode
+    m.conn.mav.param_request_list_send(1, 1)
+    got = {}
+    while len(got) < len(params) or not set(params) <= set(got):
+        pv = m.recv("PARAM_VALUE")
+        got[pv.param_id] = pv.param_value
+    assert {k: got[k] for k in params} == pytest.approx(params)
+    hover = "MPC_THR_HOVER" if flavor == PX4 else "MOT_THST_HOVER"
+    m.conn.mav.param_request_read_send(1, 1, hover.encode(), -1)
+    assert m.recv("PARAM_VALUE", cond=lambda p: p.param_id == hover).param_value == pytest.approx(0.5)
+
+
+def test_px4_offboard_needs_one_setpoint(mock):
+    m = mock(PX4)
+    assert m.command(176, 1, 6).result == 1  # MAV_RESULT_TEMPORARILY_REJECTED
+    m.setpoint((0.0, 0.0, 0.0))
+    time.sleep(0.01)  # as MAVSDK: the mode change ~10 ms after the first setpoint
+    assert m.command(176, 1, 6).result == 0
+    assert m.recv("HEARTBEAT", cond=lambda h: h.custom_mode == OFFBOARD).autopilot == 12
+
+
+def test_message_interval_changes_attitude_rate(mock):
+    m = mock(PX4)
+
+    def spacing_ms() -> set:
+        t0 = m.recv("ATTITUDE").time_boot_ms
+        times = [m.recv("ATTITUDE", cond=lambda a, t0=t0: a.time_boot_ms > t0).time_boot_ms for _ in range(4)]
+        return set(np.diff(times))
+
+    assert spacing_ms() == {20}  # PX4 streams 50 Hz by default
+    assert m.command(511, 30, 100_000).result == 0
+    time.sleep(0.15)
+    m.conn.recv_match(type="ATTITUDE", blocking=False)  # drop what was already on the way
+    assert spacing_ms() == {100}
+    assert m.command(511, 30, 4000).result == 0
+    assert 4 in spacing_ms()
+    ap = mock(ARDUPILOT)
+    assert ap.conn.recv_match(type="ATTITUDE", blocking=True, timeout=0.3) is None  # ArduPilot: nothing unasked
+    assert ap.command(511, 30, 4000).result == 0
+    assert ap.recv("ATTITUDE", timeout=1.0) is not None
+
+
+def test_lockstep_advances_only_with_commands(mock):
+    m = mock(PX4)
+    assert m.command(511, 30, DT_MS * 1000).result == 0
+    seen = m.fly(120)
+    steps = np.diff([a.time_boot_ms for a in seen[20:]])
+    assert set(steps) == {DT_MS}  # one physics step per command
+    last = seen[-1].time_boot_ms
+    held = []
+    deadline = time.monotonic() + 0.1  # less than the 0.2 s lockstep timeout
+    while (left := deadline - time.monotonic()) > 0:
+        msg = m.conn.recv_match(type="ATTITUDE", blocking=True, timeout=left)
+        if msg is not None:
+            held.append(msg.time_boot_ms)
+    assert held == [last + DT_MS]  # the answer to our last command, then nothing: the sim waits
+    m.setpoint()
+    more = m.fly(20)
+    assert more[0].time_boot_ms == last + 2 * DT_MS
+    assert set(np.diff([a.time_boot_ms for a in more])) == {DT_MS}
+
+
+def test_constant_rate_setpoint_moves_the_attitude(mock):
+    m = mock(PX4)
+    for msg_id in (30, 83):
+        assert m.command(511, msg_id, DT_MS * 1000).result == 0
+    assert m.command(400, 1).result == 0
+    m.setpoint((0.5, -0.3, 0.4))
+    assert m.command(176, 1, 6).result == 0
+    seen = m.fly(250, (0.5, -0.3, 0.4))  # 1 s of sim time
+    end = seen[-1]
+    assert end.roll > 0.3 and end.pitch < -0.15 and end.yaw > 0.2
+    assert [end.rollspeed, end.pitchspeed, end.yawspeed] == pytest.approx([0.5, -0.3, 0.4], abs=0.1)
+    target = m.recv("ATTITUDE_TARGET")
+    assert target.type_mask == RATES_ONLY and target.thrust == pytest.approx(0.5)
+    assert [target.body_roll_rate, target.body_pitch_rate, target.body_yaw_rate] == pytest.approx([0.5, -0.3, 0.4])
+    m.fly(3, (10.0, 0.0, 0.0))
+    limited = m.recv("ATTITUDE_TARGET", cond=lambda t: t.body_roll_rate > 1.0)
+    assert limited.body_roll_rate == pytest.approx(np.deg2rad(220.0), rel=1e-5)  # MC_ROLLRATE_MAX
+
+
+def test_px4_offboard_loss_failsafe(mock):
+    m = mock(PX4, "--speed", "5")
+    for msg_id in (30, 83):
+        assert m.command(511, msg_id, DT_MS * 1000).result == 0
+    m.command(400, 1)
+    m.setpoint((0.3, 0.0, 0.0))
+    assert m.command(176, 1, 6).result == 0
+    seen = m.fly(50, (0.3, 0.0, 0.0))
+    t_last = seen[-1].time_boot_ms  # the sim time at which our last setpoint arrived
+    zero = m.recv("ATTITUDE_TARGET", timeout=5.0, cond=lambda t: t.time_boot_ms > t_last and t.body_roll_rate == 0)
+    assert 1000 <= zero.time_boot_ms - t_last <= 1000 + 3 * DT_MS  # COM_OF_LOSS_T = 1 s of sim time
+    assert m.recv("HEARTBEAT", timeout=3.0, cond=lambda h: h.custom_mode != OFFBOARD).custom_mode == AUTO_LOITER
+
+
+def test_ardupilot_obeys_setpoints_only_in_guided(mock):
+    m = mock(ARDUPILOT)
+    for msg_id in (30, 83):
+        assert m.command(511, msg_id, DT_MS * 1000).result == 0
+    assert m.command(400, 1).result == 0
+    seen = m.fly(60, (0.5, 0.0, 0.0))  # STABILIZE: ignored
+    target = m.recv("ATTITUDE_TARGET")
+    assert target.body_roll_rate == 0.0 and abs(seen[-1].roll) < 0.02
+    assert m.command(176, 1, 4).result == 0  # GUIDED
+    assert m.recv("HEARTBEAT", cond=lambda h: h.custom_mode == 4).autopilot == 3
+    seen = m.fly(150, (0.5, 0.0, 0.0))
+    assert seen[-1].rollspeed == pytest.approx(0.5, abs=0.1) and seen[-1].roll > 0.15
+    assert m.recv("ATTITUDE_TARGET").body_roll_rate == pytest.approx(0.5)
+
+
+def test_sigterm_and_duration_exit_cleanly(mock, tmp_path):
+    m = mock(PX4)
+    m.proc.send_signal(signal.SIGTERM)
+    out = m.close()
+    assert m.proc.returncode == 0 and "stopped (SIGTERM)" in out
+    log = tmp_path / "flown.csv"
+    done = subprocess.run(
+        [sys.executable, "-m", "sitl_mock", "--flavor", ARDUPILOT, "--bind", "127.0.0.1:0", "--target", "none"]
+        + ["--duration", "0.4", "--speed", "8", "--armed", "--log", str(log)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=20,
+    )
+    assert done.returncode == 0, done.stderr
+    assert "stopped (duration) t=0.400 s steps=100" in done.stdout.splitlines()[-1]
+    rows = log.read_text().splitlines()
+    header = rows[0].split(",")
+    assert len(rows) == 101 and header[0] == "t_s" and "delta_roll_rad_s2" in header and "d_x_nm" in header
+    last = dict(zip(header, rows[-1].split(",")))
+    assert float(last["t_s"]) == pytest.approx(0.396) and float(last["d_y_nm"]) != 0.0
+
+
+def test_settings_overrides_are_validated(demo_cfg):
+    with pytest.raises(ValueError, match="unknown px4 parameter"):
+        make_vehicle(demo_cfg, PX4, params={"GUID_OPTIONS": 0})
+    v = make_vehicle(demo_cfg, ARDUPILOT, params={"GUID_TIMEOUT": 0.5})
+    assert v.param("GUID_TIMEOUT") == 0.5
+    assert replace(v.settings, seed=2).seed == 2
+    assert px4_custom_mode(4, 3) == AUTO_LOITER
