@@ -1,0 +1,101 @@
+"""From the law's Euler-angle acceleration u to the autopilot's body-rate setpoint and collective thrust.
+
+The law (``law.py``) works on the chain of integrators of eq. (3), Omega2_dot = u + Delta, with Omega2 =
+Theta_dot = Gamma(Theta) omega the Euler-angle rates [rad/s] and u [rad/s^2]. Over MAVLink the autopilot does not
+take a torque; it takes a body-rate setpoint omega_sp [rad/s] (``SET_ATTITUDE_TARGET``) and closes its own rate
+loop. This module turns u into omega_sp.
+
+Rate-loop model. Per body axis i the closed rate loop is taken as first order with time constant T_r,i [s]:
+
+    omega_dot ≈ T_r^-1 (omega_sp - omega)                          (T_r = diag(T_r,i), nominal values)
+
+Mapping. Differentiating Omega2 = Gamma omega,
+
+    Omega2_dot = Gamma omega_dot + Gamma_dot omega.
+
+To realise Omega2_dot = u exactly one would need omega_dot = Gamma^-1 (u - Gamma_dot omega). The law, however,
+expects the form Omega2_dot = u + Delta with *everything* it does not model folded into Delta, which the USDE
+estimates and cancels. So the mapping inverts only the part of the dynamics that carries u:
+
+    omega_sp = omega + T_r Gamma^-1(Theta) u.                                                     (M1)
+
+Substituting (M1) into the rate-loop model gives Gamma omega_dot ≈ u, hence
+
+    Omega2_dot = u + Delta,   Delta = Gamma_dot omega + Gamma (omega_dot - T_r^-1 (omega_sp - omega)) + ...,
+
+i.e. the Gamma_dot omega term, the error of the first-order rate-loop model (its true dynamics, delay, the
+vehicle's inertia and disturbances) all land in Delta, where the USDE of eqs. (4)-(6) expects them.
+
+Limits. omega_sp is clipped to the rate limits +-omega_max,i (the autopilot clips it anyway). The Euler-angle
+acceleration that the clipped setpoint realises under the same model is
+
+    u_applied = Gamma(Theta) T_r^-1 (omega_sp,clipped - omega),                                   (M2)
+
+which equals u when nothing was clipped. The caller feeds u_applied to the USDE (``law.usde.hold_input``) so that
+the estimate does not wind up while a rate limit is active (the same reason the law feeds it the torque-saturated
+u in simulation). Gamma is evaluated with the pitch clipped to +-``pitch_limit_rad`` as the law does, so (M1) and
+(M2) are consistent with the Omega2 the law computes; Gamma^-1 is finite everywhere.
+
+Thrust. The collective thrust setpoint is the hover thrust T_h (normalized, 0..1), optionally divided by
+cos(phi) cos(theta) so that the vertical component stays T_h while tilted (tilt compensation); the product of
+cosines is floored at ``TILT_COS_FLOOR`` (tilt beyond 60 deg, or inverted) and the result clipped to [0, 1].
+
+Pure and array-generic: (3,) for one vehicle, (3, N) for a batch.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from funnelpilot.control.contract import per_axis
+from funnelpilot.vehicle.kinematics import PITCH_LIMIT_RAD, body_to_euler_rates, euler_to_body_rates
+
+#: Smallest cos(phi) cos(theta) used by the tilt compensation (at most 2 x hover thrust).
+TILT_COS_FLOOR = 0.5
+
+
+def body_rate_setpoint(
+    euler_rad: np.ndarray,
+    body_rates_rad_s: np.ndarray,
+    u_rad_s2: np.ndarray,
+    time_constant_s,
+    rate_limit_rad_s,
+    pitch_limit_rad: float = PITCH_LIMIT_RAD,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Body-rate setpoint (M1), clipped, and the Euler-angle acceleration it realises (M2).
+
+    ``euler_rad`` Theta [rad], ``body_rates_rad_s`` omega [rad/s], ``u_rad_s2`` the law's u [rad/s^2];
+    ``time_constant_s`` T_r [s] and ``rate_limit_rad_s`` omega_max [rad/s] per body axis (scalar, (3,) or (3, N)).
+    Returns ``(omega_sp [rad/s], u_applied [rad/s^2])``, both shaped like ``u_rad_s2``.
+    """
+    euler = np.asarray(euler_rad, dtype=float)
+    omega = np.asarray(body_rates_rad_s, dtype=float)
+    u = np.asarray(u_rad_s2, dtype=float)
+    t_r = per_axis(time_constant_s, u)
+    limit = per_axis(rate_limit_rad_s, u)
+    if np.any(~(t_r > 0)):
+        raise ValueError(f"rate-loop time constant must be > 0 s on every axis, got {time_constant_s!r}")
+    if np.any(~(limit > 0)):
+        raise ValueError(f"rate limit must be > 0 on every axis, got {rate_limit_rad_s!r}")
+    omega_sp = omega + t_r * euler_to_body_rates(euler, u, pitch_limit_rad)  # (M1)
+    clipped = np.clip(omega_sp, -limit, limit)
+    if np.array_equal(clipped, omega_sp):
+        return omega_sp, u
+    u_applied = body_to_euler_rates(euler, (clipped - omega) / t_r, pitch_limit_rad)  # (M2)
+    return clipped, u_applied
+
+
+def thrust_setpoint(euler_rad: np.ndarray, hover_thrust: float, tilt_compensation: bool = True) -> np.ndarray | float:
+    """Collective thrust [0..1]: ``hover_thrust``, divided by cos(phi) cos(theta) when ``tilt_compensation``.
+
+    The cosine product is floored at ``TILT_COS_FLOOR``; the result is clipped to [0, 1]. A float for (3,) input,
+    an array (N,) for (3, N).
+    """
+    if not (np.isfinite(hover_thrust) and 0.0 <= hover_thrust <= 1.0):
+        raise ValueError(f"hover thrust must lie in [0, 1], got {hover_thrust!r}")
+    euler = np.asarray(euler_rad, dtype=float)
+    thrust = np.asarray(hover_thrust, dtype=float)
+    if tilt_compensation:
+        thrust = thrust / np.maximum(np.cos(euler[0]) * np.cos(euler[1]), TILT_COS_FLOOR)
+    thrust = np.clip(thrust, 0.0, 1.0)
+    return float(thrust) if thrust.ndim == 0 else thrust

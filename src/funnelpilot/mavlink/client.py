@@ -1,0 +1,883 @@
+"""The MAVLink offboard client: ATTITUDE in, the USDE-funnel law, SET_ATTITUDE_TARGET (body rates + thrust) out.
+
+One thin socket loop around pure parts (``codec``, ``control.rate_mapping``, the law):
+
+1. open any pymavlink URL (``udpin:0.0.0.0:14540``, ``udpout:``, ``tcp:``, a serial device ``/dev/ttyUSB0,57600``)
+   as system 245, component 191 (onboard computer), MAVLink 2;
+2. wait for the autopilot's HEARTBEAT (component 1, autopilot PX4 (12) or ArduPilot (3); GCS, companion and other
+   heartbeats are ignored); send our own HEARTBEAT at 1 Hz from then on;
+3. request ATTITUDE at ``attitude_rate_hz`` (MAV_CMD_SET_MESSAGE_INTERVAL) and read its COMMAND_ACK;
+4. ArduPilot: read GUID_OPTIONS; unless bit 3 (8) is set the thrust field would be a climb rate: refuse
+   (``unsafe-config``) unless ``allow_climb_rate_thrust``;
+5. answer every ATTITUDE with a SET_ATTITUDE_TARGET at once: a neutral setpoint (zero rates, hover thrust) until
+   control engages, the law's command after; stream for ``prestream_s`` before asking for the mode;
+6. DO_SET_MODE: PX4 OFFBOARD / ArduPilot GUIDED_NOGPS (or GUIDED); TEMPORARILY_REJECTED is retried, other refusals
+   end the flight (``autopilot-refused``, with the autopilot's STATUSTEXT); optional arming (``arm=True``);
+7. control engages on the first ATTITUDE after the HEARTBEAT shows the offboard mode: ``law.reset`` there, the
+   reference and the funnel start there;
+8. stop on: ``duration`` (autopilot clock), ``stale-telemetry`` (no valid ATTITUDE for ``stale_timeout_s``, wall
+   clock), ``mode-left`` (the HEARTBEAT shows another mode: the pilot took over, nothing more is sent),
+   ``interrupted`` (KeyboardInterrupt);
+9. hand back (unless ``mode-left``): ``on_exit: hold`` -> PX4 AUTO.LOITER, ArduPilot LOITER then BRAKE;
+   ``zero-rates`` -> a few zero-rate, hover-thrust setpoints, then silence (the autopilot's offboard-loss failsafe).
+
+Time inside the law is the autopilot's ``time_boot_ms`` (unwrapped), never the wall clock; the wall clock
+(``time.monotonic``) is used for timeouts and ``time.perf_counter`` for the ATTITUDE -> command latency.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import logging
+import math
+import struct
+import time
+from collections import deque
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, fields, replace
+from enum import Enum
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pymavlink import mavutil
+
+from funnelpilot.control.rate_mapping import body_rate_setpoint, thrust_setpoint
+from funnelpilot.mavlink import codec
+from funnelpilot.types import Reference, VehicleState
+from funnelpilot.vehicle.kinematics import PITCH_LIMIT_RAD
+
+log = logging.getLogger("funnelpilot.mavlink")
+
+AXES = ("roll", "pitch", "yaw")
+
+
+class StopReason(str, Enum):
+    """Why the client stopped commanding."""
+
+    DURATION = "duration"
+    STALE_TELEMETRY = "stale-telemetry"
+    MODE_LEFT = "mode-left"
+    INTERRUPTED = "interrupted"
+    AUTOPILOT_REFUSED = "autopilot-refused"
+    UNSAFE_CONFIG = "unsafe-config"
+
+    def __str__(self) -> str:
+        return self.value
+
+
+class ClientError(RuntimeError):
+    """The client could not start a flight (no link, no autopilot, bad settings)."""
+
+
+class AutopilotNotFoundError(ClientError):
+    """No autopilot HEARTBEAT within ``heartbeat_timeout_s``."""
+
+
+@dataclass(frozen=True)
+class OffboardSettings:
+    """How the client flies. Units in the names; per-axis values are (roll, pitch, yaw) body axes."""
+
+    rate_loop_time_constant_s: tuple[float, float, float] = (0.07, 0.07, 0.3)
+    rate_limit_rad_s: tuple[float, float, float] = tuple(float(np.deg2rad(v)) for v in (220.0, 220.0, 200.0))
+    hover_thrust: float = 0.5
+    tilt_compensation: bool = True
+    attitude_rate_hz: float = 250.0
+    stale_timeout_s: float = 0.5
+    on_exit: str = "hold"  #: "hold" | "zero-rates"
+    source_system: int = 245
+    source_component: int = codec.MAV_COMP_ID_ONBOARD_COMPUTER
+    target_system: int | None = None  #: None: the first autopilot heard
+    heartbeat_timeout_s: float = 10.0
+    first_attitude_timeout_s: float = 3.0
+    command_timeout_s: float = 1.0  #: wait for one COMMAND_ACK / PARAM_VALUE [s]
+    command_retries: int = 3  #: re-sends of a command that got no answer
+    mode_retries: int = 5  #: re-sends after TEMPORARILY_REJECTED
+    mode_retry_delay_s: float = 0.5
+    prestream_s: float = 0.5  #: setpoint streaming before the mode request [s]
+    engage_timeout_s: float = 5.0  #: from the mode request to the HEARTBEAT showing it [s]
+    ardupilot_mode: str = "GUIDED_NOGPS"  #: "GUIDED_NOGPS" | "GUIDED"
+    allow_climb_rate_thrust: bool = False  #: fly ArduPilot even when GUID_OPTIONS bit 3 is clear (warns)
+    force_arm: bool = False  #: arm with the autopilot's force magic (PX4 21196, ArduPilot 2989)
+    relative_yaw: bool = True  #: reference yaw is relative to the heading at engagement
+    telemetry_rate_hz: float = 5.0  #: NAMED_VALUE_FLOAT rate [Hz]
+    exit_setpoints: int = 10  #: zero-rate setpoints sent on exit with on_exit "zero-rates"
+
+    def __post_init__(self) -> None:
+        for name in ("rate_loop_time_constant_s", "rate_limit_rad_s"):
+            value = np.broadcast_to(np.asarray(getattr(self, name), dtype=float), (3,))
+            if not np.all(np.isfinite(value) & (value > 0)):
+                raise ClientError(f"offboard.{name} must be > 0 on every axis, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, tuple(float(v) for v in value))
+        if not 0.0 <= self.hover_thrust <= 1.0:
+            raise ClientError(f"offboard.hover_thrust must lie in [0, 1], got {self.hover_thrust!r}")
+        for name in ("attitude_rate_hz", "stale_timeout_s", "heartbeat_timeout_s", "command_timeout_s"):
+            if not getattr(self, name) > 0:
+                raise ClientError(f"offboard.{name} must be > 0, got {getattr(self, name)!r}")
+        if self.on_exit not in ("hold", "zero-rates"):
+            raise ClientError(f"offboard.on_exit must be 'hold' or 'zero-rates', got {self.on_exit!r}")
+        if self.ardupilot_mode not in ("GUIDED_NOGPS", "GUIDED"):
+            raise ClientError(f"ardupilot_mode must be 'GUIDED_NOGPS' or 'GUIDED', got {self.ardupilot_mode!r}")
+
+    @classmethod
+    def from_config(cls, config: Mapping[str, Any], **overrides: Any) -> OffboardSettings:
+        """Settings from a config dict (the whole config or its ``offboard`` section) plus keyword overrides.
+
+        Reads rate_loop_time_constant_s, rate_limit_deg_s, hover_thrust, tilt_compensation, attitude_rate_hz,
+        stale_timeout_s, on_exit and, when present, any other field of this class by its name.
+        """
+        section = config.get("offboard", config)
+        known = {f.name for f in fields(cls)}
+        values: dict[str, Any] = {k: v for k, v in section.items() if k in known}
+        if "rate_limit_deg_s" in section:
+            values["rate_limit_rad_s"] = tuple(np.deg2rad(np.broadcast_to(section["rate_limit_deg_s"], (3,))))
+        for key, value in list(values.items()):
+            if isinstance(value, list):
+                values[key] = tuple(value)
+        values.update(overrides)
+        return cls(**values)
+
+
+@dataclass
+class FlightResult:
+    """What a flight did. Arrays are time-first, one row per engaged control step; ``t`` [s] since engagement."""
+
+    autopilot: str
+    stop_reason: StopReason
+    message: str
+    t: np.ndarray
+    euler: np.ndarray  #: measured Theta (T, 3) [rad]
+    reference: np.ndarray  #: r (T, 3) [rad]
+    e: np.ndarray  #: wrapped Theta - r (T, 3) [rad]
+    theta_b: np.ndarray  #: funnel bound (T, 3) [rad]
+    u: np.ndarray  #: applied Euler-angle acceleration (T, 3) [rad/s^2]
+    delta_hat: np.ndarray  #: USDE estimate (T, 3) [rad/s^2]
+    omega_sp: np.ndarray  #: body-rate setpoint sent (T, 3) [rad/s]
+    thrust: np.ndarray  #: thrust sent (T,) [0..1]
+    engaged: bool
+    t0_s: float  #: autopilot time at engagement [s] (nan if never engaged)
+    widened: np.ndarray  #: (3,) bool: axes whose funnel alpha was widened at engagement
+    restarts: np.ndarray  #: (3,) funnel restarts during the flight
+    attitude_in: int  #: valid ATTITUDE messages received
+    commands_out: int  #: SET_ATTITUDE_TARGET sent (neutral ones included)
+    rejected: int  #: ATTITUDE refused by validation
+    out_of_order: int  #: ATTITUDE with a time at or before the previous one (skipped)
+    gaps: int  #: gaps in time_boot_ms longer than 3 periods of the requested attitude_rate_hz
+    attitude_rate_hz: float  #: measured ATTITUDE rate, autopilot clock [Hz]
+    latency_ms_median: float  #: ATTITUDE arrival -> its command sent, engaged steps [ms]
+    latency_ms_p99: float
+    handback: str  #: what was done on exit
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def widened_axes(self) -> list[str]:
+        """Names of the axes whose alpha was widened at engagement."""
+        return [a for a, w in zip(AXES, np.asarray(self.widened, dtype=bool), strict=True) if w]
+
+    @property
+    def funnel_ratio_max(self) -> np.ndarray:
+        """max over time of |e| / theta_b per axis (3,); < 1 means the funnel held (nan if no step)."""
+        if self.t.size == 0:
+            return np.full(3, np.nan)
+        return np.max(np.abs(self.e) / self.theta_b, axis=0)
+
+    def summary(self) -> str:
+        """A few lines for a terminal."""
+        lines = [
+            f"autopilot {self.autopilot}: stopped ({self.stop_reason}) {self.message}",
+            f"engaged {self.engaged}, {self.t.size} steps, {self.t[-1] if self.t.size else 0.0:.2f} s; "
+            f"handback: {self.handback}",
+            f"link: {self.attitude_in} ATTITUDE in, {self.commands_out} commands out, {self.rejected} rejected, "
+            f"{self.out_of_order} out of order, {self.gaps} gaps, {self.attitude_rate_hz:.0f} Hz; "
+            f"latency median {self.latency_ms_median:.2f} ms, p99 {self.latency_ms_p99:.2f} ms",
+        ]
+        if self.t.size:
+            ratio = ", ".join(f"{a} {r:.2f}" for a, r in zip(AXES, self.funnel_ratio_max, strict=True))
+            lines.append(f"max |e|/theta_b: {ratio}; widened at start: {self.widened_axes or 'none'}")
+        lines += [f"warning: {w}" for w in self.warnings]
+        return "\n".join(lines)
+
+
+class TlogWriter:
+    """A .tlog as MAVProxy writes it: each raw frame preceded by an 8-byte big-endian time [us since epoch]."""
+
+    def __init__(self, path: str | Path) -> None:
+        self._file = open(path, "wb")  # noqa: SIM115 - closed by close()
+
+    def write(self, frame: bytes, wall_time_s: float | None = None) -> None:
+        """Append one frame stamped with ``wall_time_s`` (default now)."""
+        usec = int((time.time() if wall_time_s is None else wall_time_s) * 1e6)
+        self._file.write(struct.pack(">Q", usec) + bytes(frame))
+
+    def close(self) -> None:
+        self._file.close()
+
+
+CSV_COLUMNS = ["t"] + [
+    f"{name}_{axis}" for name in ("e", "theta_b", "zeta", "z", "delta_hat", "u", "omega_sp") for axis in AXES
+]
+
+
+def split_url(url: str) -> tuple[str, int]:
+    """pymavlink device and baud rate from a URL; a serial device may carry ``,BAUD`` (default 57600)."""
+    device, _, baud = url.rpartition(",")
+    if device and baud.isdigit():
+        return device, int(baud)
+    return url, 57600
+
+
+class _Phase(Enum):
+    WAIT_HEARTBEAT = 0
+    SETUP = 1  # target known, neutral setpoints streamed
+    ENGAGING = 2  # mode requested; engage on the first ATTITUDE in the offboard mode
+    ENGAGED = 3
+    HANDBACK = 4  # neutral setpoints while the exit mode is requested
+    DONE = 5
+
+
+class _Stop(Exception):  # noqa: N818 - internal control flow, not an error
+    def __init__(self, reason: StopReason, message: str) -> None:
+        super().__init__(message)
+        self.reason = reason
+        self.message = message
+
+
+class OffboardClient:
+    """One MAVLink link to one autopilot; ``open()`` then ``fly()`` (possibly several times), ``close()``."""
+
+    def __init__(self, url: str, settings: OffboardSettings | Mapping[str, Any] | None = None) -> None:
+        if settings is None:
+            settings = OffboardSettings()
+        elif isinstance(settings, Mapping):
+            settings = OffboardSettings.from_config(settings)
+        self.url = url
+        self.settings: OffboardSettings = settings
+        self._conn: Any = None
+        self.autopilot: str | None = None
+        self.target_system: int | None = None
+        self.target_component = codec.MAV_COMP_ID_AUTOPILOT1
+        self._tlog: TlogWriter | None = None
+        self._custom_mode = 0
+        self._armed = False
+
+    # ------------------------------------------------------------------------------------------------- link
+
+    def open(self) -> OffboardClient:
+        """Open the link (MAVLink 2). Returns self."""
+        if self._conn is not None:
+            return self
+        device, baud = split_url(self.url)
+        s = self.settings
+        try:
+            conn = mavutil.mavlink_connection(
+                device, baud=baud, source_system=s.source_system, source_component=s.source_component
+            )
+        except (OSError, ValueError) as err:
+            raise ClientError(f"cannot open {self.url!r}: {err}") from err
+        # MAVLink 2 whatever MAVLINK20 says, and no auto-switch that would replace this parser.
+        conn.mav = codec.MAVLINK.MAVLink(conn, srcSystem=s.source_system, srcComponent=s.source_component)
+        conn.mav.robust_parsing = True
+        conn.WIRE_PROTOCOL_VERSION = "2.0"
+        conn.first_byte = False
+        self._conn = conn
+        return self
+
+    def local_address(self) -> tuple[str, int] | None:
+        """(host, port) the link's socket is bound to, for UDP/TCP links (e.g. ``udpin:127.0.0.1:0``)."""
+        sock = getattr(self._conn, "port", None)
+        try:
+            return sock.getsockname()[:2]
+        except (AttributeError, OSError):
+            return None
+
+    def close(self) -> None:
+        """Close the link."""
+        if self._conn is not None:
+            self._conn.close()
+            self._conn = None
+
+    def __enter__(self) -> OffboardClient:
+        return self.open()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------------------------------------ flight
+
+    def fly(
+        self,
+        law: Any,
+        reference_fn: Callable[[float], Reference],
+        duration_s: float,
+        autopilot: str = "auto",
+        arm: bool = False,
+        log_path: str | Path | None = None,
+    ) -> FlightResult:
+        """Fly ``law`` on ``reference_fn(t_since_engage [s])`` for ``duration_s`` [s] of autopilot time.
+
+        ``autopilot``: "auto" | "px4" | "ardupilot" (heartbeats of another autopilot are ignored).
+        ``log_path``: write a .tlog there and the controller internals to the same name with suffix .csv.
+        Raises ``AutopilotNotFoundError`` / ``ClientError`` when no flight could start; every other end is a
+        ``FlightResult`` with its ``stop_reason``.
+        """
+        if autopilot not in ("auto", "px4", "ardupilot"):
+            raise ClientError(f"autopilot must be 'auto', 'px4' or 'ardupilot', got {autopilot!r}")
+        if not duration_s > 0:
+            raise ClientError(f"duration must be > 0 s, got {duration_s!r}")
+        self.open()
+        self._start_run(law, reference_fn, duration_s, autopilot, log_path)
+        try:
+            try:
+                self._handshake(arm)
+                self._pump_until(lambda: False)
+            except _Stop as stop:
+                self._stop_reason, self._stop_message = stop.reason, stop.message
+            except KeyboardInterrupt:
+                self._stop_reason, self._stop_message = StopReason.INTERRUPTED, "interrupted by the user"
+            except ClientError:
+                raise
+            except Exception as err:  # a bug or a bad law/reference: hand back first, then let it surface
+                self._stop_reason, self._stop_message = StopReason.INTERRUPTED, f"internal error: {err!r}"
+                log.error("stopping on an internal error: %r", err)
+                self._safe_hand_back()
+                raise
+            log.info("stopping: %s: %s", self._stop_reason, self._stop_message)
+            self._safe_hand_back()
+        finally:
+            self._close_logs()
+        return self._result()
+
+    # ------------------------------------------------------------------------------------------- handshake
+
+    def _handshake(self, arm: bool) -> None:
+        s = self.settings
+        self._wait_heartbeat()
+        self._phase = _Phase.SETUP
+        interval = codec.message_interval_params(codec.MSG_ID_ATTITUDE, s.attitude_rate_hz)
+        result = self._command(codec.MAV_CMD_SET_MESSAGE_INTERVAL, interval)
+        if result != codec.MAV_RESULT_ACCEPTED:
+            self._warn(
+                f"SET_MESSAGE_INTERVAL(ATTITUDE, {s.attitude_rate_hz:g} Hz): "
+                f"{'no COMMAND_ACK' if result is None else codec.result_name(result)}; using the default stream"
+            )
+        if not self._pump_until(lambda: self._attitude_in > 0, s.first_attitude_timeout_s):
+            raise _Stop(StopReason.STALE_TELEMETRY, f"no ATTITUDE within {s.first_attitude_timeout_s:g} s")
+        if self.autopilot == "ardupilot":
+            self._check_guid_options()
+        self._pump_until(lambda: False, s.prestream_s)
+        if not codec.is_offboard_mode(self.autopilot, self._custom_mode):
+            self._set_mode(self._offboard_mode(), "offboard")
+        self._mode_requested = True
+        if arm:  # before engaging, so that the funnel starts when the vehicle can move
+            params = codec.arm_params(self.autopilot, True, s.force_arm)
+            result = self._command(codec.MAV_CMD_COMPONENT_ARM_DISARM, params)
+            if result != codec.MAV_RESULT_ACCEPTED:
+                raise _Stop(StopReason.AUTOPILOT_REFUSED, "arming refused: " + self._refusal(result))
+            self._armed = True  # accepted; the next heartbeat will say so
+        self._phase = _Phase.ENGAGING
+        if not self._pump_until(lambda: self._phase is _Phase.ENGAGED, s.engage_timeout_s):
+            raise _Stop(
+                StopReason.AUTOPILOT_REFUSED,
+                f"mode change accepted but the heartbeat still shows {self._mode_name()} after "
+                f"{s.engage_timeout_s:g} s" + self._statustext_suffix(),
+            )
+
+    def _offboard_mode(self) -> int:
+        if self.autopilot == "px4":
+            return codec.PX4_OFFBOARD
+        return codec.ARDUPILOT_MODE_NUMBERS[self.settings.ardupilot_mode]
+
+    def _wait_heartbeat(self) -> None:
+        s = self.settings
+        if not self._pump_until(lambda: self.autopilot is not None, s.heartbeat_timeout_s):
+            seen = ", ".join(self._other_heartbeats) or "none"
+            raise AutopilotNotFoundError(
+                f"no {'autopilot' if self._want == 'auto' else self._want} HEARTBEAT on {self.url} within "
+                f"{s.heartbeat_timeout_s:g} s (other heartbeats seen: {seen}); check the URL and that the "
+                "autopilot streams to this port"
+            )
+        log.info("autopilot %s, system %d, mode %s", self.autopilot, self.target_system, self._mode_name())
+
+    def _check_guid_options(self) -> None:
+        s = self.settings
+        value = self._read_param("GUID_OPTIONS")
+        if value is not None and int(round(value)) & codec.GUID_OPTIONS_THRUST_AS_THRUST:
+            return
+        what = "could not read GUID_OPTIONS" if value is None else f"GUID_OPTIONS = {int(round(value))}"
+        text = (
+            f"{what}: without bit 3 (value 8, 'SetAttitudeTarget interprets Thrust As Thrust') ArduPilot takes the "
+            "thrust field as a climb rate; set GUID_OPTIONS bit 3, or allow_climb_rate_thrust to fly anyway"
+        )
+        if not s.allow_climb_rate_thrust:
+            raise _Stop(StopReason.UNSAFE_CONFIG, text)
+        self._warn(text + " (allowed: flying with thrust read as a climb rate)")
+
+    def _set_mode(self, custom_mode: int, purpose: str) -> None:
+        """DO_SET_MODE with retries on TEMPORARILY_REJECTED; raises _Stop(AUTOPILOT_REFUSED) on refusal."""
+        s = self.settings
+        params = codec.set_mode_params(self.autopilot, custom_mode)
+        name = codec.mode_name(self.autopilot, custom_mode)
+        for attempt in range(s.mode_retries + 1):
+            result = self._command(codec.MAV_CMD_DO_SET_MODE, params)
+            if result == codec.MAV_RESULT_ACCEPTED:
+                log.info("%s mode %s accepted", purpose, name)
+                return
+            if result != codec.MAV_RESULT_TEMPORARILY_REJECTED or attempt == s.mode_retries:
+                break
+            log.info("mode %s temporarily rejected, retrying", name)
+            self._pump_until(lambda: False, s.mode_retry_delay_s)
+        tries = f" after {attempt + 1} attempts" if attempt else ""
+        raise _Stop(
+            StopReason.AUTOPILOT_REFUSED, f"{self.autopilot} refused mode {name}{tries}: {self._refusal(result)}"
+        )
+
+    def _refusal(self, result: int | None) -> str:
+        text = "no COMMAND_ACK" if result is None else codec.result_name(result)
+        return text + self._statustext_suffix()
+
+    def _statustext_suffix(self) -> str:
+        return f" (autopilot says: {' | '.join(self._statustext)})" if self._statustext else ""
+
+    # ---------------------------------------------------------------------------------------------- commands
+
+    def _command(self, command: int, params: tuple[float, ...]) -> int | None:
+        """COMMAND_LONG and its COMMAND_ACK result (None if none came after the retries)."""
+        s = self.settings
+        self._statustext.clear()
+        for confirmation in range(s.command_retries + 1):
+            self._acks.pop(command, None)
+            fields_ = codec.command_long_fields(
+                command,
+                params,
+                target_system=self.target_system,
+                target_component=self.target_component,
+                confirmation=confirmation,
+            )
+            self._send(self._conn.mav.command_long_encode(**fields_))
+            deadline = time.monotonic() + s.command_timeout_s
+            while self._pump_until(lambda: command in self._acks, deadline - time.monotonic()):
+                result = self._acks.pop(command)
+                if result != codec.MAV_RESULT_IN_PROGRESS:
+                    return result
+                deadline = time.monotonic() + s.command_timeout_s
+        return None
+
+    def _read_param(self, name: str) -> float | None:
+        s = self.settings
+        for _ in range(s.command_retries + 1):
+            self._params.pop(name, None)
+            self._send(
+                self._conn.mav.param_request_read_encode(
+                    self.target_system, self.target_component, name.encode("ascii"), -1
+                )
+            )
+            if self._pump_until(lambda: name in self._params, s.command_timeout_s):
+                return self._params[name]
+        return None
+
+    # --------------------------------------------------------------------------------------------- the loop
+
+    def _pump_until(self, done: Callable[[], bool], timeout_s: float | None = None) -> bool:
+        """Serve the link until ``done()`` (True) or ``timeout_s`` passes (False); raises _Stop on a stop."""
+        deadline = None if timeout_s is None else time.monotonic() + max(timeout_s, 0.0)
+        while True:
+            self._drain()
+            if done():
+                return True
+            now = time.monotonic()
+            self._periodic(now)
+            if deadline is not None and now >= deadline:
+                return False
+            wait = 0.02 if deadline is None else min(0.02, deadline - now)
+            if wait > 0:
+                self._conn.select(wait)
+
+    def _drain(self) -> None:
+        while True:
+            msg = self._conn.recv_msg()
+            if msg is None:
+                return
+            arrival = time.perf_counter()
+            if msg.get_type() == "BAD_DATA":
+                continue
+            if self._tlog is not None:
+                self._tlog.write(msg.get_msgbuf())
+            self._handle(msg, arrival)
+            if self._pending_stop is not None:
+                stop, self._pending_stop = self._pending_stop, None
+                raise stop
+
+    def _heartbeat_if_due(self, now: float) -> None:
+        if now - self._heartbeat_sent >= 1.0:
+            self._heartbeat_sent = now
+            self._send(self._conn.mav.heartbeat_encode(**codec.heartbeat_fields()))
+
+    def _periodic(self, now: float) -> None:
+        self._heartbeat_if_due(now)
+        if self._phase in (_Phase.SETUP, _Phase.ENGAGING, _Phase.ENGAGED) and self._attitude_wall is not None:
+            silent = now - self._attitude_wall
+            if silent > self.settings.stale_timeout_s:
+                raise _Stop(StopReason.STALE_TELEMETRY, f"no valid ATTITUDE for {silent:.2f} s")
+
+    def _send(self, msg: Any) -> None:
+        self._conn.mav.send(msg)
+        if self._tlog is not None:
+            self._tlog.write(msg.get_msgbuf())
+
+    def _handle(self, msg: Any, arrival: float) -> None:
+        kind = msg.get_type()
+        if kind == "HEARTBEAT":
+            self._on_heartbeat(msg)
+            return
+        if self.target_system is None or msg.get_srcSystem() != self.target_system:
+            return
+        if kind == "ATTITUDE":
+            if msg.get_srcComponent() == self.target_component:
+                self._on_attitude(msg, arrival)
+        elif kind == "COMMAND_ACK":
+            if getattr(msg, "target_system", 0) in (0, self.settings.source_system):
+                self._acks[msg.command] = msg.result
+        elif kind == "PARAM_VALUE":
+            self._params[msg.param_id] = float(msg.param_value)
+        elif kind == "STATUSTEXT":
+            self._statustext.append(msg.text)
+
+    def _on_heartbeat(self, msg: Any) -> None:
+        flavor = codec.autopilot_flavor(msg)
+        src = msg.get_srcSystem()
+        wanted = self.settings.target_system
+        if flavor is None or (wanted is not None and src != wanted) or self._want not in ("auto", flavor):
+            if src != self.settings.source_system:
+                self._other_heartbeats.add(f"sys {src} comp {msg.get_srcComponent()} type {msg.type}")
+            return
+        if self.target_system is None:
+            self.autopilot, self.target_system = flavor, src
+        elif src != self.target_system:
+            return
+        self._custom_mode = int(msg.custom_mode)
+        self._armed = bool(msg.base_mode & codec.MAV_MODE_FLAG_SAFETY_ARMED)
+        offboard = self._offboard_now = codec.is_offboard_mode(self.autopilot, self._custom_mode)
+        if offboard and self._phase in (_Phase.SETUP, _Phase.ENGAGING):
+            self._seen_offboard = True  # possibly while the DO_SET_MODE ack is still on its way
+        elif not offboard and self._seen_offboard and self._phase in (_Phase.ENGAGING, _Phase.ENGAGED):
+            self._phase = _Phase.DONE  # do not fight the pilot: nothing more is sent
+            self._pending_stop = _Stop(StopReason.MODE_LEFT, f"the autopilot switched to {self._mode_name()}")
+
+    def _on_attitude(self, msg: Any, arrival: float) -> None:
+        try:
+            _, state = codec.attitude_to_state(msg)
+        except codec.TelemetryError as err:
+            self._rejected += 1
+            if self._rejected <= 3:
+                self._warn(f"telemetry refused: {err}")
+            return
+        t_s = self._unwrap(msg.time_boot_ms)
+        if self._attitude_t is not None:
+            if t_s <= self._attitude_t:
+                self._out_of_order += 1
+                return
+            if t_s - self._attitude_t > 3.0 / self.settings.attitude_rate_hz:
+                self._gaps += 1
+        if self._attitude_first_t is None:
+            self._attitude_first_t = t_s
+        self._attitude_t = t_s
+        self._attitude_wall = time.monotonic()
+        self._attitude_in += 1
+        phase = self._phase
+        if phase is _Phase.ENGAGING and self._offboard_now:
+            self._engage(t_s, state)
+            phase = _Phase.ENGAGED
+        if phase is _Phase.ENGAGED:
+            if t_s - self._t0 >= self._duration:
+                self._phase = _Phase.HANDBACK
+                self._pending_stop = _Stop(StopReason.DURATION, f"{self._duration:g} s flown")
+                self._send_neutral(msg.time_boot_ms, state)
+                return
+            rates, thrust = self._control(t_s, state)
+            self._send_rates(msg.time_boot_ms, rates, thrust)
+            self._latency.append(time.perf_counter() - arrival)
+        elif phase in (_Phase.SETUP, _Phase.ENGAGING, _Phase.HANDBACK):
+            self._send_neutral(msg.time_boot_ms, state)
+
+    # ------------------------------------------------------------------------------------------------ control
+
+    def _engage(self, t_s: float, state: VehicleState) -> None:
+        self._t0 = t_s
+        self._yaw0 = float(state.euler_rad[2]) if self.settings.relative_yaw else 0.0
+        self._law.reset(t_s, state, self._reference(0.0))
+        self._widened = np.asarray(getattr(self._law, "widened_at_start", np.zeros(3, bool)), dtype=bool)
+        self._phase = _Phase.ENGAGED
+        if not self._armed:
+            self._warn(f"engaged in {self._mode_name()} but the heartbeat shows the vehicle disarmed")
+        log.info("engaged at t = %.3f s (%s); widened at start: %s", t_s, self._mode_name(), self._widened)
+
+    def _reference(self, t_since_engage: float) -> Reference:
+        ref = self._reference_fn(t_since_engage)
+        if self._yaw0 == 0.0:
+            return ref
+        return replace(ref, euler_rad=np.asarray(ref.euler_rad, dtype=float) + np.array([0.0, 0.0, self._yaw0]))
+
+    def _control(self, t_s: float, state: VehicleState) -> tuple[np.ndarray, float]:
+        s = self.settings
+        ref = self._reference(t_s - self._t0)
+        command = self._law.step(t_s, state, ref)
+        omega_sp, u_applied = body_rate_setpoint(
+            state.euler_rad,
+            state.body_rates_rad_s,
+            command.euler_accel_rad_s2,
+            s.rate_loop_time_constant_s,
+            s.rate_limit_rad_s,
+            getattr(self._law, "pitch_limit_rad", PITCH_LIMIT_RAD),
+        )
+        usde = getattr(self._law, "usde", None)
+        if usde is not None:
+            usde.hold_input(u_applied)  # the USDE must see the u the clipped setpoint realises
+        thrust = thrust_setpoint(state.euler_rad, s.hover_thrust, s.tilt_compensation)
+        status = self._law.status()
+        nan3 = np.full(3, np.nan)
+        row = {k: np.asarray(status.get(k, nan3), dtype=float) for k in ("e", "theta_b", "zeta", "z", "delta_hat")}
+        self._rows.append((t_s - self._t0, state.euler_rad, ref.euler_rad, row, u_applied, omega_sp, thrust))
+        if self._csv is not None:
+            values = [t_s - self._t0]
+            for key in ("e", "theta_b", "zeta", "z", "delta_hat"):
+                values += row[key].tolist()
+            self._csv.writerow(values + np.asarray(u_applied).tolist() + omega_sp.tolist())
+        if t_s >= self._telemetry_due:
+            self._telemetry_due = t_s + 1.0 / s.telemetry_rate_hz
+            self._send_named_values(row)
+        return omega_sp, thrust
+
+    def _send_named_values(self, row: dict[str, np.ndarray]) -> None:
+        t_ms = int(round(self._attitude_t * 1000.0))
+        margin = float(np.min(1.0 - np.abs(row["e"]) / row["theta_b"]))
+        values = {f"dhat_{a}": float(v) for a, v in zip(AXES, row["delta_hat"], strict=True)}
+        values["fun_margin"] = margin
+        for name, value in values.items():
+            if math.isfinite(value):
+                self._send(self._conn.mav.named_value_float_encode(**codec.named_value_fields(t_ms, name, value)))
+
+    def _send_rates(self, time_boot_ms: int, rates: np.ndarray, thrust: float) -> None:
+        fields_ = codec.rates_command_fields(
+            time_boot_ms, rates, thrust, target_system=self.target_system, target_component=self.target_component
+        )
+        self._send(codec.encode_set_attitude_target(self._conn.mav, fields_))
+        self._commands_out += 1
+
+    def _send_neutral(self, time_boot_ms: int, state: VehicleState | None) -> None:
+        s = self.settings
+        thrust = s.hover_thrust
+        if state is not None:
+            thrust = thrust_setpoint(state.euler_rad, s.hover_thrust, s.tilt_compensation)
+        self._send_rates(time_boot_ms, np.zeros(3), thrust)
+        self._neutral_sent += 1
+
+    # ---------------------------------------------------------------------------------------------- hand back
+
+    def _safe_hand_back(self) -> None:
+        try:
+            self._hand_back()
+        except KeyboardInterrupt:
+            self._handback = "skipped (interrupted again)"
+        except OSError as err:
+            self._handback = f"failed: {err}"
+
+    def _hand_back(self) -> None:
+        s = self.settings
+        if not self._mode_requested or self._stop_reason is StopReason.MODE_LEFT or self.autopilot is None:
+            self._handback = "none" if self._stop_reason is not StopReason.MODE_LEFT else "none (pilot has control)"
+            self._phase = _Phase.DONE
+            return
+        self._phase = _Phase.HANDBACK
+        try:
+            if s.on_exit == "zero-rates":
+                self._exit_zero_rates()
+            else:
+                self._exit_hold()
+        except (_Stop, ClientError) as err:
+            self._handback += f" (interrupted: {err})"
+        finally:
+            self._phase = _Phase.DONE
+
+    def _exit_zero_rates(self) -> None:
+        s = self.settings
+        target = self._neutral_sent + s.exit_setpoints
+        period = 1.0 / s.attitude_rate_hz
+        deadline = time.monotonic() + 1.0
+        while self._neutral_sent < target and time.monotonic() < deadline:
+            before = self._neutral_sent
+            self._pump_quietly(max(3.0 * period, 0.01))
+            if self._neutral_sent == before:  # telemetry silent: send on a timer
+                t_ms = 0 if self._attitude_t is None else int(round(self._attitude_t * 1000.0))
+                self._send_neutral(t_ms, None)
+        self._handback = f"zero rates at hover thrust {s.hover_thrust:g} ({s.exit_setpoints} setpoints)"
+
+    def _exit_hold(self) -> None:
+        if self.autopilot == "px4":
+            modes = [codec.PX4_AUTO_LOITER]
+        else:
+            modes = [codec.ARDUPILOT_MODE_LOITER, codec.ARDUPILOT_MODE_BRAKE]
+        tried = []
+        for mode in modes:
+            name = codec.mode_name(self.autopilot, mode)
+            result = self._command_quietly(codec.MAV_CMD_DO_SET_MODE, codec.set_mode_params(self.autopilot, mode))
+            if result == codec.MAV_RESULT_ACCEPTED:
+                self._handback = f"hold: {name} accepted"
+                return
+            tried.append(f"{name}: {self._refusal(result)}")
+        self._handback = "hold failed (" + "; ".join(tried) + "); the autopilot's offboard-loss failsafe applies"
+        self._warn(self._handback)
+
+    def _pump_quietly(self, timeout_s: float) -> None:
+        """Serve the link during hand-back, ignoring stale telemetry (the link may be gone)."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            self._drain_quietly()
+            now = time.monotonic()
+            self._heartbeat_if_due(now)
+            if now >= deadline:
+                return
+            self._conn.select(min(0.01, deadline - now))
+
+    def _drain_quietly(self) -> None:
+        with contextlib.suppress(_Stop):
+            self._drain()
+
+    def _command_quietly(self, command: int, params: tuple[float, ...]) -> int | None:
+        s = self.settings
+        self._statustext.clear()
+        for confirmation in range(2):
+            self._acks.pop(command, None)
+            fields_ = codec.command_long_fields(
+                command,
+                params,
+                target_system=self.target_system,
+                target_component=self.target_component,
+                confirmation=confirmation,
+            )
+            self._send(self._conn.mav.command_long_encode(**fields_))
+            deadline = time.monotonic() + s.command_timeout_s
+            while time.monotonic() < deadline:
+                self._pump_quietly(0.01)
+                if command in self._acks:
+                    result = self._acks.pop(command)
+                    if result == codec.MAV_RESULT_IN_PROGRESS:
+                        deadline = time.monotonic() + s.command_timeout_s
+                        continue
+                    return result
+        return None
+
+    # ----------------------------------------------------------------------------------------------- run state
+
+    def _start_run(self, law: Any, reference_fn: Callable, duration_s: float, autopilot: str, log_path) -> None:
+        self._law, self._reference_fn, self._duration, self._want = law, reference_fn, float(duration_s), autopilot
+        self._phase = _Phase.WAIT_HEARTBEAT if self.autopilot is None else _Phase.SETUP
+        if self.autopilot is not None and autopilot not in ("auto", self.autopilot):
+            self.autopilot = self.target_system = None
+            self._phase = _Phase.WAIT_HEARTBEAT
+        self._mode_requested = self._seen_offboard = False
+        self._offboard_now = self.autopilot is not None and codec.is_offboard_mode(self.autopilot, self._custom_mode)
+        self._pending_stop: _Stop | None = None
+        self._stop_reason, self._stop_message = StopReason.INTERRUPTED, ""
+        self._acks: dict[int, int] = {}
+        self._params: dict[str, float] = {}
+        self._statustext: deque[str] = deque(maxlen=5)
+        self._other_heartbeats: set[str] = set()
+        self._heartbeat_sent = -math.inf
+        self._unwrap = codec.BootTimeUnwrapper()
+        self._attitude_t: float | None = None
+        self._attitude_first_t: float | None = None
+        self._attitude_wall: float | None = None
+        self._attitude_in = self._rejected = self._out_of_order = self._gaps = 0
+        self._commands_out = self._neutral_sent = 0
+        self._latency: list[float] = []
+        self._rows: list[tuple] = []
+        self._t0 = math.nan
+        self._yaw0 = 0.0
+        self._widened = np.zeros(3, dtype=bool)
+        self._telemetry_due = -math.inf
+        self._handback = "none"
+        self._warnings: list[str] = []
+        self._tlog = self._csv = self._csv_file = None
+        if log_path is not None:
+            path = Path(log_path)
+            self._tlog = TlogWriter(path)
+            self._csv_file = open(path.with_suffix(".csv"), "w", newline="")  # noqa: SIM115 - closed in _close_logs
+            self._csv = csv.writer(self._csv_file)
+            self._csv.writerow(CSV_COLUMNS)
+
+    def _close_logs(self) -> None:
+        if self._tlog is not None:
+            self._tlog.close()
+            self._tlog = None
+        if self._csv_file is not None:
+            self._csv_file.close()
+            self._csv_file = self._csv = None
+
+    def _warn(self, text: str) -> None:
+        log.warning(text)
+        self._warnings.append(text)
+
+    def _mode_name(self) -> str:
+        return codec.mode_name(self.autopilot, self._custom_mode) if self.autopilot else "unknown"
+
+    def _measured_rate(self) -> float:
+        if self._attitude_in < 2 or self._attitude_t is None or self._attitude_t <= self._attitude_first_t:
+            return math.nan
+        return (self._attitude_in - 1) / (self._attitude_t - self._attitude_first_t)
+
+    def _result(self) -> FlightResult:
+        rows = self._rows
+        n = len(rows)
+
+        def stack(values: list, width: int = 3) -> np.ndarray:
+            return np.array(values, dtype=float).reshape(n, width) if width > 1 else np.array(values, dtype=float)
+
+        latency_ms = np.asarray(self._latency) * 1e3
+        restarts = self._law.status().get("restarts", np.zeros(3)) if n else np.zeros(3)
+        return FlightResult(
+            autopilot=self.autopilot or "unknown",
+            stop_reason=self._stop_reason,
+            message=self._stop_message,
+            t=stack([r[0] for r in rows], 1),
+            euler=stack([r[1] for r in rows]),
+            reference=stack([r[2] for r in rows]),
+            e=stack([r[3]["e"] for r in rows]),
+            theta_b=stack([r[3]["theta_b"] for r in rows]),
+            u=stack([r[4] for r in rows]),
+            delta_hat=stack([r[3]["delta_hat"] for r in rows]),
+            omega_sp=stack([r[5] for r in rows]),
+            thrust=stack([r[6] for r in rows], 1),
+            engaged=n > 0,
+            t0_s=self._t0,
+            widened=self._widened,
+            restarts=np.asarray(restarts),
+            attitude_in=self._attitude_in,
+            commands_out=self._commands_out,
+            rejected=self._rejected,
+            out_of_order=self._out_of_order,
+            gaps=self._gaps,
+            attitude_rate_hz=self._measured_rate(),
+            latency_ms_median=float(np.median(latency_ms)) if latency_ms.size else math.nan,
+            latency_ms_p99=float(np.percentile(latency_ms, 99)) if latency_ms.size else math.nan,
+            handback=self._handback,
+            warnings=list(self._warnings),
+        )
+
+
+def fly(
+    url: str,
+    law: Any,
+    reference_fn: Callable[[float], Reference],
+    settings: OffboardSettings | Mapping[str, Any] | None,
+    duration_s: float,
+    autopilot: str = "auto",
+    arm: bool = False,
+    log_path: str | Path | None = None,
+) -> FlightResult:
+    """Open ``url``, fly ``law`` on ``reference_fn`` for ``duration_s`` [s], close. See ``OffboardClient.fly``.
+
+    ``settings``: ``OffboardSettings``, a config dict (whole config or its ``offboard`` section), or None.
+    """
+    with OffboardClient(url, settings) as client:
+        return client.fly(law, reference_fn, duration_s, autopilot=autopilot, arm=arm, log_path=log_path)

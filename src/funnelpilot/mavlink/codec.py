@@ -1,0 +1,337 @@
+"""MAVLink messages of the offboard client as plain values: pure, no sockets, no clocks.
+
+- Telemetry in: ``attitude_to_state`` turns an ``ATTITUDE`` message into ``(t_s, VehicleState)`` and refuses
+  values that cannot be a real attitude (``TelemetryError`` names the field).
+- Commands out: ``rates_command_fields`` gives the ``SET_ATTITUDE_TARGET`` fields of a body-rate + thrust
+  setpoint; ``encode_set_attitude_target`` packs them by keyword. Never pass a tenth positional argument to
+  pymavlink's ``set_attitude_target_send``: the bundled dialect has no ``thrust_body`` field, so a tenth argument
+  lands in ``force_mavlink1`` and silently turns the frame into MAVLink 1.
+- Modes: PX4's custom_mode packs main mode << 16 | sub mode << 24; ArduPilot Copter's custom_mode is the mode
+  number. Helpers decode/encode both and tell whether a HEARTBEAT shows the offboard mode.
+- COMMAND_LONG payloads (``command_long_fields``) for SET_MESSAGE_INTERVAL, DO_SET_MODE and ARM_DISARM.
+
+All message objects come from pymavlink's MAVLink 2 ``ardupilotmega`` dialect (a superset of ``common``),
+imported directly so that the wire version does not depend on the ``MAVLINK20`` environment variable.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from funnelpilot.types import VehicleState
+
+#: The pymavlink module (MAVLink 2, ardupilotmega dialect) used by the client and the tests.
+MAVLINK = mavlink2
+
+# SET_ATTITUDE_TARGET.type_mask bits (ATTITUDE_TARGET_TYPEMASK); a set bit means "ignore this field".
+TYPEMASK_BODY_ROLL_RATE_IGNORE = mavlink2.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE  # 1
+TYPEMASK_BODY_PITCH_RATE_IGNORE = mavlink2.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE  # 2
+TYPEMASK_BODY_YAW_RATE_IGNORE = mavlink2.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE  # 4
+#: Bit 5 (32), THRUST_BODY_SET in newer MAVLink; not in pymavlink's bundled dialect. Never set here.
+TYPEMASK_THRUST_BODY_SET = 32
+TYPEMASK_THROTTLE_IGNORE = mavlink2.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE  # 64
+TYPEMASK_ATTITUDE_IGNORE = mavlink2.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE  # 128
+#: Body rates and thrust used, attitude quaternion ignored.
+RATES_THRUST_TYPE_MASK = TYPEMASK_ATTITUDE_IGNORE
+
+MAV_AUTOPILOT_PX4 = mavlink2.MAV_AUTOPILOT_PX4  # 12
+MAV_AUTOPILOT_ARDUPILOTMEGA = mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA  # 3
+MAV_AUTOPILOT_INVALID = mavlink2.MAV_AUTOPILOT_INVALID  # 8
+MAV_COMP_ID_AUTOPILOT1 = mavlink2.MAV_COMP_ID_AUTOPILOT1  # 1
+MAV_COMP_ID_ONBOARD_COMPUTER = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
+MAV_TYPE_ONBOARD_CONTROLLER = mavlink2.MAV_TYPE_ONBOARD_CONTROLLER  # 18
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED  # 1
+MAV_MODE_FLAG_SAFETY_ARMED = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED  # 128
+
+MAV_CMD_SET_MESSAGE_INTERVAL = mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL  # 511
+MAV_CMD_DO_SET_MODE = mavlink2.MAV_CMD_DO_SET_MODE  # 176
+MAV_CMD_COMPONENT_ARM_DISARM = mavlink2.MAV_CMD_COMPONENT_ARM_DISARM  # 400
+MSG_ID_ATTITUDE = mavlink2.MAVLINK_MSG_ID_ATTITUDE  # 30
+
+MAV_RESULT_ACCEPTED = mavlink2.MAV_RESULT_ACCEPTED  # 0
+MAV_RESULT_TEMPORARILY_REJECTED = mavlink2.MAV_RESULT_TEMPORARILY_REJECTED  # 1
+MAV_RESULT_DENIED = mavlink2.MAV_RESULT_DENIED  # 2
+MAV_RESULT_UNSUPPORTED = mavlink2.MAV_RESULT_UNSUPPORTED  # 3
+MAV_RESULT_FAILED = mavlink2.MAV_RESULT_FAILED  # 4
+MAV_RESULT_IN_PROGRESS = mavlink2.MAV_RESULT_IN_PROGRESS  # 5
+
+#: Heartbeat types that are never the vehicle's autopilot.
+NON_VEHICLE_TYPES = frozenset(
+    {
+        mavlink2.MAV_TYPE_GCS,
+        mavlink2.MAV_TYPE_ONBOARD_CONTROLLER,
+        mavlink2.MAV_TYPE_GIMBAL,
+        mavlink2.MAV_TYPE_ADSB,
+        mavlink2.MAV_TYPE_CAMERA,
+    }
+)
+
+# PX4 custom_mode: px4_custom_mode union { reserved:16, main_mode:8, sub_mode:8 }.
+PX4_MAIN_MODE_MANUAL = 1
+PX4_MAIN_MODE_ALTCTL = 2
+PX4_MAIN_MODE_POSCTL = 3
+PX4_MAIN_MODE_AUTO = 4
+PX4_MAIN_MODE_ACRO = 5
+PX4_MAIN_MODE_OFFBOARD = 6
+PX4_MAIN_MODE_STABILIZED = 7
+PX4_SUB_MODE_AUTO_LOITER = 3
+PX4_MAIN_MODE_NAMES = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED"}
+PX4_AUTO_SUB_MODE_NAMES = {1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND"}
+
+# ArduPilot Copter flight-mode numbers (custom_mode).
+ARDUPILOT_MODE_STABILIZE = 0
+ARDUPILOT_MODE_ALT_HOLD = 2
+ARDUPILOT_MODE_GUIDED = 4
+ARDUPILOT_MODE_LOITER = 5
+ARDUPILOT_MODE_LAND = 9
+ARDUPILOT_MODE_BRAKE = 17
+ARDUPILOT_MODE_GUIDED_NOGPS = 20
+ARDUPILOT_MODE_NUMBERS = {
+    "STABILIZE": 0,
+    "ACRO": 1,
+    "ALT_HOLD": 2,
+    "AUTO": 3,
+    "GUIDED": 4,
+    "LOITER": 5,
+    "RTL": 6,
+    "LAND": 9,
+    "POSHOLD": 16,
+    "BRAKE": 17,
+    "GUIDED_NOGPS": 20,
+}
+ARDUPILOT_MODE_NAMES = {v: k for k, v in ARDUPILOT_MODE_NUMBERS.items()}
+#: Modes in which ArduPilot Copter follows SET_ATTITUDE_TARGET.
+ARDUPILOT_GUIDED_MODES = frozenset({ARDUPILOT_MODE_GUIDED, ARDUPILOT_MODE_GUIDED_NOGPS})
+
+#: ArduPilot GUID_OPTIONS bit 3: SET_ATTITUDE_TARGET thrust is thrust (otherwise a climb rate).
+GUID_OPTIONS_THRUST_AS_THRUST = 8
+#: COMPONENT_ARM_DISARM param2 that forces arming (skips pre-arm checks).
+FORCE_ARM_MAGIC = {"px4": 21196.0, "ardupilot": 2989.0}
+
+#: Largest |body rate| accepted from telemetry [rad/s] (a 2000 deg/s gyro range, with margin).
+MAX_BODY_RATE_RAD_S = 40.0
+#: Slack on the angle ranges of ATTITUDE [rad] (float32 rounding of +-pi).
+ANGLE_SLACK_RAD = 1e-3
+
+UINT32_RANGE = 1 << 32
+
+
+class TelemetryError(ValueError):
+    """A telemetry message was refused; ``field`` names the offending field."""
+
+    def __init__(self, field: str, value: Any, why: str) -> None:
+        super().__init__(f"ATTITUDE.{field} = {value!r}: {why}")
+        self.field = field
+        self.value = value
+
+
+# ----------------------------------------------------------------------------------------------------- telemetry
+
+
+def attitude_to_state(msg: Any) -> tuple[float, VehicleState]:
+    """``ATTITUDE`` -> ``(t_s, VehicleState)``; ``t_s`` = time_boot_ms / 1000 [s] (not unwrapped).
+
+    Refuses (``TelemetryError`` naming the field) a non-finite value, a time that is not a uint32 of ms, roll or
+    yaw outside [-pi, pi] (yaw in [0, 2 pi) is accepted and wrapped), pitch outside [-pi/2, pi/2] and body rates
+    beyond ``MAX_BODY_RATE_RAD_S``. Works on any object with the ATTITUDE attribute names.
+    """
+    t_ms = getattr(msg, "time_boot_ms", None)
+    if isinstance(t_ms, bool) or not isinstance(t_ms, (int, np.integer)) or not 0 <= t_ms < UINT32_RANGE:
+        raise TelemetryError("time_boot_ms", t_ms, "not a uint32 millisecond count")
+    values = {}
+    for name in ("roll", "pitch", "yaw", "rollspeed", "pitchspeed", "yawspeed"):
+        value = getattr(msg, name, None)
+        try:
+            value = float(value)
+        except (TypeError, ValueError):
+            raise TelemetryError(name, value, "not a number") from None
+        if not math.isfinite(value):
+            raise TelemetryError(name, value, "not finite")
+        values[name] = value
+    limits = {"roll": math.pi, "pitch": math.pi / 2, "yaw": 2 * math.pi}
+    for name, limit in limits.items():
+        if abs(values[name]) > limit + ANGLE_SLACK_RAD:
+            raise TelemetryError(name, values[name], f"outside +-{limit:.4f} rad")
+    for name in ("rollspeed", "pitchspeed", "yawspeed"):
+        if abs(values[name]) > MAX_BODY_RATE_RAD_S:
+            raise TelemetryError(name, values[name], f"|rate| above {MAX_BODY_RATE_RAD_S} rad/s")
+    yaw = (values["yaw"] + math.pi) % (2 * math.pi) - math.pi
+    euler = np.array([values["roll"], values["pitch"], yaw])
+    rates = np.array([values["rollspeed"], values["pitchspeed"], values["yawspeed"]])
+    return t_ms / 1000.0, VehicleState(euler, rates)
+
+
+class BootTimeUnwrapper:
+    """Turns successive uint32 time_boot_ms values into a monotonic time [s] across the 49.7-day wrap."""
+
+    def __init__(self) -> None:
+        self._last_ms: int | None = None
+        self._offset_ms = 0
+
+    def __call__(self, time_boot_ms: int) -> float:
+        """Time [s] for this sample; a jump back of more than half the range counts as a wrap."""
+        if self._last_ms is not None and time_boot_ms < self._last_ms - UINT32_RANGE // 2:
+            self._offset_ms += UINT32_RANGE
+        self._last_ms = time_boot_ms
+        return (time_boot_ms + self._offset_ms) / 1000.0
+
+
+# ------------------------------------------------------------------------------------------------------ commands
+
+
+def rates_command_fields(
+    time_boot_ms: int,
+    rates_rad_s,
+    thrust: float,
+    *,
+    target_system: int = 1,
+    target_component: int = MAV_COMP_ID_AUTOPILOT1,
+) -> dict[str, Any]:
+    """``SET_ATTITUDE_TARGET`` fields of a body-rate [rad/s] (p, q, r) + collective thrust [0..1] setpoint.
+
+    type_mask = ATTITUDE_IGNORE (128), q = identity (ignored). Raises ``ValueError`` for non-finite rates or a
+    thrust outside [0, 1]. Pass the dict by keyword (``encode_set_attitude_target``).
+    """
+    rates = [float(v) for v in np.asarray(rates_rad_s, dtype=float).reshape(3)]
+    if not all(math.isfinite(v) for v in rates):
+        raise ValueError(f"body-rate setpoint must be finite, got {rates!r}")
+    thrust = float(thrust)
+    if not (math.isfinite(thrust) and 0.0 <= thrust <= 1.0):
+        raise ValueError(f"thrust must lie in [0, 1], got {thrust!r}")
+    return {
+        "time_boot_ms": int(time_boot_ms) % UINT32_RANGE,
+        "target_system": int(target_system),
+        "target_component": int(target_component),
+        "type_mask": RATES_THRUST_TYPE_MASK,
+        "q": [1.0, 0.0, 0.0, 0.0],
+        "body_roll_rate": rates[0],
+        "body_pitch_rate": rates[1],
+        "body_yaw_rate": rates[2],
+        "thrust": thrust,
+    }
+
+
+def encode_set_attitude_target(mav: Any, fields: dict[str, Any]) -> Any:
+    """The ``SET_ATTITUDE_TARGET`` message of ``fields`` built by keyword on a pymavlink ``MAVLink`` object."""
+    return mav.set_attitude_target_encode(**fields)
+
+
+def command_long_fields(
+    command: int,
+    params: tuple[float, ...] = (),
+    *,
+    target_system: int = 1,
+    target_component: int = MAV_COMP_ID_AUTOPILOT1,
+    confirmation: int = 0,
+) -> dict[str, Any]:
+    """``COMMAND_LONG`` fields; ``params`` are param1.. (up to 7, the rest 0)."""
+    if len(params) > 7:
+        raise ValueError(f"COMMAND_LONG takes at most 7 params, got {len(params)}")
+    padded = [float(p) for p in params] + [0.0] * (7 - len(params))
+    fields: dict[str, Any] = {
+        "target_system": int(target_system),
+        "target_component": int(target_component),
+        "command": int(command),
+        "confirmation": int(confirmation),
+    }
+    fields.update({f"param{i + 1}": padded[i] for i in range(7)})
+    return fields
+
+
+def message_interval_params(message_id: int, rate_hz: float) -> tuple[float, ...]:
+    """MAV_CMD_SET_MESSAGE_INTERVAL params: message id and interval [us] for ``rate_hz`` [Hz]."""
+    if not rate_hz > 0:
+        raise ValueError(f"message rate must be > 0 Hz, got {rate_hz!r}")
+    return (float(message_id), round(1e6 / rate_hz))
+
+
+def set_mode_params(autopilot: str, custom_mode: int) -> tuple[float, ...]:
+    """MAV_CMD_DO_SET_MODE params for a custom mode of ``autopilot`` ("px4" | "ardupilot").
+
+    PX4: (CUSTOM_MODE_ENABLED, main, sub); ArduPilot: (CUSTOM_MODE_ENABLED, mode number).
+    """
+    if autopilot == "px4":
+        main, sub = decode_px4_custom_mode(custom_mode)
+        return (float(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(main), float(sub))
+    if autopilot == "ardupilot":
+        return (float(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(custom_mode))
+    raise ValueError(f"unknown autopilot {autopilot!r}")
+
+
+def arm_params(autopilot: str, arm: bool = True, force: bool = False) -> tuple[float, ...]:
+    """MAV_CMD_COMPONENT_ARM_DISARM params; ``force`` adds the autopilot's magic param2 (PX4 21196, AP 2989)."""
+    return (1.0 if arm else 0.0, FORCE_ARM_MAGIC[autopilot] if force else 0.0)
+
+
+def named_value_fields(time_boot_ms: int, name: str, value: float) -> dict[str, Any]:
+    """``NAMED_VALUE_FLOAT`` fields; ``name`` at most 10 characters."""
+    if len(name) > 10:
+        raise ValueError(f"NAMED_VALUE_FLOAT name is at most 10 characters, got {name!r}")
+    return {"time_boot_ms": int(time_boot_ms) % UINT32_RANGE, "name": name.encode("ascii"), "value": float(value)}
+
+
+def heartbeat_fields() -> dict[str, Any]:
+    """The client's own ``HEARTBEAT``: an onboard controller, autopilot INVALID, active."""
+    return {
+        "type": MAV_TYPE_ONBOARD_CONTROLLER,
+        "autopilot": MAV_AUTOPILOT_INVALID,
+        "base_mode": 0,
+        "custom_mode": 0,
+        "system_status": mavlink2.MAV_STATE_ACTIVE,
+    }
+
+
+# --------------------------------------------------------------------------------------------------------- modes
+
+
+def px4_custom_mode(main_mode: int, sub_mode: int = 0) -> int:
+    """PX4 custom_mode = main << 16 | sub << 24."""
+    if not (0 <= main_mode < 256 and 0 <= sub_mode < 256):
+        raise ValueError(f"PX4 main/sub mode must be bytes, got {main_mode!r}, {sub_mode!r}")
+    return (int(main_mode) << 16) | (int(sub_mode) << 24)
+
+
+def decode_px4_custom_mode(custom_mode: int) -> tuple[int, int]:
+    """(main mode, sub mode) of a PX4 custom_mode."""
+    return (int(custom_mode) >> 16) & 0xFF, (int(custom_mode) >> 24) & 0xFF
+
+
+PX4_OFFBOARD = px4_custom_mode(PX4_MAIN_MODE_OFFBOARD)
+PX4_AUTO_LOITER = px4_custom_mode(PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_LOITER)
+
+
+def autopilot_flavor(heartbeat: Any) -> str | None:
+    """The flavor ("px4" or "ardupilot") of a vehicle autopilot HEARTBEAT (component 1, not a GCS), else None."""
+    if heartbeat.get_srcComponent() != MAV_COMP_ID_AUTOPILOT1 or heartbeat.type in NON_VEHICLE_TYPES:
+        return None
+    return {MAV_AUTOPILOT_PX4: "px4", MAV_AUTOPILOT_ARDUPILOTMEGA: "ardupilot"}.get(heartbeat.autopilot)
+
+
+def is_offboard_mode(autopilot: str, custom_mode: int) -> bool:
+    """True when ``custom_mode`` follows SET_ATTITUDE_TARGET: PX4 OFFBOARD, ArduPilot GUIDED or GUIDED_NOGPS."""
+    if autopilot == "px4":
+        return decode_px4_custom_mode(custom_mode)[0] == PX4_MAIN_MODE_OFFBOARD
+    if autopilot == "ardupilot":
+        return int(custom_mode) in ARDUPILOT_GUIDED_MODES
+    raise ValueError(f"unknown autopilot {autopilot!r}")
+
+
+def mode_name(autopilot: str, custom_mode: int) -> str:
+    """A readable name of ``custom_mode``, e.g. "OFFBOARD", "AUTO.LOITER", "GUIDED_NOGPS", "mode 42"."""
+    if autopilot == "px4":
+        main, sub = decode_px4_custom_mode(custom_mode)
+        name = PX4_MAIN_MODE_NAMES.get(main, f"main {main}")
+        if main == PX4_MAIN_MODE_AUTO:
+            name += "." + PX4_AUTO_SUB_MODE_NAMES.get(sub, str(sub))
+        return name
+    return ARDUPILOT_MODE_NAMES.get(int(custom_mode), f"mode {int(custom_mode)}")
+
+
+def result_name(result: int) -> str:
+    """MAV_RESULT name without its prefix, e.g. "TEMPORARILY_REJECTED"."""
+    entry = mavlink2.enums["MAV_RESULT"].get(int(result))
+    return entry.name.removeprefix("MAV_RESULT_") if entry is not None else f"result {int(result)}"

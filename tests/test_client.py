@@ -1,0 +1,523 @@
+"""The offboard client over real loopback UDP.
+
+Two autopilots stand on the other end: a tiny fake written here with pymavlink (a thread; first-order body-rate
+loop plus the Euler kinematics, lockstep on the client's setpoints), and the project's mock ``sitl_mock`` (a
+subprocess, both flavours) when it is present.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import re
+import select
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink import mavutil
+
+from funnelpilot.mavlink import codec
+from funnelpilot.mavlink.client import (
+    AutopilotNotFoundError,
+    OffboardClient,
+    OffboardSettings,
+    StopReason,
+    fly,
+)
+from funnelpilot.types import Reference
+from funnelpilot.vehicle.kinematics import body_to_euler_rates
+
+mavlink = codec.MAVLINK
+ROOT = Path(__file__).resolve().parents[1]
+MOCK_PRESENT = (ROOT / "sitl_mock" / "__main__.py").exists()
+
+DEG = math.pi / 180.0
+
+
+# --------------------------------------------------------------------------------------------------- helpers
+
+
+def demo_config() -> dict:
+    from funnelpilot.config import load_config
+
+    return load_config(None)
+
+
+def demo_law(cfg: dict):
+    from funnelpilot.scenario import build_law
+
+    return build_law(cfg)
+
+
+def demo_reference(cfg: dict):
+    from funnelpilot.scenario import ReferenceSignal
+
+    return ReferenceSignal(cfg["scenario"]["reference_deg"])
+
+
+def constant_reference(euler_deg) -> callable:
+    r = np.asarray(euler_deg, dtype=float) * DEG
+    return lambda t: Reference(r, np.zeros(3), np.zeros(3))
+
+
+def fast_settings(cfg: dict | None = None, **overrides) -> OffboardSettings:
+    base = dict(heartbeat_timeout_s=5.0, command_timeout_s=0.5, prestream_s=0.3, mode_retry_delay_s=0.1)
+    base.update(overrides)
+    return OffboardSettings.from_config(cfg or demo_config(), **base)
+
+
+class _Sink:
+    def __init__(self, sock: socket.socket) -> None:
+        self.sock = sock
+        self.addr: tuple[str, int] | None = None
+
+    def write(self, buf: bytes) -> None:
+        if self.addr is not None:
+            with contextlib.suppress(OSError):
+                self.sock.sendto(bytes(buf), self.addr)
+
+
+class FakeAutopilot(threading.Thread):
+    """A minimal PX4 / ArduPilot over UDP: streams ATTITUDE, answers commands, flies body-rate setpoints.
+
+    Plant: omega_dot = (omega_sp - omega) / T + d, Theta_dot = Gamma omega; omega_sp = 0 outside the offboard
+    mode. Lockstep: after each ATTITUDE it waits (up to 50 ms) for a setpoint before the next physics step.
+    """
+
+    def __init__(
+        self,
+        flavor: str,
+        target: tuple[str, int],
+        *,
+        dt_s: float = 0.004,
+        time_constant_s=(0.06, 0.08, 0.25),
+        disturbance=lambda t: np.array([0.5 * math.sin(1.3 * t), 0.4 * math.cos(0.9 * t), 0.1]),
+        mode_reply: int = codec.MAV_RESULT_ACCEPTED,
+        guid_options: int = 8,
+        initial_euler_deg=(0.0, 0.0, 0.0),
+        boot_s: float = 7.0,
+    ) -> None:
+        super().__init__(daemon=True)
+        self.flavor = flavor
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sink = _Sink(self.sock)
+        self.sink.addr = target
+        self.mav = mavlink.MAVLink(self.sink, srcSystem=1, srcComponent=1)
+        self.gcs = mavlink.MAVLink(self.sink, srcSystem=255, srcComponent=190)
+        self.parser = mavlink.MAVLink(None)
+        self.dt = dt_s
+        self.t_r = np.asarray(time_constant_s, dtype=float)
+        self.disturbance = disturbance
+        self.mode_reply = mode_reply
+        self.guid_options = guid_options
+        self.euler = np.asarray(initial_euler_deg, dtype=float) * DEG
+        self.omega = np.zeros(3)
+        self.omega_sp = np.zeros(3)
+        self.t = boot_s
+        self.custom_mode = codec.px4_custom_mode(codec.PX4_MAIN_MODE_POSCTL) if flavor == "px4" else 0
+        self.armed = False
+        self.interval_s = 0.02 if flavor == "px4" else None  # PX4 streams ATTITUDE at boot, ArduPilot when asked
+        self.commands: list[tuple[int, list[float]]] = []
+        self.setpoints = 0
+        self.stopped = threading.Event()
+        self._got_setpoint = False
+        self._next_attitude = self.t
+        self._next_heartbeat = self.t
+
+    # -- test hooks
+    def take_mode(self, custom_mode: int) -> None:
+        """The pilot switches mode; the next heartbeat shows it at once."""
+        self.custom_mode = custom_mode
+        self._next_heartbeat = self.t
+
+    def stop(self) -> None:
+        self.stopped.set()
+        self.join(2.0)
+        self.sock.close()
+
+    @property
+    def offboard(self) -> bool:
+        return codec.is_offboard_mode(self.flavor, self.custom_mode)
+
+    # -- the loop
+    def run(self) -> None:
+        try:
+            while not self.stopped.is_set():
+                self._step()
+        except OSError:
+            pass
+
+    def _step(self) -> None:
+        sent_attitude = False
+        if self.t >= self._next_heartbeat:
+            self._next_heartbeat = self.t + 1.0
+            base = codec.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (codec.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
+            autopilot = codec.MAV_AUTOPILOT_PX4 if self.flavor == "px4" else codec.MAV_AUTOPILOT_ARDUPILOTMEGA
+            self.gcs.send(self.gcs.heartbeat_encode(mavlink.MAV_TYPE_GCS, codec.MAV_AUTOPILOT_INVALID, 0, 0, 4))
+            self.mav.send(self.mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, autopilot, base, self.custom_mode, 4))
+        if self.interval_s is not None and self.t >= self._next_attitude - 1e-9:
+            self._next_attitude += self.interval_s
+            e, w = self.euler, self.omega
+            t_ms = int(round(self.t * 1000))
+            self.mav.send(self.mav.attitude_encode(t_ms, e[0], e[1], e[2], w[0], w[1], w[2]))
+            sent_attitude = True
+        self._got_setpoint = False
+        deadline = time.monotonic() + (0.05 if sent_attitude else self.dt)
+        while not self.stopped.is_set():
+            remaining = deadline - time.monotonic()
+            if remaining <= 0 or (sent_attitude and self._got_setpoint):
+                break
+            ready, _, _ = select.select([self.sock], [], [], remaining)
+            if ready:
+                self._receive()
+        self._physics()
+
+    def _receive(self) -> None:
+        data, addr = self.sock.recvfrom(65535)
+        for msg in self.parser.parse_buffer(data) or []:
+            self._handle(msg)
+
+    def _physics(self) -> None:
+        n = 4
+        h = self.dt / n
+        if not (self.offboard and self.armed):  # on the ground or held by the autopilot: still
+            self.t += self.dt
+            return
+        for _ in range(n):
+            omega_dot = (self.omega_sp - self.omega) / self.t_r + self.disturbance(self.t)
+            self.euler = self.euler + h * body_to_euler_rates(self.euler, self.omega)
+            self.omega = self.omega + h * omega_dot
+            self.t += h
+        self.euler[2] = (self.euler[2] + math.pi) % (2 * math.pi) - math.pi
+
+    def _ack(self, command: int, result: int) -> None:
+        self.mav.send(self.mav.command_ack_encode(command, result, 0, 0, 245, 191))
+
+    def _handle(self, msg) -> None:
+        kind = msg.get_type()
+        if kind == "SET_ATTITUDE_TARGET":
+            self.omega_sp = np.array([msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate])
+            self.setpoints += 1
+            self._got_setpoint = True
+        elif kind == "COMMAND_LONG":
+            params = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
+            self.commands.append((msg.command, params))
+            if msg.command == codec.MAV_CMD_SET_MESSAGE_INTERVAL:
+                self.interval_s = params[1] * 1e-6
+                self._next_attitude = self.t
+                self._ack(msg.command, codec.MAV_RESULT_ACCEPTED)
+            elif msg.command == codec.MAV_CMD_DO_SET_MODE:
+                wanted = (
+                    codec.px4_custom_mode(int(params[1]), int(params[2])) if self.flavor == "px4" else int(params[1])
+                )
+                result = self.mode_reply if codec.is_offboard_mode(self.flavor, wanted) else codec.MAV_RESULT_ACCEPTED
+                if result == codec.MAV_RESULT_ACCEPTED:
+                    self.custom_mode = wanted
+                    self._next_heartbeat = self.t
+                else:
+                    self.mav.send(self.mav.statustext_encode(4, b"offboard not allowed in this test"))
+                self._ack(msg.command, result)
+            elif msg.command == codec.MAV_CMD_COMPONENT_ARM_DISARM:
+                self.armed = params[0] == 1.0
+                self._ack(msg.command, codec.MAV_RESULT_ACCEPTED)
+            else:
+                self._ack(msg.command, codec.MAV_RESULT_UNSUPPORTED)
+        elif kind == "PARAM_REQUEST_READ" and msg.param_id == "GUID_OPTIONS":
+            self.mav.send(self.mav.param_value_encode(b"GUID_OPTIONS", float(self.guid_options), 6, 900, 123))
+
+
+def _client_and_fake(flavor: str, settings: OffboardSettings, **fake_kw):
+    client = OffboardClient("udpin:127.0.0.1:0", settings).open()
+    fake = FakeAutopilot(flavor, client.local_address(), **fake_kw)
+    fake.start()
+    return client, fake
+
+
+def _fly_fake(flavor: str, duration_s: float = 3.0, *, settings=None, during=None, log_path=None, **fake_kw):
+    cfg = demo_config()
+    settings = settings or fast_settings(cfg)
+    client, fake = _client_and_fake(flavor, settings, **fake_kw)
+    if during is not None:
+        threading.Thread(target=during, args=(fake,), daemon=True).start()
+    try:
+        result = client.fly(demo_law(cfg), demo_reference(cfg), duration_s, arm=True, log_path=log_path)
+    finally:
+        client.close()
+        fake.stop()
+    return result, fake
+
+
+def _wait_offboard_for(fake: FakeAutopilot, sim_s: float) -> None:
+    """Block until the fake has flown ``sim_s`` of sim time in the offboard mode and armed."""
+    deadline = time.monotonic() + 20.0
+    while not (fake.offboard and fake.armed) and time.monotonic() < deadline:
+        time.sleep(0.002)
+    start = fake.t
+    while fake.t < start + sim_s and time.monotonic() < deadline:
+        time.sleep(0.002)
+
+
+def _assert_tracked(result, max_error_deg: float = 3.0) -> None:
+    assert result.engaged
+    assert np.all(result.funnel_ratio_max < 1.0), result.funnel_ratio_max
+    assert np.max(np.abs(result.e)) < max_error_deg * DEG
+    assert not result.widened.any()
+    assert result.rejected == 0 and result.out_of_order == 0
+    assert result.latency_ms_median < 20.0
+
+
+# ---------------------------------------------------------------------------------------- against the fake
+
+
+@pytest.mark.parametrize("flavor", ["px4", "ardupilot"])
+def test_fake_flight_engages_and_tracks(flavor, tmp_path):
+    result, fake = _fly_fake(flavor, 3.0, log_path=tmp_path / "flight.tlog")
+    assert result.autopilot == flavor
+    assert result.stop_reason is StopReason.DURATION, result.message
+    _assert_tracked(result)
+    n = result.t.size
+    assert 700 <= n <= 751  # 3 s at 250 Hz
+    assert result.t[0] == 0.0 and result.t[-1] == pytest.approx(3.0, abs=0.01)
+    for name in ("euler", "reference", "e", "theta_b", "u", "delta_hat", "omega_sp"):
+        assert getattr(result, name).shape == (n, 3)
+    assert result.commands_out >= n and result.attitude_in >= n
+    assert result.gaps == 0
+    assert "accepted" in result.handback
+    assert codec.is_offboard_mode(flavor, fake.custom_mode) is False  # handed back to a hold mode
+    # the USDE sees the disturbance (0.1-0.5 rad/s^2 plus the rate-loop model error) and stays bounded
+    assert np.all(np.isfinite(result.delta_hat)) and 0.05 < np.max(np.abs(result.delta_hat)) < 2.0
+    commands = [c for c, _ in fake.commands]
+    assert commands[0] == codec.MAV_CMD_SET_MESSAGE_INTERVAL
+    assert codec.MAV_CMD_DO_SET_MODE in commands and codec.MAV_CMD_COMPONENT_ARM_DISARM in commands
+    # the .tlog reads back in pymavlink with both directions; the .csv has one row per step
+    log = mavutil.mavlink_connection(str(tmp_path / "flight.tlog"))
+    kinds: dict[str, int] = {}
+    while (msg := log.recv_match()) is not None:
+        kinds[msg.get_type()] = kinds.get(msg.get_type(), 0) + 1
+    assert kinds["ATTITUDE"] >= n and kinds["SET_ATTITUDE_TARGET"] >= n
+    assert kinds.get("NAMED_VALUE_FLOAT", 0) >= 4 * 10  # 4 values at ~5 Hz for 3 s
+    assert kinds["COMMAND_ACK"] >= 2 and kinds["HEARTBEAT"] >= 2
+    rows = (tmp_path / "flight.csv").read_text().splitlines()
+    assert rows[0].split(",")[:3] == ["t", "e_roll", "e_pitch"] and len(rows) == n + 1
+
+
+def test_fake_widened_funnel_is_reported():
+    cfg = demo_config()
+    client, fake = _client_and_fake("px4", fast_settings(cfg), initial_euler_deg=(0.0, 0.0, 0.0))
+    try:
+        result = client.fly(demo_law(cfg), constant_reference([25.0, 0.0, 0.0]), 2.0, arm=True)
+    finally:
+        client.close()
+        fake.stop()
+    assert result.stop_reason is StopReason.DURATION
+    assert result.widened_axes == ["roll"]
+    assert abs(result.e[-1, 0]) < 5 * DEG  # converging towards the step
+
+
+def test_fake_mode_taken_away():
+    def pilot(fake):
+        _wait_offboard_for(fake, 1.0)
+        fake.take_mode(codec.px4_custom_mode(codec.PX4_MAIN_MODE_POSCTL))
+
+    result, fake = _fly_fake("px4", 30.0, during=pilot)
+    assert result.stop_reason is StopReason.MODE_LEFT
+    assert "POSCTL" in result.message
+    assert result.engaged and 0.9 < result.t[-1] < 1.5
+    assert "pilot" in result.handback
+    assert fake.custom_mode == codec.px4_custom_mode(codec.PX4_MAIN_MODE_POSCTL)  # not fought back
+
+
+def test_fake_stale_telemetry():
+    def kill(fake):
+        _wait_offboard_for(fake, 1.0)
+        fake.stopped.set()
+
+    result, _ = _fly_fake("ardupilot", 30.0, during=kill)
+    assert result.stop_reason is StopReason.STALE_TELEMETRY
+    assert "ATTITUDE" in result.message
+    assert result.engaged and 0.9 < result.t[-1] < 1.5
+    assert "failed" in result.handback  # nobody answered the hold request
+
+
+@pytest.mark.parametrize(
+    ("reply", "word"),
+    [(codec.MAV_RESULT_DENIED, "DENIED"), (codec.MAV_RESULT_TEMPORARILY_REJECTED, "TEMPORARILY_REJECTED")],
+)
+def test_fake_px4_refuses_offboard(reply, word):
+    settings = fast_settings(mode_retries=2)
+    result, fake = _fly_fake("px4", 3.0, settings=settings, mode_reply=reply)
+    assert result.stop_reason is StopReason.AUTOPILOT_REFUSED
+    assert "OFFBOARD" in result.message and word in result.message
+    assert "offboard not allowed in this test" in result.message  # the autopilot's STATUSTEXT
+    assert not result.engaged and result.t.shape == (0,) and result.euler.shape == (0, 3)
+    attempts = sum(1 for c, _ in fake.commands if c == codec.MAV_CMD_DO_SET_MODE)
+    assert attempts == (3 if reply == codec.MAV_RESULT_TEMPORARILY_REJECTED else 1)
+    assert result.handback == "none"
+
+
+def test_fake_ardupilot_guid_options_refused_then_allowed():
+    result, fake = _fly_fake("ardupilot", 1.0, guid_options=0)
+    assert result.stop_reason is StopReason.UNSAFE_CONFIG
+    assert "GUID_OPTIONS" in result.message and "climb rate" in result.message
+    assert not any(c == codec.MAV_CMD_DO_SET_MODE for c, _ in fake.commands)
+    settings = fast_settings(allow_climb_rate_thrust=True, on_exit="zero-rates")
+    result, _ = _fly_fake("ardupilot", 1.0, settings=settings, guid_options=0)
+    assert result.stop_reason is StopReason.DURATION
+    assert any("GUID_OPTIONS" in w for w in result.warnings)
+    assert "zero rates" in result.handback
+
+
+def test_fake_keyboard_interrupt_hands_back():
+    cfg = demo_config()
+    reference = demo_reference(cfg)
+
+    def interrupted(t: float) -> Reference:
+        if t > 0.5:
+            raise KeyboardInterrupt
+        return reference(t)
+
+    client, fake = _client_and_fake("ardupilot", fast_settings(cfg))
+    try:
+        result = client.fly(demo_law(cfg), interrupted, 30.0, arm=True)
+    finally:
+        client.close()
+        fake.stop()
+    assert result.stop_reason is StopReason.INTERRUPTED
+    assert result.engaged and result.t[-1] == pytest.approx(0.5, abs=0.01)
+    assert result.handback == "hold: LOITER accepted"
+    assert fake.custom_mode == codec.ARDUPILOT_MODE_LOITER
+
+
+def test_no_autopilot_is_a_clear_error():
+    settings = fast_settings(heartbeat_timeout_s=0.5)
+    with pytest.raises(AutopilotNotFoundError, match="HEARTBEAT"):
+        fly("udpin:127.0.0.1:0", demo_law(demo_config()), constant_reference([0, 0, 0]), settings, 1.0)
+
+
+def test_settings_from_config():
+    cfg = demo_config()
+    s = OffboardSettings.from_config(cfg)
+    assert s.rate_limit_rad_s == pytest.approx(tuple(np.deg2rad([220.0, 220.0, 200.0])))
+    assert s.rate_loop_time_constant_s == (0.07, 0.07, 0.3)
+    assert s.on_exit == "hold" and s.attitude_rate_hz == 250.0
+    assert OffboardSettings.from_config(cfg["offboard"], on_exit="zero-rates").on_exit == "zero-rates"
+    with pytest.raises(Exception, match="on_exit"):
+        OffboardSettings(on_exit="land")
+
+
+# ------------------------------------------------------------------------------------------ against the mock
+
+needs_mock = pytest.mark.skipif(not MOCK_PRESENT, reason="sitl_mock not present yet")
+
+
+class Mock:
+    """``python -m sitl_mock`` as a subprocess, in lockstep, sending to the client's port."""
+
+    def __init__(self, flavor: str, target: tuple[str, int], *extra: str) -> None:
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "src")]))
+        cmd = [sys.executable, "-m", "sitl_mock", "--flavor", flavor, "--lockstep", "--bind", "127.0.0.1:0"]
+        cmd += ["--target", f"{target[0]}:{target[1]}", *extra]
+        self.proc = subprocess.Popen(
+            cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+        )
+        line = self.proc.stdout.readline()
+        match = re.search(r"listening on ([\d.]+):(\d+)", line)
+        if not match:
+            self.proc.kill()
+            raise RuntimeError(f"sitl_mock did not start: {line!r} {self.proc.stdout.read()!r}")
+        self.address = (match.group(1), int(match.group(2)))
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+        self.proc.wait(5)
+        self.proc.stdout.close()
+
+
+def _fly_mock(flavor: str, duration_s: float, *, during=None, log_path=None, extra=(), **settings_kw):
+    cfg = demo_config()
+    client = OffboardClient("udpin:127.0.0.1:0", fast_settings(cfg, **settings_kw)).open()
+    mock = Mock(flavor, client.local_address(), *extra)
+    if during is not None:
+        threading.Thread(target=during, args=(mock,), daemon=True).start()
+    try:
+        return client.fly(demo_law(cfg), demo_reference(cfg), duration_s, arm=True, log_path=log_path)
+    finally:
+        client.close()
+        mock.stop()
+
+
+def _wait_engaged_then(delay_s: float, action):
+    def run(mock):
+        time.sleep(delay_s)
+        action(mock)
+
+    return run
+
+
+@needs_mock
+@pytest.mark.parametrize("flavor", ["px4", "ardupilot"])
+def test_mock_flight(flavor, tmp_path):
+    result = _fly_mock(flavor, 3.0, log_path=tmp_path / "mock.tlog")
+    assert result.autopilot == flavor
+    assert result.stop_reason is StopReason.DURATION, result.message
+    assert result.engaged
+    assert np.all(result.funnel_ratio_max < 1.0), result.funnel_ratio_max
+    assert np.max(np.abs(result.e)) < 5 * DEG
+    assert result.rejected == 0 and result.out_of_order == 0 and result.gaps == 0
+    assert result.t.size >= 700 and result.commands_out >= result.t.size
+    assert result.attitude_rate_hz == pytest.approx(250.0, rel=0.02)
+    assert result.latency_ms_median < 20.0 and result.latency_ms_p99 < 100.0
+    assert "accepted" in result.handback
+    log = mavutil.mavlink_connection(str(tmp_path / "mock.tlog"))
+    kinds = set()
+    while (msg := log.recv_match()) is not None:
+        kinds.add(msg.get_type())
+    assert {"ATTITUDE", "SET_ATTITUDE_TARGET", "HEARTBEAT", "COMMAND_ACK"} <= kinds
+
+
+@needs_mock
+def test_mock_killed_is_stale_telemetry():
+    result = _fly_mock("px4", 30.0, during=_wait_engaged_then(3.0, lambda m: m.proc.kill()))
+    assert result.stop_reason is StopReason.STALE_TELEMETRY, result.message
+    assert result.engaged
+
+
+@needs_mock
+def test_mock_mode_taken_by_gcs():
+    def gcs(mock):
+        time.sleep(3.0)
+        link = mavutil.mavlink_connection(
+            f"udpout:{mock.address[0]}:{mock.address[1]}", source_system=255, source_component=190
+        )
+        link.mav = mavlink.MAVLink(link, srcSystem=255, srcComponent=190)
+        for _ in range(3):
+            link.mav.command_long_send(1, 1, codec.MAV_CMD_DO_SET_MODE, 0, 1, 3, 0, 0, 0, 0, 0)  # POSCTL
+            time.sleep(0.1)
+        link.close()
+
+    result = _fly_mock("px4", 30.0, during=gcs)
+    assert result.stop_reason is StopReason.MODE_LEFT, result.message
+    assert result.engaged and "POSCTL" in result.message
+
+
+@needs_mock
+def test_mock_ardupilot_thrust_as_climb_rate_is_refused():
+    result = _fly_mock("ardupilot", 2.0, extra=("--param", "GUID_OPTIONS=0"))
+    assert result.stop_reason is StopReason.UNSAFE_CONFIG, result.message
+    assert "GUID_OPTIONS = 0" in result.message and not result.engaged
+
+
+@needs_mock
+def test_mock_zero_rates_exit():
+    result = _fly_mock("px4", 1.0, on_exit="zero-rates")
+    assert result.stop_reason is StopReason.DURATION, result.message
+    assert result.handback.startswith("zero rates")
