@@ -17,6 +17,8 @@ controller:
   usde: {k: 0.02}
   funnel: {alpha_deg: 10.0, l: 1.0, gamma_deg: 1.5}
   gains: {k_theta: [2.0, 2.0, 1.5], k_omega: [10.0, 10.0, 6.0], cross_term_deg_s2: 1.0}
+metrics:
+  convergence_threshold_deg: 0.25   # |e| band for the convergence time (the funnel's gamma is 1.5 deg)
 offboard:
   rate_loop_time_constant_s: [0.07, 0.07, 0.3]
   rate_limit_deg_s: [220.0, 220.0, 200.0]

@@ -81,12 +81,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_sim)
-    try:
-        from funnelpilot import flycli
+    from funnelpilot import flycli
 
-        flycli.add_commands(sub)
-    except ImportError:  # the MAVLink commands are optional while they are being built
-        pass
+    flycli.add_commands(sub)
     return p
 
 

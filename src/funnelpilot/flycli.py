@@ -1,0 +1,268 @@
+"""The ``fly`` and ``demo`` commands: wiring of the config, the law, the MAVLink client and the bundled mock."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from funnelpilot import metrics
+from funnelpilot.config import load_config
+from funnelpilot.mavlink import ClientError, FlightResult, OffboardClient, StopReason, fly
+from funnelpilot.scenario import DEG, FunnelSpec, ReferenceSignal, build_law
+from funnelpilot.vehicle.kinematics import body_to_euler_rates
+
+#: Stop reasons that end a flight as planned (exit status 0).
+CLEAN_STOPS = (StopReason.DURATION, StopReason.INTERRUPTED)
+
+
+def flight_summary(result: FlightResult, cfg: dict[str, Any]) -> dict[str, Any]:
+    """The ``flight`` object of ``fly --json``: per-axis figures against the configured funnel, and the link."""
+    out: dict[str, Any] = {
+        "autopilot": result.autopilot,
+        "stop_reason": str(result.stop_reason.value if hasattr(result.stop_reason, "value") else result.stop_reason),
+        "message": result.message,
+        "engaged": result.engaged,
+        "steps": int(result.t.size),
+        "widened_axes": result.widened_axes,
+        "funnel_restarts": [int(x) for x in np.asarray(result.restarts).ravel()],
+        "handback": result.handback,
+        "warnings": list(result.warnings),
+        "link": {
+            "attitude_in": result.attitude_in,
+            "commands_out": result.commands_out,
+            "rejected": result.rejected,
+            "out_of_order": result.out_of_order,
+            "gaps": result.gaps,
+            "attitude_rate_hz": result.attitude_rate_hz,
+            "latency_ms_median": result.latency_ms_median,
+            "latency_ms_p99": result.latency_ms_p99,
+        },
+    }
+    if result.t.size >= 2:
+        m = cfg["metrics"]
+        theta_b = np.repeat(FunnelSpec.from_config(cfg).bound(result.t)[:, None], 3, axis=1)
+        window = tuple(m["precision_window_s"]) if m["precision_window_s"] else None
+        axes = metrics.axis_metrics(
+            result.t, result.e, theta_b, result.u, None, m["convergence_threshold_deg"] * DEG, window
+        )
+        out["axes"], out["funnel_held"] = axes, metrics.funnel_held(axes)
+    else:
+        out["axes"], out["funnel_held"] = {}, False
+    return out
+
+
+def cmd_fly(args: argparse.Namespace) -> int:
+    cfg = load_config(args.config)
+    duration = args.duration if args.duration is not None else cfg["scenario"]["duration_s"]
+    law = build_law(cfg)
+    ref = ReferenceSignal(cfg["scenario"]["reference_deg"])
+    try:
+        result = fly(args.url, law, ref, cfg, duration, autopilot=args.autopilot, arm=args.arm, log_path=args.log)
+    except ClientError as exc:
+        print(f"funnelpilot fly: {exc}", file=sys.stderr)
+        return 1
+    if args.json:
+        print(json.dumps({"flight": flight_summary(result, cfg)}))
+    else:
+        print(result.summary())
+    return 0 if result.stop_reason in CLEAN_STOPS else 1
+
+
+def _start_mock(flavor: str, port: int, config: str | None, log_path: Path) -> subprocess.Popen:
+    cmd = [
+        sys.executable,
+        "-m",
+        "sitl_mock",
+        "--flavor",
+        flavor,
+        "--lockstep",
+        "--bind",
+        "127.0.0.1:0",
+        "--target",
+        f"127.0.0.1:{port}",
+        "--log",
+        str(log_path),
+    ]
+    if config is not None:
+        cmd += ["--config", str(config)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    line = proc.stdout.readline() if proc.stdout else ""
+    if "listening on" not in line:
+        proc.kill()
+        err = proc.stderr.read() if proc.stderr else ""
+        raise ClientError(f"the mock autopilot did not start: {(line + err).strip()}")
+    return proc
+
+
+def _stop(proc: subprocess.Popen) -> str:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+    try:
+        out, _ = proc.communicate(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, _ = proc.communicate()
+    return (out or "").strip().splitlines()[-1] if out and out.strip() else ""
+
+
+def flown_delta(result: FlightResult, mock_csv: Path) -> np.ndarray | None:
+    """The Delta the USDE saw in flight, from the mock's own record: d/dt(Gamma omega) - u_applied (T, 3)."""
+    try:
+        with open(mock_csv, newline="") as f:
+            rows = list(csv.reader(f))
+    except OSError:
+        return None
+    if len(rows) < 3 or result.t.size < 3:
+        return None
+    head = rows[0]
+    data = np.array([[float(x) for x in r[: len(head)]] for r in rows[1:]])
+    col = {name: i for i, name in enumerate(head)}
+    t = data[:, col["t_s"]]
+    euler = data[:, [col["roll_rad"], col["pitch_rad"], col["yaw_rad"]]].T
+    rates = data[:, [col["p_rad_s"], col["q_rad_s"], col["r_rad_s"]]].T
+    omega2 = body_to_euler_rates(euler, rates).T
+    t_abs = result.t + result.t0_s
+    dt = np.median(np.diff(result.t))
+    before = np.stack([np.interp(t_abs, t, omega2[:, i]) for i in range(3)], axis=1)
+    after = np.stack([np.interp(t_abs + dt, t, omega2[:, i]) for i in range(3)], axis=1)
+    return (after - before) / dt - result.u
+
+
+def demo_figures(result: FlightResult, delta: np.ndarray | None, cfg: dict[str, Any], out: Path) -> list[Path]:
+    """Attitude vs reference, error inside the funnel, Delta vs Delta_hat, rate commands (PNG, degrees)."""
+    from funnelpilot.plots import _plt, _save, _three, funnel_figure
+
+    plt = _plt()
+    out.mkdir(parents=True, exist_ok=True)
+    t = result.t
+    paths = []
+    fig, axs = _three(plt, "demo - attitude vs reference (flown over MAVLink)")
+    for i, ax in enumerate(axs):
+        ax.plot(t, result.reference[:, i] / DEG, "k--", lw=1, label="reference")
+        ax.plot(t, result.euler[:, i] / DEG, lw=1.2, label=metrics.AXES[i])
+        ax.set_ylabel(f"{metrics.AXES[i]} [deg]")
+        ax.legend(loc="upper right", fontsize=8)
+    paths.append(_save(fig, out / "demo_attitude.png"))
+    plt.close(fig)
+    theta_b = np.repeat(FunnelSpec.from_config(cfg).bound(t)[:, None], 3, axis=1)
+    paths.append(funnel_figure(t, result.e, theta_b, out / "demo_funnel.png", "demo - errors inside the funnel"))
+    fig, axs = _three(plt, "demo - Delta (flown: d/dt(Gamma omega) - u) vs USDE Delta_hat")
+    for i, ax in enumerate(axs):
+        if delta is not None:
+            ax.plot(t, delta[:, i] / DEG, "k", lw=0.8, label="Delta (from the mock's record)")
+        ax.plot(t, result.delta_hat[:, i] / DEG, "r--", lw=1, label="Delta_hat")
+        ax.set_ylabel(f"{metrics.AXES[i]} [deg/s^2]")
+        ax.legend(loc="upper right", fontsize=8)
+    paths.append(_save(fig, out / "demo_disturbance.png"))
+    plt.close(fig)
+    fig, axs = _three(plt, "demo - body-rate commands sent (SET_ATTITUDE_TARGET)")
+    for i, ax in enumerate(axs):
+        ax.plot(t, result.omega_sp[:, i] / DEG, lw=1)
+        ax.set_ylabel(f"{'pqr'[i]}_sp [deg/s]")
+    paths.append(_save(fig, out / "demo_rate_commands.png"))
+    plt.close(fig)
+    return paths
+
+
+def side_by_side(flight: dict[str, Any], offline: dict[str, Any]) -> str:
+    """Per-axis figures of the flight beside the offline simulation's."""
+    keys = (
+        ("tracking RMS [deg]", "tracking_rms_deg", ".4f"),
+        ("tracking std [deg]", "tracking_std_deg", ".4f"),
+        ("convergence time [s]", "convergence_time_s", ".2f"),
+        ("max |e|/theta_b", "funnel_max_ratio", ".3f"),
+    )
+    lines = [f"{'':24}{'axis':<7}{'flown (MAVLink)':>17}{'offline (torque)':>18}"]
+    for title, key, spec in keys:
+        for i, axis in enumerate(metrics.AXES):
+            a, b = flight["axes"].get(axis, {}).get(key), offline["axes"][axis][key]
+            fa = "-" if a is None else format(a, spec)
+            fb = "-" if b is None else format(b, spec)
+            lines.append(f"{title if i == 0 else '':<24}{axis:<7}{fa:>17}{fb:>18}")
+    lines.append(f"{'funnel held':<31}{str(flight['funnel_held']):>17}{str(offline['funnel_held']):>18}")
+    return "\n".join(lines)
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from funnelpilot import sim
+
+    cfg = load_config(args.config)
+    duration = args.duration if args.duration is not None else cfg["scenario"]["duration_s"]
+    with tempfile.TemporaryDirectory(prefix="funnelpilot-demo-") as tmp:
+        mock_csv = Path(tmp) / "mock.csv"
+        client = OffboardClient("udpin:127.0.0.1:0", cfg).open()
+        wall0 = time.perf_counter()
+        try:
+            mock = _start_mock(args.flavor, client.local_address()[1], args.config, mock_csv)
+            try:
+                result = client.fly(
+                    build_law(cfg),
+                    ReferenceSignal(cfg["scenario"]["reference_deg"]),
+                    duration,
+                    arm=True,
+                    log_path=args.log,
+                )
+            finally:
+                mock_line = _stop(mock)
+        finally:
+            client.close()
+        wall = time.perf_counter() - wall0
+        delta = flown_delta(result, mock_csv)
+    offline_cfg = json.loads(json.dumps(cfg))
+    offline_cfg["scenario"]["duration_s"] = duration
+    offline = sim.summary(offline_cfg, [sim.simulate(offline_cfg, "usde-funnel")])
+    flight = flight_summary(result, cfg)
+    sim_s = float(result.t[-1]) if result.t.size else 0.0
+    flight["wall_s"], flight["speedup_vs_realtime"] = wall, (sim_s / wall if wall > 0 else None)
+    if delta is not None:
+        tail = result.t > 1.0
+        err = delta[tail] - result.delta_hat[tail]
+        flight["delta_estimation_rms_deg_s2"] = [float(x) for x in np.sqrt(np.mean(err**2, axis=0)) / DEG]
+    paths = demo_figures(result, delta, cfg, Path(args.plot)) if args.plot else []
+    if args.json:
+        print(json.dumps({"flight": flight, "offline": offline}))
+    else:
+        print(f"funnelpilot demo: the USDE-funnel law flew the {args.flavor} mock over loopback UDP (lockstep)")
+        print(result.summary())
+        print(
+            f"{sim_s:.1f} s flown in {wall:.1f} s wall ({flight['speedup_vs_realtime']:.0f}x real time); mock: "
+            f"{mock_line}"
+        )
+        print(side_by_side(flight, offline["controllers"]["usde-funnel"]))
+        if "delta_estimation_rms_deg_s2" in flight:
+            rms = ", ".join(f"{x:.3f}" for x in flight["delta_estimation_rms_deg_s2"])
+            print(f"USDE: RMS of Delta - Delta_hat after 1 s (roll, pitch, yaw) [deg/s^2]: {rms}")
+        if paths:
+            print(f"wrote {len(paths)} figures to {args.plot}")
+    return 0 if result.stop_reason in CLEAN_STOPS and result.engaged else 1
+
+
+def add_commands(sub: argparse._SubParsersAction) -> None:
+    """Register ``fly`` and ``demo``."""
+    f = sub.add_parser("fly", help="fly a PX4 or ArduPilot vehicle (or SITL) over MAVLink with the law")
+    f.add_argument("--url", required=True, help="pymavlink URL, e.g. udpin:0.0.0.0:14540 (PX4 offboard port)")
+    f.add_argument("--autopilot", default="auto", choices=("auto", "px4", "ardupilot"))
+    f.add_argument("--config", default=None, help="scenario YAML (default: the bundled demo scenario)")
+    f.add_argument("--duration", type=float, default=None, help="seconds of control (default: scenario.duration_s)")
+    f.add_argument("--log", default=None, metavar="FILE", help="write a .tlog of all traffic and FILE.csv internals")
+    f.add_argument("--arm", action="store_true", help="arm the vehicle before engaging (props spin!)")
+    f.add_argument("--json", action="store_true", help="print the flight's figures as one JSON object")
+    f.set_defaults(func=cmd_fly)
+    d = sub.add_parser("demo", help="fly the bundled mock autopilot over loopback UDP in lockstep")
+    d.add_argument("--flavor", default="px4", choices=("px4", "ardupilot"))
+    d.add_argument("--config", default=None, help="scenario YAML (default: the bundled demo scenario)")
+    d.add_argument("--duration", type=float, default=None, help="seconds (default: scenario.duration_s)")
+    d.add_argument("--plot", metavar="DIR", default=None, help="write the demo's figures as PNG into DIR")
+    d.add_argument("--log", default=None, metavar="FILE", help="also write the flight's .tlog and CSV")
+    d.add_argument("--json", action="store_true", help="print {flight, offline} as one JSON object")
+    d.set_defaults(func=cmd_demo)

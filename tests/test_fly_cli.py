@@ -1,0 +1,131 @@
+"""The ``fly`` and ``demo`` commands as a user runs them: real processes, real loopback UDP, the bundled mock."""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+
+import pytest
+from pymavlink import mavutil
+
+from .conftest import ROOT
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.parametrize("flavor", ["px4", "ardupilot"])
+def test_demo_json(flavor, tmp_path):
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "funnelpilot.cli",
+            "demo",
+            "--flavor",
+            flavor,
+            "--duration",
+            "3",
+            "--json",
+            "--plot",
+            str(tmp_path / "figs"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+    )
+    assert out.returncode == 0, out.stderr
+    obj = json.loads(out.stdout)
+    flight, offline = obj["flight"], obj["offline"]
+    assert flight["autopilot"] == flavor and flight["engaged"] and flight["stop_reason"] == "duration"
+    assert flight["funnel_held"] is True
+    for axis in ("roll", "pitch", "yaw"):
+        assert set(flight["axes"][axis]) >= {
+            "convergence_time_s",
+            "tracking_std_deg",
+            "tracking_rms_deg",
+            "iae_u",
+            "funnel_max_ratio",
+        }
+        assert flight["axes"][axis]["tracking_rms_deg"] < 1.0
+    link = flight["link"]
+    assert link["rejected"] == 0 and link["gaps"] == 0 and link["commands_out"] >= 700
+    assert link["latency_ms_median"] > 0 and link["latency_ms_p99"] >= link["latency_ms_median"]
+    assert offline["controllers"]["usde-funnel"]["funnel_held"] is True
+    assert max(flight["delta_estimation_rms_deg_s2"]) < 10.0  # Delta is up to ~100 deg/s^2 in this scenario
+    names = {p.name for p in (tmp_path / "figs").glob("*.png")}
+    assert names == {"demo_attitude.png", "demo_funnel.png", "demo_disturbance.png", "demo_rate_commands.png"}
+
+
+def test_fly_against_the_mock_with_log(tmp_path):
+    port = _free_udp_port()
+    mock = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sitl_mock",
+            "--flavor",
+            "px4",
+            "--lockstep",
+            "--bind",
+            "127.0.0.1:0",
+            "--target",
+            f"127.0.0.1:{port}",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
+    try:
+        assert "listening on" in mock.stdout.readline()
+        log = tmp_path / "flight.tlog"
+        out = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "funnelpilot.cli",
+                "fly",
+                "--url",
+                f"udpin:127.0.0.1:{port}",
+                "--duration",
+                "2",
+                "--arm",
+                "--json",
+                "--log",
+                str(log),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+    finally:
+        mock.terminate()
+        mock.wait(timeout=10)
+    assert out.returncode == 0, out.stderr
+    flight = json.loads(out.stdout)["flight"]
+    assert flight["autopilot"] == "px4" and flight["funnel_held"] is True
+    conn = mavutil.mavlink_connection(str(log))
+    kinds = set()
+    while (msg := conn.recv_match()) is not None:
+        kinds.add(msg.get_type())
+    assert {"ATTITUDE", "SET_ATTITUDE_TARGET", "HEARTBEAT"} <= kinds
+    assert log.with_suffix(".csv").exists()
+
+
+def test_fly_without_autopilot_fails_clearly():
+    port = _free_udp_port()
+    out = subprocess.run(
+        [sys.executable, "-m", "funnelpilot.cli", "fly", "--url", f"udpin:127.0.0.1:{port}", "--duration", "1"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert out.returncode != 0
+    assert "heartbeat" in out.stderr.lower() and "Traceback" not in out.stderr
