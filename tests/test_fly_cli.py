@@ -122,7 +122,18 @@ def test_fly_against_the_mock_with_log(tmp_path):
 def test_fly_without_autopilot_fails_clearly():
     port = _free_udp_port()
     out = subprocess.run(
-        [sys.executable, "-m", "funnelpilot.cli", "fly", "--url", f"udpin:127.0.0.1:{port}", "--duration", "1"],
+        [
+            sys.executable,
+            "-m",
+            "funnelpilot.cli",
+            "fly",
+            "--url",
+            f"udpin:127.0.0.1:{port}",
+            "--duration",
+            "1",
+            "--heartbeat-timeout",
+            "1.5",
+        ],
         capture_output=True,
         text=True,
         timeout=60,

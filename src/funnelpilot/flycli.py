@@ -17,7 +17,7 @@ import numpy as np
 
 from funnelpilot import metrics
 from funnelpilot.config import load_config
-from funnelpilot.mavlink import ClientError, FlightResult, OffboardClient, StopReason, fly
+from funnelpilot.mavlink import ClientError, FlightResult, OffboardClient, OffboardSettings, StopReason, fly
 from funnelpilot.scenario import DEG, FunnelSpec, ReferenceSignal, build_law
 from funnelpilot.vehicle.kinematics import body_to_euler_rates
 
@@ -66,8 +66,14 @@ def cmd_fly(args: argparse.Namespace) -> int:
     duration = args.duration if args.duration is not None else cfg["scenario"]["duration_s"]
     law = build_law(cfg)
     ref = ReferenceSignal(cfg["scenario"]["reference_deg"])
+    settings = OffboardSettings.from_config(
+        cfg,
+        heartbeat_timeout_s=args.heartbeat_timeout,
+        force_arm=args.force_arm,
+        ardupilot_mode=args.ardupilot_mode.upper().replace("-", "_"),
+    )
     try:
-        result = fly(args.url, law, ref, cfg, duration, autopilot=args.autopilot, arm=args.arm, log_path=args.log)
+        result = fly(args.url, law, ref, settings, duration, autopilot=args.autopilot, arm=args.arm, log_path=args.log)
     except ClientError as exc:
         print(f"funnelpilot fly: {exc}", file=sys.stderr)
         return 1
@@ -256,6 +262,15 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     f.add_argument("--duration", type=float, default=None, help="seconds of control (default: scenario.duration_s)")
     f.add_argument("--log", default=None, metavar="FILE", help="write a .tlog of all traffic and FILE.csv internals")
     f.add_argument("--arm", action="store_true", help="arm the vehicle before engaging (props spin!)")
+    f.add_argument("--force-arm", action="store_true", help="arm with the autopilot's force code (skips checks)")
+    f.add_argument("--ardupilot-mode", default="guided-nogps", choices=("guided-nogps", "guided"))
+    f.add_argument(
+        "--heartbeat-timeout",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="wait this long for the autopilot's HEARTBEAT (default: %(default)s s)",
+    )
     f.add_argument("--json", action="store_true", help="print the flight's figures as one JSON object")
     f.set_defaults(func=cmd_fly)
     d = sub.add_parser("demo", help="fly the bundled mock autopilot over loopback UDP in lockstep")
