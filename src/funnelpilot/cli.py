@@ -13,7 +13,7 @@ from typing import Any
 
 from funnelpilot.config import ConfigError, load_config
 from funnelpilot.metrics import AXES
-from funnelpilot.scenario import CONTROLLERS
+from funnelpilot.scenario import CONTROLLERS, build_controller
 
 
 def _fmt(x: Any, spec: str) -> str:
@@ -55,6 +55,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
     cfg = load_config(args.config)
     names = list(CONTROLLERS) if args.compare else [args.controller]
+    for name in names:  # refuse bad gains of any controller before anything runs
+        build_controller(name, cfg)
     results = [sim.simulate(cfg, n, progress=not args.no_progress) for n in names]
     summary = sim.summary(cfg, results)
     if args.plot:
