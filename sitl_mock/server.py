@@ -24,7 +24,7 @@ from typing import IO, Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sitl_mock.vehicle import STREAMABLE, MockVehicle, StepRecord
+from sitl_mock.vehicle import STREAMABLE, MockVehicle, StepRecord, param_int
 from sitl_mock.wire import (
     MAV_CMD_GET_MESSAGE_INTERVAL,
     MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
@@ -344,12 +344,13 @@ class MockServer:
             self._ack(msg, msg.command, result, sender)
             return
         reply = None
+        msg_id = param_int(params[0])
         if msg.command == MAV_CMD_REQUEST_MESSAGE:
-            reply = self.codec.telemetry(v, int(params[0]))
+            reply = self.codec.telemetry(v, msg_id)
         elif msg.command == MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             reply = self.codec.telemetry(v, MSG_AUTOPILOT_VERSION)
         elif msg.command == MAV_CMD_GET_MESSAGE_INTERVAL:
-            reply = self.codec.message_interval(int(params[0]), v.message_interval_us(int(params[0])))
+            reply = self.codec.message_interval(msg_id, v.message_interval_us(msg_id))
         ok = reply is not None
         self._ack(msg, msg.command, mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_UNSUPPORTED, sender)
         if ok:

@@ -135,6 +135,11 @@ PARAM_REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
 PARAM_INT32 = mavlink.MAV_PARAM_TYPE_INT32
 
 
+def param_int(value: float) -> int:
+    """A COMMAND_LONG/INT param as an integer; NaN or inf (MAVLink's "unused": MAVSDK sends NaN) -> 0."""
+    return int(value) if np.isfinite(value) else 0
+
+
 def px4_custom_mode(main: int, sub: int = 0) -> int:
     """PX4 custom_mode of a main and sub mode."""
     return (int(main) << 16) | (int(sub) << 24)
@@ -410,12 +415,13 @@ class MockVehicle:
         if command_id == MAV_CMD_COMPONENT_ARM_DISARM:
             return self.arm_disarm(p[0], p[1])
         if command_id == MAV_CMD_DO_SET_MODE:
-            if not int(p[0]) & FLAG_CUSTOM:
+            if not param_int(p[0]) & FLAG_CUSTOM:
                 return MAV_RESULT_DENIED
-            custom = px4_custom_mode(int(p[1]), int(p[2])) if self.flavor == PX4 else int(p[1])
+            main, sub = param_int(p[1]), param_int(p[2])
+            custom = px4_custom_mode(main, sub) if self.flavor == PX4 else main
             return self.set_custom_mode(custom)
         if command_id == MAV_CMD_SET_MESSAGE_INTERVAL:
-            return self.set_message_interval(int(p[0]), p[1])
+            return self.set_message_interval(param_int(p[0]), p[1])
         return None
 
     def arm_disarm(self, param1: float, param2: float = 0.0) -> int:
@@ -426,7 +432,7 @@ class MockVehicle:
         if arm != self.armed:
             self.armed = arm
             self.rate_loop.reset()
-            forced = " (forced)" if int(param2) == FORCE_ARM_MAGIC[self.flavor] else ""
+            forced = " (forced)" if param2 == FORCE_ARM_MAGIC[self.flavor] else ""
             self._event(("armed" if arm else "disarmed") + forced)
         return MAV_RESULT_ACCEPTED
 
@@ -456,6 +462,8 @@ class MockVehicle:
         """MAV_CMD_SET_MESSAGE_INTERVAL: interval [us], -1 = stop, 0 = the flavour's default; the MAV_RESULT."""
         if msg_id not in STREAMABLE:
             return MAV_RESULT_UNSUPPORTED
+        if not np.isfinite(interval_us):
+            return MAV_RESULT_DENIED
         if interval_us < 0:
             self.intervals_steps.pop(msg_id, None)
         elif interval_us == 0:

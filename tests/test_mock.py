@@ -432,3 +432,31 @@ def test_settings_overrides_are_validated(demo_cfg):
     assert v.param("GUID_TIMEOUT") == 0.5
     assert replace(v.settings, seed=2).seed == 2
     assert px4_custom_mode(4, 3) == AUTO_LOITER
+
+
+def test_unused_command_params_may_be_nan(demo_cfg):
+    """MAVSDK fills the params it does not use with NaN (MAVLink's "unused"): no crash, NaN reads as 0."""
+    nan = float("nan")
+    denied, unsupported = 2, 3  # MAV_RESULT_DENIED, MAV_RESULT_UNSUPPORTED
+    v = make_vehicle(demo_cfg, PX4)
+    assert v.command(400, (1, nan, nan, nan, nan, nan, nan)) == MAV_RESULT_ACCEPTED and v.armed
+    assert v.set_attitude_target(RATES_ONLY, [1, 0, 0, 0], [0.3, 0, 0], 0.5) is False
+    assert v.command(176, (1, 6, 0, nan, nan, nan, nan)) == MAV_RESULT_ACCEPTED and v.custom_mode == OFFBOARD
+    assert v.command(176, (129, 4, 3, nan, nan, nan, nan)) == MAV_RESULT_ACCEPTED and v.custom_mode == AUTO_LOITER
+    assert v.command(176, (nan, 6, 0)) == denied  # no CUSTOM_MODE_ENABLED
+    assert v.command(511, (30, nan, nan)) == denied  # an interval must be given
+    assert v.command(511, (nan, 1e6, nan)) == unsupported  # id 0 (HEARTBEAT) is not a stream
+    assert v.command(400, (nan, nan)) == denied and v.armed  # arming needs param1 0 or 1
+    assert v.command(400, (0, nan, nan, nan, nan, nan, nan)) == MAV_RESULT_ACCEPTED and not v.armed
+
+
+def test_mavsdk_style_commands_over_the_wire(mock):
+    m = mock(PX4)
+    nan = float("nan")
+    m.conn.mav.command_long_send(1, 1, 512, 0, 148, nan, nan, nan, nan, nan, nan)  # REQUEST_MESSAGE
+    assert m.recv("COMMAND_ACK", cond=lambda a: a.command == 512).result == 0
+    assert m.recv("AUTOPILOT_VERSION").capabilities & 64  # MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+    assert m.command(400, 1, nan, nan, nan, nan, nan, nan).result == 0
+    assert m.command(512, nan, nan, nan, nan, nan, nan, nan).result == 0  # id "0": a HEARTBEAT
+    assert m.command(511, 30, nan, nan, nan, nan, nan, nan).result == 2  # DENIED, and the mock lives on
+    assert m.recv("HEARTBEAT", cond=lambda h: h.base_mode & 128).autopilot == 12

@@ -77,20 +77,23 @@ class Funnel:
 def virtual_control(e, e_dot, theta_b, theta_b_dot, theta_b_ddot, k_theta):
     """g = tau - r_dot of (21) and its time derivative g_dot [rad/s, rad/s^2].
 
-    g = e (theta_b_dot - 2 k_theta D) / M with D = theta_b - |e|, M = 2 theta_b - |e|;
+    g = e (theta_b_dot - 2 k_theta D) / M with D = theta_b - |e|, M = 2 theta_b - |e| = theta_b + D;
     g_dot = dg/de e_dot + dg/dtheta_b theta_b_dot + (e / M) theta_b_ddot, where
-    dg/de = ((theta_b_dot - 2 k theta_b + 4 k |e|) M + |e| (theta_b_dot - 2 k D)) / M^2 and
+    dg/de = ((theta_b_dot - 2 k theta_b + 4 k |e|) M + |e| (theta_b_dot - 2 k D)) / M^2
+          = (2 theta_b (theta_b_dot - 2 k D) + 2 k |e| M) / M^2 and
     dg/dtheta_b = -2 e (k |e| + theta_b_dot) / M^2 (docs/derivation.md).
     """
-    a = np.abs(e)
+    a = abs(e)
     d = theta_b - a
-    m = 2.0 * theta_b - a
-    inner = theta_b_dot - 2.0 * k_theta * d
-    g = e * inner / m
-    m2 = m * m
-    dg_de = ((theta_b_dot - 2.0 * k_theta * theta_b + 4.0 * k_theta * a) * m + a * inner) / m2
-    dg_dtheta = -2.0 * e * (k_theta * a + theta_b_dot) / m2
-    return g, dg_de * e_dot + dg_dtheta * theta_b_dot + e / m * theta_b_ddot
+    m_inv = 1.0 / (theta_b + d)
+    k2 = k_theta + k_theta
+    inner = theta_b_dot - k2 * d
+    k2a = k2 * a
+    m_inv2 = m_inv * m_inv
+    dg_de = ((theta_b + theta_b) * inner + k2a * (theta_b + d)) * m_inv2
+    dg_dtheta = -e * (k2a + theta_b_dot + theta_b_dot) * m_inv2
+    e_m = e * m_inv
+    return e_m * inner, dg_de * e_dot + dg_dtheta * theta_b_dot + e_m * theta_b_ddot
 
 
 def funnel_variable(e, theta_b):
