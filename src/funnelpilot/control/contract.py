@@ -17,6 +17,7 @@ from typing import Protocol
 import numpy as np
 
 from funnelpilot.types import Command, Reference, VehicleState
+from funnelpilot.vehicle.kinematics import body_to_euler_rates, euler_to_body_rates
 
 
 class Controller(Protocol):
@@ -47,3 +48,17 @@ def finite(state: VehicleState) -> bool:
 def zero_command(like: np.ndarray) -> Command:
     """The all-zero command shaped like ``like``."""
     return Command(np.zeros_like(like, dtype=float), np.zeros_like(like, dtype=float))
+
+
+def command_from_torque(euler_rad, torque_nm, inertia, limit_nm, pitch_limit_rad: float) -> Command:
+    """F clipped to +-limit [N m] and the u it applies, u = Gamma J_Theta^-1 F [rad/s^2] (eq. 3)."""
+    torque = np.clip(torque_nm, -limit_nm, limit_nm)
+    return Command(torque, body_to_euler_rates(euler_rad, torque / inertia, pitch_limit_rad))
+
+
+def command_from_accel(euler_rad, u_rad_s2, inertia, limit_nm, pitch_limit_rad: float) -> Command:
+    """F = J_Theta Gamma^-1 u [N m]; where F exceeds +-limit it is clipped and u recomputed from the applied F."""
+    torque = inertia * euler_to_body_rates(euler_rad, u_rad_s2, pitch_limit_rad)
+    if (np.abs(torque) > limit_nm).any():
+        return command_from_torque(euler_rad, torque, inertia, limit_nm, pitch_limit_rad)
+    return Command(torque, u_rad_s2)

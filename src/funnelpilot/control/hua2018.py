@@ -48,9 +48,9 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from funnelpilot.control.contract import finite, per_axis, zero_command
+from funnelpilot.control.contract import command_from_accel, finite, per_axis, zero_command
 from funnelpilot.types import Command, Reference, VehicleState
-from funnelpilot.vehicle.kinematics import PITCH_LIMIT_RAD, body_to_euler_rates, euler_to_body_rates, wrap_pi
+from funnelpilot.vehicle.kinematics import PITCH_LIMIT_RAD, body_to_euler_rates, wrap_pi
 
 #: Largest |x| fed to a fractional power (keeps x**a finite for any finite x; far beyond any physical value).
 POW_BASE_MAX = 1e6
@@ -201,12 +201,8 @@ class Hua2018:
         s = e + k1 * _spow(e, g1) + k2 * _spow(e_dot, g2)
         u_eq = -(1.0 / (k2 * g2)) * _spow(e_dot, 2.0 - g2) * (1.0 + k1 * g1 * _apow(e, g1 - 1.0))
         u = ref_accel - z3 + u_eq - g["k3"] * s - g["k4"] * _spow(s, g["rho"])
-        torque = self._j * euler_to_body_rates(euler, u, self.pitch_limit_rad)  # F = J_Theta Gamma^-1 u
-        torque_applied = np.clip(torque, -self._limit, self._limit)
-        if not np.array_equal(torque_applied, torque):
-            u = body_to_euler_rates(euler, torque_applied / self._j, self.pitch_limit_rad)
-        self._u = u
-        self._last = Command(torque_applied, u)
+        self._last = command_from_accel(euler, u, self._j, self._limit, self.pitch_limit_rad)  # F = J Gamma^-1 u
+        self._u = u = self._last.euler_accel_rad_s2
         self._status = {
             "e": wrap_pi(euler - reference.euler_rad),
             "e_td": e,

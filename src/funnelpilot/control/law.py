@@ -25,11 +25,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from funnelpilot.control.contract import finite, per_axis, zero_command
+from funnelpilot.control.contract import command_from_accel, finite, per_axis, zero_command
 from funnelpilot.control.funnel import RESTART_RATIO, Funnel, funnel_variable, virtual_control
 from funnelpilot.control.usde import USDE
 from funnelpilot.types import Command, Reference, VehicleState
-from funnelpilot.vehicle.kinematics import PITCH_LIMIT_RAD, body_to_euler_rates, euler_to_body_rates, wrap_pi
+from funnelpilot.vehicle.kinematics import PITCH_LIMIT_RAD, body_to_euler_rates, wrap_pi
 
 
 class UsdeFunnelLaw:
@@ -72,7 +72,6 @@ class UsdeFunnelLaw:
         self._k_omega = per_axis(self.k_omega, like)
         self._j = per_axis(self.inertia_nominal, like)
         self._limit = per_axis(self.torque_limit_nm, like)
-        self._limited = bool(np.isfinite(self._limit).any())
         omega2 = body_to_euler_rates(state.euler_rad, state.body_rates_rad_s, self.pitch_limit_rad)
         self.usde.reset(t_s, omega2)
         self.widened_at_start = self.funnel.start(t_s, wrap_pi(state.euler_rad - reference.euler_rad))
@@ -103,13 +102,17 @@ class UsdeFunnelLaw:
         if self.cross_weight_rad_s2 > 0.0:
             zeta, chi = funnel_variable(e, theta_b)  # (18), (20) corrected
             u = u - self.cross_weight_rad_s2 * chi * zeta
-        torque = self._j * euler_to_body_rates(euler, u, self.pitch_limit_rad)  # F = J_Theta Gamma^-1 u
-        if self._limited and (np.abs(torque) > self._limit).any():
-            torque = np.clip(torque, -self._limit, self._limit)
-            u = body_to_euler_rates(euler, torque / self._j, self.pitch_limit_rad)
-        self.usde.hold_input(u)
-        self._last = Command(torque, u)
-        self._status = {"e": e, "theta_b": theta_b, "z": z, "tau": tau, "delta_hat": delta_hat, "u": u}
+        # F = J_Theta Gamma^-1 u, saturated; the USDE is fed the u that was applied
+        self._last = command_from_accel(euler, u, self._j, self._limit, self.pitch_limit_rad)
+        self.usde.hold_input(self._last.euler_accel_rad_s2)
+        self._status = {
+            "e": e,
+            "theta_b": theta_b,
+            "z": z,
+            "tau": tau,
+            "delta_hat": delta_hat,
+            "u": self._last.euler_accel_rad_s2,
+        }
         return self._last
 
     def status(self) -> dict[str, np.ndarray]:

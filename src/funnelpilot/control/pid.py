@@ -28,9 +28,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from funnelpilot.control.contract import finite, per_axis, zero_command
+from funnelpilot.control.contract import command_from_torque, finite, per_axis, zero_command
 from funnelpilot.types import Command, Reference, VehicleState
-from funnelpilot.vehicle.kinematics import PITCH_LIMIT_RAD, body_to_euler_rates, euler_to_body_rates, wrap_pi
+from funnelpilot.vehicle.kinematics import PITCH_LIMIT_RAD, euler_to_body_rates, wrap_pi
 from funnelpilot.vehicle.rate_loop import PX4_RATE_D, PX4_RATE_FF, PX4_RATE_I, PX4_RATE_INT_LIM, PX4_RATE_P, RateLoop
 
 #: PX4 attitude gains MC_ROLL_P, MC_PITCH_P, MC_YAW_P [1/s].
@@ -103,12 +103,12 @@ class PX4Cascade:
         rate_sp = rate_sp + euler_to_body_rates(euler, reference.euler_rates_rad_s, self.pitch_limit_rad)
         rate_sp = np.clip(rate_sp, -self._rate_max, self._rate_max)
         torque_norm = self.rate_loop.update(rate_sp, state.body_rates_rad_s, h)
-        torque = self._j * self._authority * torque_norm
-        torque = np.clip(torque, -self._limit, self._limit)
-        u = body_to_euler_rates(euler, torque / self._j, self.pitch_limit_rad)
+        self._last = command_from_torque(
+            euler, self._j * self._authority * torque_norm, self._j, self._limit, self.pitch_limit_rad
+        )
+        u = self._last.euler_accel_rad_s2
         if h > 0.0:
             self._t = float(t_s)
-        self._last = Command(torque, u)
         self._status = {
             "e": e,
             "rate_sp": rate_sp,
