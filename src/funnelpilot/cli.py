@@ -1,4 +1,4 @@
-"""The ``funnelpilot`` command: ``sim``, ``fly``, ``demo`` (and later ``replay``). Wiring only; no math here.
+"""The ``funnelpilot`` command: ``sim``, ``fly``, ``demo`` and ``replay``. Wiring only; no math here.
 
 Exit status: 0 success, 1 a run that failed (the funnel did not hold is not a failure), 2 bad usage or config.
 """
@@ -84,8 +84,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
     s.set_defaults(func=cmd_sim)
     from funnelpilot import flycli
+    from funnelpilot.replay.cli import add_command as add_replay_command
 
     flycli.add_commands(sub)
+    add_replay_command(sub)
     return p
 
 

@@ -1,0 +1,295 @@
+"""The streams a log reader returns and their resampling onto one uniform time grid (pure, numpy only).
+
+A reader returns a ``RawLog``: each signal (attitude, body rates, the commanded input, a desired attitude) as a
+``Stream`` of samples at the log's own timestamps [s], in SI units. ``resample`` turns it into a ``LogRecord``:
+
+- each stream is cleaned: non-finite samples dropped; a clock that jumps back by more than ``REBOOT_S`` (a reboot)
+  splits the stream and the longest run is kept; the rest is sorted by time and duplicate timestamps are dropped
+  (the first sample is kept);
+- the grid spans the time all the streams used (attitude, body rates, input) have in common, at ``rate_hz``;
+- states (angles, rates, a desired attitude) are interpolated linearly, angles after unwrapping (and wrapped back to
+  [-pi, pi)); a command (the input) is held from each sample to the next (zero-order hold), as the vehicle saw it;
+- a gap is an interval between two samples of one stream longer than ``GAP_PERIODS`` times the larger of the grid
+  period and that stream's median sample interval (a stream logged at 10 Hz is not one long gap on a 100 Hz grid).
+  Grid points inside a gap are marked invalid, the next valid point starts a new segment and the estimator is
+  restarted there: nothing is integrated across a gap.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from funnelpilot.vehicle.kinematics import wrap_pi
+
+AXES = ("roll", "pitch", "yaw")
+INPUT_KINDS = ("rate_setpoint", "torque", "none")
+#: A gap is longer than this many sample periods (the larger of the grid's and the stream's median).
+GAP_PERIODS = 5.0
+#: A clock jumping back by more than this [s] is a restart of the logger or the autopilot.
+REBOOT_S = 1.0
+#: The shortest record worth estimating over [grid periods].
+MIN_SAMPLES = 10
+
+
+class ReplayError(Exception):
+    """A log that cannot be replayed; the message says why (the CLI prints it and exits with status 2)."""
+
+
+@dataclass
+class Stream:
+    """One 3-vector signal as logged: ``t_s`` (N,) [s], ``values`` (N, 3) in SI units.
+
+    ``signal`` names the message and fields used (e.g. "ATTITUDE.roll/pitch/yaw"); ``angles`` means Euler angles
+    [rad] (unwrapped before interpolating); ``hold`` means a command, resampled with a zero-order hold.
+    """
+
+    signal: str
+    t_s: np.ndarray
+    values: np.ndarray
+    angles: bool = False
+    hold: bool = False
+
+    def __post_init__(self) -> None:
+        self.t_s = np.asarray(self.t_s, dtype=float).reshape(-1)
+        self.values = np.asarray(self.values, dtype=float).reshape(-1, 3)
+        if self.values.shape[0] != self.t_s.shape[0]:
+            raise ValueError(f"{self.signal}: {self.t_s.shape[0]} times but {self.values.shape[0]} samples")
+
+
+@dataclass
+class RawLog:
+    """What a reader found in one log, before resampling.
+
+    ``inputs`` holds the usable commanded inputs by kind ("rate_setpoint": body rates [rad/s], "torque":
+    normalized torque [-1, 1]) in the order the reader prefers them; ``no_input_reason`` says why there is none.
+    ``skipped_bytes`` counts the bytes of the file that were not part of a decoded message (how, per format, is in
+    the reader's note); ``messages`` the messages decoded.
+    """
+
+    path: str
+    format: str
+    attitude: Stream
+    body_rates: Stream
+    inputs: dict[str, Stream] = field(default_factory=dict)
+    reference: Stream | None = None
+    skipped_bytes: int = 0
+    messages: int = 0
+    notes: list[str] = field(default_factory=list)
+    no_input_reason: str = "the log has no commanded input"
+
+
+@dataclass
+class LogRecord:
+    """One log on a uniform grid: every array is time-first, (T,) or (T, 3), SI units and radians.
+
+    ``input`` is the commanded input of kind ``input_kind`` ("rate_setpoint": body-rate setpoint [rad/s],
+    "torque": normalized torque, "none": None); ``valid`` is False inside gaps; ``segment_start`` is True where
+    the estimator (re)starts; ``gaps`` are the (start, end) log times [s] of each gap; ``reference_euler_rad`` a
+    desired attitude from the log, if it has one.
+    """
+
+    path: str
+    format: str
+    t_s: np.ndarray
+    euler_rad: np.ndarray
+    body_rates_rad_s: np.ndarray
+    input_kind: str
+    input: np.ndarray | None
+    input_signal: str
+    skipped_bytes: int
+    messages: int
+    notes: list[str]
+    rate_hz: float
+    valid: np.ndarray
+    segment_start: np.ndarray
+    gaps: list[tuple[float, float]]
+    attitude_signal: str = ""
+    rates_signal: str = ""
+    reference_euler_rad: np.ndarray | None = None
+    reference_signal: str | None = None
+    stream_rates_hz: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def duration_s(self) -> float:
+        """Length of the grid [s]."""
+        return float(self.t_s[-1] - self.t_s[0]) if self.t_s.size else 0.0
+
+    @property
+    def samples(self) -> int:
+        """Grid points outside gaps."""
+        return int(np.count_nonzero(self.valid))
+
+
+def clean(stream: Stream) -> tuple[Stream, list[str]]:
+    """Drop non-finite samples, keep the longest run between clock restarts, sort, drop duplicate timestamps."""
+    t, v = stream.t_s, stream.values
+    notes: list[str] = []
+    ok = np.isfinite(t) & np.isfinite(v).all(axis=1)
+    if not ok.all():
+        notes.append(f"{stream.signal}: {int((~ok).sum())} samples with non-finite values dropped")
+        t, v = t[ok], v[ok]
+    back = np.flatnonzero(np.diff(t) < -REBOOT_S)
+    if back.size:
+        bounds = np.concatenate(([0], back + 1, [t.size]))
+        lengths = np.diff(bounds)
+        j = int(np.argmax(lengths))
+        notes.append(
+            f"{stream.signal}: the clock went back {back.size} time(s) (a reboot?); kept the longest run, "
+            f"{lengths[j]} of {t.size} samples"
+        )
+        t, v = t[bounds[j] : bounds[j + 1]], v[bounds[j] : bounds[j + 1]]
+    unordered = int(np.count_nonzero(np.diff(t) < 0))
+    if unordered:
+        order = np.argsort(t, kind="stable")
+        t, v = t[order], v[order]
+    keep = np.concatenate(([True], np.diff(t) > 0)) if t.size else np.zeros(0, dtype=bool)
+    duplicates = int(np.count_nonzero(~keep))
+    if duplicates or unordered:
+        notes.append(f"{stream.signal}: {duplicates} duplicate timestamps dropped, {unordered} samples out of order")
+        t, v = t[keep], v[keep]
+    return Stream(stream.signal, t, v, stream.angles, stream.hold), notes
+
+
+def median_period(t_s: np.ndarray) -> float:
+    """Median interval between samples [s] (inf for fewer than two)."""
+    return float(np.median(np.diff(t_s))) if t_s.size > 1 else float("inf")
+
+
+def stream_gaps(t_s: np.ndarray, rate_hz: float) -> list[tuple[float, float]]:
+    """Intervals (start, end) [s] between samples longer than GAP_PERIODS x max(grid period, median interval)."""
+    if t_s.size < 2:
+        return []
+    limit = GAP_PERIODS * max(1.0 / rate_hz, median_period(t_s))
+    d = np.diff(t_s)
+    return [(float(t_s[i]), float(t_s[i + 1])) for i in np.flatnonzero(d > limit)]
+
+
+def merge_intervals(intervals: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    """Union of intervals, sorted and merged where they overlap."""
+    out: list[tuple[float, float]] = []
+    for a, b in sorted(intervals):
+        if out and a <= out[-1][1]:
+            out[-1] = (out[-1][0], max(out[-1][1], b))
+        else:
+            out.append((a, b))
+    return out
+
+
+def interpolate(stream: Stream, grid_s: np.ndarray) -> np.ndarray:
+    """``stream`` on ``grid_s`` (T, 3): linear (angles unwrapped, then wrapped), or a zero-order hold for commands.
+
+    Outside the stream's span the first or last value is held.
+    """
+    t, v = stream.t_s, stream.values
+    if stream.hold:
+        idx = np.clip(np.searchsorted(t, grid_s, side="right") - 1, 0, t.size - 1)
+        return v[idx]
+    if stream.angles:
+        v = np.unwrap(v, axis=0)
+    out = np.empty((grid_s.size, 3))
+    for i in range(3):
+        out[:, i] = np.interp(grid_s, t, v[:, i])
+    return wrap_pi(out) if stream.angles else out
+
+
+def choose_input(raw: RawLog, wanted: str = "auto") -> tuple[str, Stream | None, str]:
+    """The input to use: ``(kind, stream, signal description)``; ``wanted`` "auto" takes the reader's first choice.
+
+    Raises ReplayError when a kind is asked for that the log does not have.
+    """
+    if wanted == "auto":
+        for kind, stream in raw.inputs.items():
+            return kind, stream, stream.signal
+        return "none", None, f"none ({raw.no_input_reason})"
+    if wanted == "none":
+        return "none", None, "none (left out on request)"
+    if wanted not in raw.inputs:
+        have = ", ".join(raw.inputs) or "none"
+        raise ReplayError(f"{raw.path}: no {wanted} input in this log (it has: {have}; {raw.no_input_reason})")
+    return wanted, raw.inputs[wanted], raw.inputs[wanted].signal
+
+
+def resample(raw: RawLog, rate_hz: float = 100.0, input_kind: str = "auto") -> LogRecord:
+    """Clean the streams of ``raw``, put them on one grid at ``rate_hz`` [Hz] and mark the gaps (module docstring)."""
+    if not (rate_hz > 0 and np.isfinite(rate_hz)):
+        raise ReplayError(f"--rate must be a positive number of Hz, got {rate_hz!r}")
+    kind, input_stream, input_signal = choose_input(raw, input_kind)
+    notes = list(raw.notes)
+    named = {"attitude": raw.attitude, "body rates": raw.body_rates}
+    if input_stream is not None:
+        named["input"] = input_stream
+    used: dict[str, Stream] = {}
+    for name, stream in named.items():
+        cleaned, more = clean(stream)
+        notes += more
+        if cleaned.t_s.size < 2:
+            raise ReplayError(
+                f"{raw.path}: only {cleaned.t_s.size} usable {name} sample(s) ({stream.signal}) - truncated, or not "
+                "a flight log"
+            )
+        used[name] = cleaned
+    reference = None
+    if raw.reference is not None:
+        reference, more = clean(raw.reference)
+        notes += more
+        if reference.t_s.size < 2:
+            reference = None
+    t0 = max(s.t_s[0] for s in used.values())
+    t1 = min(s.t_s[-1] for s in used.values())
+    first = min(s.t_s[0] for s in used.values())
+    if t1 - t0 < MIN_SAMPLES / rate_hz:
+        raise ReplayError(
+            f"{raw.path}: the attitude, body rates and input overlap for {max(t1 - t0, 0.0):.3f} s only "
+            f"(at least {MIN_SAMPLES / rate_hz:.3f} s needed)"
+        )
+    if t0 - first > 0.5 / rate_hz:
+        late = max(used, key=lambda n: used[n].t_s[0])
+        notes.append(f"the grid starts at the first {late} sample, {t0 - first:.3f} s after the first log sample")
+    n = int(np.floor((t1 - t0) * rate_hz + 1e-9)) + 1
+    grid = t0 + np.arange(n) / rate_hz
+    rates_hz = {name: 1.0 / median_period(s.t_s) for name, s in used.items()}
+    slow = [f"{name} {hz:.1f} Hz" for name, hz in rates_hz.items() if hz < 0.9 * rate_hz]
+    if slow:
+        notes.append(
+            f"logged below the {rate_hz:g} Hz grid ({', '.join(slow)}): interpolated, and nothing faster than "
+            "the log's own rate can show in the estimate"
+        )
+    gaps = merge_intervals([g for s in used.values() for g in stream_gaps(s.t_s, rate_hz)])
+    valid = np.ones(n, dtype=bool)
+    for a, b in gaps:
+        valid[(grid > a) & (grid < b)] = False
+    segment_start = valid & ~np.concatenate(([False], valid[:-1]))
+    if gaps:
+        notes.append(
+            f"{len(gaps)} gap(s) in the log, {sum(b - a for a, b in gaps):.2f} s in all; the estimator restarts "
+            "after each"
+        )
+    ref = None
+    if reference is not None:
+        ref = interpolate(reference, grid)
+        if reference.t_s[0] > t0 + 1.0 or reference.t_s[-1] < t1 - 1.0:
+            notes.append(f"{reference.signal} covers only {reference.t_s[0]:.1f}..{reference.t_s[-1]:.1f} s")
+    return LogRecord(
+        path=raw.path,
+        format=raw.format,
+        t_s=grid,
+        euler_rad=interpolate(used["attitude"], grid),
+        body_rates_rad_s=interpolate(used["body rates"], grid),
+        input_kind=kind,
+        input=None if input_stream is None else interpolate(used["input"], grid),
+        input_signal=input_signal,
+        skipped_bytes=int(raw.skipped_bytes),
+        messages=int(raw.messages),
+        notes=notes,
+        rate_hz=float(rate_hz),
+        valid=valid,
+        segment_start=segment_start,
+        gaps=gaps,
+        attitude_signal=raw.attitude.signal,
+        rates_signal=raw.body_rates.signal,
+        reference_euler_rad=ref,
+        reference_signal=None if ref is None else reference.signal,
+        stream_rates_hz=rates_hz,
+    )
