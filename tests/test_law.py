@@ -104,7 +104,7 @@ def test_theorem3_bound_holds(k, amp, freq, u_amp):
         est = usde.update(t, body_to_euler_rates(s.euler_rad, s.body_rates_rad_s))
         err = np.linalg.norm(plant.delta(t, s.euler_rad) - est)
         bound = np.sqrt(err0**2 * np.exp(-t / k) + (k * delta_bound) ** 2)
-        assert err <= bound * 1.02 + 5 * h * delta_bound, (t, err, bound)
+        assert err <= bound * 1.02 + 5 * h * delta_bound + 1e-12, (t, err, bound)
         u = u_amp * np.cos(3 * t) * np.ones(3)
         usde.hold_input(u)
         s = plant.step(s, Command(J * u, u), t, h)

@@ -50,15 +50,16 @@ def zero_command(like: np.ndarray) -> Command:
     return Command(np.zeros_like(like, dtype=float), np.zeros_like(like, dtype=float))
 
 
-def command_from_torque(euler_rad, torque_nm, inertia, limit_nm, pitch_limit_rad: float) -> Command:
+def command_from_torque(euler_rad, torque_nm, inertia, limit_nm, pitch_limit_rad: float, trig=None) -> Command:
     """F clipped to +-limit [N m] and the u it applies, u = Gamma J_Theta^-1 F [rad/s^2] (eq. 3)."""
     torque = np.clip(torque_nm, -limit_nm, limit_nm)
-    return Command(torque, body_to_euler_rates(euler_rad, torque / inertia, pitch_limit_rad))
+    return Command(torque, body_to_euler_rates(euler_rad, torque / inertia, pitch_limit_rad, trig))
 
 
-def command_from_accel(euler_rad, u_rad_s2, inertia, limit_nm, pitch_limit_rad: float) -> Command:
-    """F = J_Theta Gamma^-1 u [N m]; where F exceeds +-limit it is clipped and u recomputed from the applied F."""
-    torque = inertia * euler_to_body_rates(euler_rad, u_rad_s2, pitch_limit_rad)
+def command_from_accel(euler_rad, u_rad_s2, inertia, limit_nm, pitch_limit_rad: float, trig=None) -> Command:
+    """F = J_Theta Gamma^-1 u [N m]; where F exceeds +-limit it is clipped and u recomputed from the applied F.
+    ``trig``: ``euler_trig(euler_rad, pitch_limit_rad)`` if the caller already has it."""
+    torque = inertia * euler_to_body_rates(euler_rad, u_rad_s2, pitch_limit_rad, trig)
     if (np.abs(torque) > limit_nm).any():
-        return command_from_torque(euler_rad, torque, inertia, limit_nm, pitch_limit_rad)
+        return command_from_torque(euler_rad, torque, inertia, limit_nm, pitch_limit_rad, trig)
     return Command(torque, u_rad_s2)

@@ -29,7 +29,7 @@ from funnelpilot.control.contract import command_from_accel, finite, per_axis, z
 from funnelpilot.control.funnel import RESTART_RATIO, Funnel, funnel_variable, virtual_control
 from funnelpilot.control.usde import USDE
 from funnelpilot.types import Command, Reference, VehicleState
-from funnelpilot.vehicle.kinematics import PITCH_LIMIT_RAD, body_to_euler_rates, wrap_pi
+from funnelpilot.vehicle.kinematics import PITCH_LIMIT_RAD, body_to_euler_rates, euler_trig, wrap_pi
 
 
 class UsdeFunnelLaw:
@@ -85,7 +85,8 @@ class UsdeFunnelLaw:
             self.rejected += 1
             return self._last
         euler = state.euler_rad
-        omega2 = body_to_euler_rates(euler, state.body_rates_rad_s, self.pitch_limit_rad)  # Omega2 = Gamma omega (3)
+        trig = euler_trig(euler, self.pitch_limit_rad)  # Gamma and Gamma^-1 below are at the same attitude
+        omega2 = body_to_euler_rates(euler, state.body_rates_rad_s, trig=trig)  # Omega2 = Gamma omega (3)
         delta_hat = self.usde.update(t_s, omega2)  # (6)
         e = wrap_pi(euler - reference.euler_rad)  # e = Omega1 - r
         e_dot = omega2 - reference.euler_rates_rad_s
@@ -103,7 +104,7 @@ class UsdeFunnelLaw:
             zeta, chi = funnel_variable(e, theta_b)  # (18), (20) corrected
             u = u - self.cross_weight_rad_s2 * chi * zeta
         # F = J_Theta Gamma^-1 u, saturated; the USDE is fed the u that was applied
-        self._last = command_from_accel(euler, u, self._j, self._limit, self.pitch_limit_rad)
+        self._last = command_from_accel(euler, u, self._j, self._limit, self.pitch_limit_rad, trig)
         self.usde.hold_input(self._last.euler_accel_rad_s2)
         self._status = {
             "e": e,

@@ -20,7 +20,9 @@ def vec3(a, b, c) -> np.ndarray:
     return out
 
 
-def _trig(euler_rad: np.ndarray, pitch_limit_rad: float | None):
+def euler_trig(euler_rad: np.ndarray, pitch_limit_rad: float | None = None) -> tuple:
+    """(sin phi, cos phi, sin theta, cos theta), pitch clipped to +-``pitch_limit_rad``: pass it as ``trig`` to the
+    functions below to evaluate Gamma and Gamma^-1 at the same attitude without recomputing it."""
     angles = euler_rad[:2]
     pitch = euler_rad[1]
     if pitch_limit_rad is not None and (
@@ -32,7 +34,7 @@ def _trig(euler_rad: np.ndarray, pitch_limit_rad: float | None):
 
 
 def body_to_euler_rates(
-    euler_rad: np.ndarray, body_rates_rad_s: np.ndarray, pitch_limit_rad: float | None = None
+    euler_rad: np.ndarray, body_rates_rad_s: np.ndarray, pitch_limit_rad: float | None = None, trig=None
 ) -> np.ndarray:
     """Euler-angle rates Theta_dot = Gamma(Theta) omega, eq. (1) [rad/s].
 
@@ -40,21 +42,21 @@ def body_to_euler_rates(
     cos(phi)/cos(theta)]. With ``pitch_limit_rad`` the pitch is clipped to +-limit first, so the result stays
     bounded near theta = +-90 deg.
     """
-    sphi, cphi, sth, cth = _trig(euler_rad, pitch_limit_rad)
+    sphi, cphi, sth, cth = euler_trig(euler_rad, pitch_limit_rad) if trig is None else trig
     p, q, r = body_rates_rad_s[0], body_rates_rad_s[1], body_rates_rad_s[2]
     a = sphi * q + cphi * r
     return vec3(p + sth / cth * a, cphi * q - sphi * r, a / cth)
 
 
 def euler_to_body_rates(
-    euler_rad: np.ndarray, euler_rates_rad_s: np.ndarray, pitch_limit_rad: float | None = None
+    euler_rad: np.ndarray, euler_rates_rad_s: np.ndarray, pitch_limit_rad: float | None = None, trig=None
 ) -> np.ndarray:
     """Body rates omega = Gamma^-1(Theta) Theta_dot [rad/s].
 
     Gamma^-1 = [1, 0, -sin(theta); 0, cos(phi), sin(phi) cos(theta); 0, -sin(phi), cos(phi) cos(theta)] is
     finite everywhere (it only loses rank at theta = +-90 deg).
     """
-    sphi, cphi, sth, cth = _trig(euler_rad, pitch_limit_rad)
+    sphi, cphi, sth, cth = euler_trig(euler_rad, pitch_limit_rad) if trig is None else trig
     dphi, dth, dpsi = euler_rates_rad_s[0], euler_rates_rad_s[1], euler_rates_rad_s[2]
     return vec3(dphi - sth * dpsi, cphi * dth + sphi * cth * dpsi, -sphi * dth + cphi * cth * dpsi)
 

@@ -57,9 +57,14 @@ class RigidBody:
             self.torque_limit_nm = np.asarray(self.torque_limit_nm, dtype=float)
 
     def disturbance_torque(self, t_s: float, like: np.ndarray) -> np.ndarray:
-        """d(t) [N m], broadcast like ``like``."""
+        """d(t) [N m], broadcast like ``like``. The last value is kept: RK4's d(t + h) is the next step's d(t)."""
+        cached = self.__dict__.get("_last_disturbance")
+        if cached is not None and abs(cached[0] - t_s) < 1e-12 and cached[1].ndim == like.ndim:
+            return cached[1]
         d = column(np.asarray(self.disturbance(t_s), dtype=float), like)
-        return d if self.disturbance_kind == "torque" else column(self.inertia, like) * d
+        d = d if self.disturbance_kind == "torque" else column(self.inertia, like) * d
+        self._last_disturbance = (t_s, d)
+        return d
 
     def applied_torque(self, command: Command) -> np.ndarray:
         """F after the plant's own saturation [N m]."""

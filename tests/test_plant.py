@@ -1,0 +1,84 @@
+"""The one physics: eq. (1) and (3), RK4 accuracy at the paper's step, and the true lumped disturbance."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from funnelpilot.types import Command, VehicleState
+from funnelpilot.vehicle.kinematics import (
+    body_to_euler_rates,
+    euler_accel,
+    euler_to_body_rates,
+    euler_to_quaternion,
+    quaternion_to_euler,
+)
+from funnelpilot.vehicle.rigid_body import EulerChain, RigidBody
+
+J = np.array([0.16, 0.16, 0.32])
+
+
+def _dist(t):
+    return np.array(
+        [2 * (np.sin(t) + np.sin(1.5 * t)), 2 * (np.cos(t) + np.sin(0.5 * t) * np.cos(0.8 * t)), 2 * np.sin(t)]
+    )
+
+
+def _run(plant, h, duration=3.0, hold=0.001):
+    s = VehicleState(np.array([0.3, -0.2, 0.5]), np.array([1.0, -0.5, 0.8]))
+    for k in range(int(round(duration / h))):
+        t = k * h
+        tz = np.floor(t / hold + 1e-9) * hold  # the command changes on the 1 ms grid in both runs
+        tq = np.array([0.3 * np.sin(3 * tz), 0.2 * np.cos(2 * tz), 0.1])
+        s = plant.step(s, Command(tq, tq / J), t, h)
+    return s
+
+
+def test_rk4_at_1ms_matches_a_10x_finer_step():
+    """With the command held on the 1 ms grid, RK4 at 1 ms agrees with 0.1 ms to 1e-8 rad over 3 s of tumbling
+    (body rates near 1 rad/s): the integrator is not what limits accuracy at k = 0.01 s."""
+    plant = RigidBody(J, np.full(3, 0.012), _dist, "acceleration")
+    coarse, fine = _run(plant, 0.001), _run(plant, 0.0001)
+    assert np.abs(coarse.euler_rad - fine.euler_rad).max() < 1e-8
+    assert np.abs(coarse.body_rates_rad_s - fine.body_rates_rad_s).max() < 1e-8
+
+
+def test_gamma_and_its_inverse_and_quaternions_round_trip():
+    rng = np.random.default_rng(2)
+    euler = rng.uniform([-3, -1.4, -3], [3, 1.4, 3], (200, 3)).T
+    w = rng.normal(size=(3, 200))
+    np.testing.assert_allclose(euler_to_body_rates(euler, body_to_euler_rates(euler, w)), w, atol=1e-9)
+    np.testing.assert_allclose(quaternion_to_euler(euler_to_quaternion(euler)), euler, atol=1e-9)
+
+
+def test_euler_accel_is_the_derivative_of_gamma_omega():
+    rng = np.random.default_rng(4)
+    for _ in range(50):
+        e, w, wd = rng.uniform(-1, 1, 3), rng.normal(size=3), rng.normal(size=3)
+        h = 1e-6
+        ed = body_to_euler_rates(e, w)
+        num = (body_to_euler_rates(e + h * ed, w + h * wd) - body_to_euler_rates(e - h * ed, w - h * wd)) / (2 * h)
+        np.testing.assert_allclose(euler_accel(e, w, wd), num, rtol=1e-6, atol=1e-8)
+
+
+def test_lumped_disturbance_is_omega2_dot_minus_u():
+    """Delta of eq. (3) from the plant equals the numerical d/dt(Gamma omega) minus u = Gamma J_Theta^-1 F."""
+    plant = RigidBody(J, np.array([0.012, 0.02, -0.01]), _dist, "torque")
+    s = VehicleState(np.array([0.2, -0.3, 0.1]), np.array([0.5, -0.2, 0.3]))
+    tq = np.array([0.4, -0.1, 0.2])
+    cmd = Command(tq, body_to_euler_rates(s.euler_rad, tq / J))
+    delta = plant.lumped_disturbance(s, cmd, 1.0)
+    h = 1e-5
+    a, b = plant.step(s, cmd, 1.0, h), s
+    num = (
+        body_to_euler_rates(a.euler_rad, a.body_rates_rad_s) - body_to_euler_rates(b.euler_rad, b.body_rates_rad_s)
+    ) / h
+    np.testing.assert_allclose(delta, num - cmd.euler_accel_rad_s2, rtol=1e-3, atol=1e-4)
+
+
+def test_chain_model_is_a_double_integrator():
+    plant = EulerChain(J, disturbance=lambda t: np.array([1.0, -2.0, 0.5]), disturbance_kind="acceleration")
+    s = VehicleState(np.zeros(3), np.zeros(3))
+    u = np.array([0.5, 0.5, 0.5])
+    for k in range(1000):
+        s = plant.step(s, Command(J * u, u), k * 1e-3, 1e-3)
+    np.testing.assert_allclose(s.euler_rad, 0.5 * (u + np.array([1.0, -2.0, 0.5])), rtol=1e-9)
