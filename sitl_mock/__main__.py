@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import signal
 import sys
 
@@ -33,6 +34,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--target", default=None, help="HOST:PORT to send telemetry to ('none': only the last sender)")
     p.add_argument("--duration", type=float, default=None, help="stop after this much sim time [s]")
     p.add_argument("--log", default=None, help="CSV file of what was flown, one row per physics step")
+    p.add_argument(
+        "--latency-log",
+        default=None,
+        metavar="FILE",
+        help="CSV of the client's loop latency: each ATTITUDE sent -> the SET_ATTITUDE_TARGET carrying its time",
+    )
     p.add_argument("--sysid", type=int, default=1, help="MAVLink system id (default 1)")
     p.add_argument(
         "--param", action="append", default=[], metavar="NAME=VALUE", help="set a parameter at boot (repeatable)"
@@ -75,6 +82,7 @@ def main(argv: list[str] | None = None) -> int:
             duration_s=args.duration,
             log_path=args.log,
             sysid=args.sysid,
+            latency_log=args.latency_log,
         )
         server = MockServer(vehicle, options)
     except (ConfigError, ValueError, OSError) as exc:
@@ -82,8 +90,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda signum, frame: server.request_stop(signal.Signals(signum).name))
+    gc.freeze()  # what start-up built lives until the end: keep the collector off it while the loop runs
     print(server.start_line(), flush=True)
     print(server.run(), flush=True)
+    gc.freeze()  # and at exit (a final collection over everything costs ~25 ms; the OS frees it anyway)
     return 0
 
 

@@ -8,15 +8,27 @@ work); replies (COMMAND_ACK, PARAM_VALUE, ...) go to the sender. Clocks:
 - lockstep: once setpoints flow (one arrived within ``lockstep_timeout_s`` of wall time) and an attitude stream is on,
   the mock sends an ATTITUDE (or, if ATTITUDE is off, ATTITUDE_QUATERNION) and then waits until a SET_ATTITUDE_TARGET
   arrives before it steps on; if none comes within ``lockstep_timeout_s`` it falls back to the wall clock until the
-  next setpoint.
+  next setpoint. While it waits it first does the work that does not need the answer (the CSV row of the step just
+  flown, the next step's disturbance), then polls the socket for up to ``LOCKSTEP_SPIN_S`` before sleeping in
+  ``select`` (a sleeping process takes tens of microseconds to wake; the client answers in about a hundred), as
+  long as the client's last answer came within that time (a slow client, or a busy machine, is waited for asleep).
+  In lockstep a new peer (the first datagram from an address) is greeted with a HEARTBEAT at once, as the boot
+  HEARTBEAT greets the target, rather than at the next 1 Hz one.
+
+With ``latency_log`` the loop latency of the client is recorded: from just before each ATTITUDE is sent to the
+kernel's receive time (SO_TIMESTAMPNS) of the SET_ATTITUDE_TARGET carrying its time_boot_ms, one CSV row each
+(``time_boot_ms,latency_us,mock_us``; ``mock_us``: from the previous answer's arrival to this ATTITUDE's send, the
+mock's own share of a lockstep step, -1 if there was no previous answer).
 """
 
 from __future__ import annotations
 
 import contextlib
 import csv
+import os
 import select
 import socket
+import struct
 import sys
 import time
 from dataclasses import dataclass
@@ -24,13 +36,14 @@ from typing import IO, Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sitl_mock.vehicle import STREAMABLE, MockVehicle, StepRecord, param_int
+from sitl_mock.vehicle import MSG_ATTITUDE, STREAMABLE, MockVehicle, StepRecord, param_int
 from sitl_mock.wire import (
     MAV_CMD_GET_MESSAGE_INTERVAL,
     MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
     MAV_CMD_REQUEST_MESSAGE,
     MSG_AUTOPILOT_VERSION,
     Codec,
+    Setpoint,
     command_params,
     param_name,
     setpoint_fields,
@@ -44,11 +57,34 @@ MAX_BATCH = 64
 MAX_WAIT_S = 0.05
 #: When the wall clock runs this far [s of wall time] ahead of the sim, the sim gives up catching up.
 MAX_LAG_S = 0.25
+#: Most CSV rows left to write while the client computes before they are written whatever comes in.
+MAX_PENDING = 256
+#: In lockstep, poll the socket this long [s] for the client's answer before sleeping (0 with a single CPU).
+_CPUS = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+LOCKSTEP_SPIN_S = 1e-3 if _CPUS > 1 else 0.0
+#: Linux SO_TIMESTAMPNS / SCM_TIMESTAMPNS (not in Python's socket module): kernel receive times in nanoseconds.
+SO_TIMESTAMPNS = 35
+_TIMESPEC = struct.Struct("@qq")
 #: ArduPilot's REQUEST_DATA_STREAM ids and the streamed messages they cover.
 DATA_STREAMS = {
     mavlink.MAV_DATA_STREAM_ALL: STREAMABLE,
     mavlink.MAV_DATA_STREAM_EXTRA1: (mavlink.MAVLINK_MSG_ID_ATTITUDE,),
 }
+
+#: Messages the server acts on (``MockServer._handle``); datagrams of one frame of anything else are dropped undecoded.
+HANDLED_MESSAGES = frozenset(
+    {
+        mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET,
+        mavlink.MAVLINK_MSG_ID_COMMAND_LONG,
+        mavlink.MAVLINK_MSG_ID_COMMAND_INT,
+        mavlink.MAVLINK_MSG_ID_SET_MODE,
+        mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_READ,
+        mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_LIST,
+        mavlink.MAVLINK_MSG_ID_PARAM_SET,
+        mavlink.MAVLINK_MSG_ID_REQUEST_DATA_STREAM,
+        mavlink.MAVLINK_MSG_ID_TIMESYNC,
+    }
+)
 
 LOG_COLUMNS = (
     "t_s",
@@ -99,24 +135,26 @@ class ServerOptions:
     log_path: str | None = None
     sysid: int = 1
     lockstep_timeout_s: float = 0.2  #: wall time to wait for the client's setpoint [s]
+    latency_log: str | None = None  #: CSV of the client's loop latency, ATTITUDE sent -> its setpoint received
 
 
 class CsvLog:
     """What was flown, one row per physics step (see ``LOG_COLUMNS``)."""
 
+    #: One row as ``csv.writer`` writes it (numbers need no quoting; its line terminator is CR LF).
+    ROW = "{:.6f}," + ",".join(["{:.9g}"] * 18) + ",{:d},{:d}\r\n"
+
     def __init__(self, path: str) -> None:
         self._file: IO[str] = open(path, "w", newline="")  # noqa: SIM115 - closed in close()
-        self._writer = csv.writer(self._file)
-        self._writer.writerow(LOG_COLUMNS)
+        csv.writer(self._file).writerow(LOG_COLUMNS)
 
     def write(self, rec: StepRecord) -> None:
-        nan3 = (float("nan"),) * 3
-        d = nan3 if rec.disturbance_nm is None else rec.disturbance_nm
-        delta = nan3 if rec.delta_rad_s2 is None else rec.delta_rad_s2
-        values = (*rec.euler_rad, *rec.body_rates_rad_s, *rec.rate_sp_rad_s, *rec.torque_nm, *d, *delta)
-        self._writer.writerow(
-            [f"{rec.t_s:.6f}", *(f"{float(x):.9g}" for x in values), int(rec.armed), int(rec.custom_mode)]
-        )
+        nan3 = [float("nan")] * 3
+        d = nan3 if rec.disturbance_nm is None else rec.disturbance_nm.tolist()
+        delta = nan3 if rec.delta_rad_s2 is None else rec.delta_rad_s2.tolist()
+        values = rec.euler_rad.tolist() + rec.body_rates_rad_s.tolist() + rec.rate_sp_rad_s.tolist()
+        values += rec.torque_nm.tolist() + d + delta
+        self._file.write(self.ROW.format(float(rec.t_s), *values, int(rec.armed), int(rec.custom_mode)))
 
     def close(self) -> None:
         self._file.close()
@@ -147,10 +185,26 @@ class MockServer:
         self._last_setpoint_wall: float | None = None
         self._awaiting = False
         self._await_since = 0.0
+        self._spin_s = LOCKSTEP_SPIN_S  #: how long the next lockstep wait polls before it sleeps [s]
         self._await_count = 0
         self._wall0 = self._sim0 = 0.0
         self._events_shown = 0
         self._log = CsvLog(options.log_path) if options.log_path else None
+        self._pending: list[StepRecord] = []  #: steps flown whose CSV row is written while the client computes
+        self._prepared = False  #: the next step's client-independent work is done
+        self._wake_r, self._wake_w = socket.socketpair()  #: request_stop wakes a sleeping loop through this pair
+        self._wake_r.setblocking(False)
+        self._wake_w.setblocking(False)
+        self._rlist = (self.sock, self._wake_r)
+        self._dests: list[Address] = [self.target] if self.target else []
+        self._greeted: set[Address] = set(self._dests)  #: peers that had a HEARTBEAT from us
+        #: time_boot_ms -> (time.time_ns() of its ATTITUDE, ns since the last answer arrived) (latency log)
+        self._tx_ns: dict[int, tuple[int, int]] | None = None
+        self._rx_ns = -1  #: kernel receive time of the last answer [ns]
+        self._latency: list[tuple[int, int, int]] = []  #: (time_boot_ms, latency ns, mock ns) of answered ATTITUDEs
+        if options.latency_log:
+            self.sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+            self._tx_ns = {}
 
     # ------------------------------------------------------------------ public
 
@@ -159,9 +213,11 @@ class MockServer:
         return f"sitl_mock: {self.vehicle.flavor} listening on {format_address(self.address)} sending to {target}"
 
     def request_stop(self, reason: str) -> None:
-        """Ask the loop to end (safe from a signal handler)."""
+        """Ask the loop to end (safe from a signal handler); a sleeping loop wakes at once."""
         if self.stop_reason is None:
             self.stop_reason = reason
+        with contextlib.suppress(OSError):
+            self._wake_w.send(b"\0")
 
     def run(self) -> str:
         """Serve until ``request_stop`` or ``duration_s`` of sim time; return the summary line."""
@@ -175,10 +231,26 @@ class MockServer:
                     break
                 self._tick(time.monotonic())
         finally:
-            self.sock.close()
-            if self._log is not None:
-                self._log.close()
+            try:
+                self._flush_log()
+            finally:
+                self.sock.close()
+                self._wake_r.close()
+                self._wake_w.close()
+                if self._log is not None:
+                    self._log.close()
+                self._write_latency_log()
         return self.summary(time.monotonic() - wall_start)
+
+    def _write_latency_log(self) -> None:
+        if not self.options.latency_log:
+            return
+        with open(self.options.latency_log, "w", newline="") as f:
+            f.write("time_boot_ms,latency_us,mock_us\n")
+            f.writelines(
+                f"{t_ms},{ns / 1000.0:.3f},{mock / 1000.0 if mock >= 0 else -1:.3f}\n"
+                for t_ms, ns, mock in self._latency
+            )
 
     def summary(self, wall_s: float) -> str:
         v = self.vehicle
@@ -215,12 +287,14 @@ class MockServer:
             waited = now - self._await_since
             if self.setpoints > self._await_count:
                 self._awaiting = False
+                # poll next time only for a client that answers within the poll (else it would only burn a CPU)
+                self._spin_s = LOCKSTEP_SPIN_S if waited < LOCKSTEP_SPIN_S else 0.0
             elif waited > self.options.lockstep_timeout_s:
                 self._awaiting = False
                 self.lockstep_timeouts += 1
                 self._anchor(now)  # the client went quiet: back to the wall clock
             else:
-                self._wait(min(self.options.lockstep_timeout_s - waited, MAX_WAIT_S))
+                self._wait(min(self.options.lockstep_timeout_s - waited, MAX_WAIT_S), self._spin_s)
                 return
         if self._locked(now):
             for _ in range(MAX_BATCH):
@@ -244,18 +318,54 @@ class MockServer:
         if steps == 0:
             self._wait(min((self.vehicle.t_s + dt - goal) / self.options.speed, MAX_WAIT_S))
 
-    def _wait(self, timeout_s: float) -> None:
-        """Sleep until a datagram arrives or ``timeout_s`` [s] passes."""
-        if timeout_s > 0.0:
-            select.select([self.sock], [], [], timeout_s)
+    def _wait(self, timeout_s: float, spin_s: float = 0.0) -> None:
+        """Until a datagram arrives or ``timeout_s`` [s] passes: the idle work, a poll for ``spin_s``, then sleep.
+
+        The idle work yields to the client: CSV rows are written one by one while nothing has arrived (the rest
+        waits for the next idle moment, at most ``MAX_PENDING`` rows)."""
+        if not self._prepared:
+            self.vehicle.prepare_step()
+            self._prepared = True
+        pending = self._pending
+        if pending:
+            if len(pending) > MAX_PENDING:
+                self._flush_log()
+            while pending and not select.select(self._rlist, (), (), 0.0)[0]:
+                self._log.write(self.vehicle.with_truth(pending.pop(0)))
+        if timeout_s <= 0.0:
+            return
+        if spin_s > 0.0:
+            start = time.perf_counter()
+            end = start + min(spin_s, timeout_s)
+            while True:
+                if select.select(self._rlist, (), (), 0.0)[0]:
+                    return
+                now = time.perf_counter()
+                if now >= end:
+                    break
+            timeout_s -= now - start
+            if timeout_s <= 0.0:
+                return
+        select.select(self._rlist, [], [], timeout_s)
 
     def _step(self) -> bool:
         """One physics step and its telemetry; True if an attitude message went out."""
-        record = self.vehicle.step(truth=self._log is not None)
-        if self._log is not None:
-            self._log.write(record)
+        record = self.vehicle.step()
+        self._prepared = False
         self._show_events()
-        return self._emit()
+        sent = self._emit()
+        if self._log is not None:
+            self._pending.append(record)
+            if not (sent and self.options.lockstep):  # in lockstep the row is written while the client computes
+                self._flush_log()
+        return sent
+
+    def _flush_log(self) -> None:
+        """Write the CSV rows of the steps flown, with the true d and Delta (``MockVehicle.with_truth``)."""
+        if self._pending:
+            for record in self._pending:
+                self._log.write(self.vehicle.with_truth(record))
+            self._pending.clear()
 
     def _show_events(self) -> None:
         events = self.vehicle.events
@@ -266,13 +376,24 @@ class MockServer:
     # ------------------------------------------------------------------ output
 
     def _destinations(self) -> list[Address]:
+        """The target and the last sender (the list is shared: do not change it)."""
+        return self._dests
+
+    def _set_peer(self, peer: Address) -> None:
+        self.peer = peer
         dests = [self.target] if self.target else []
-        if self.peer is not None and self.peer not in dests:
-            dests.append(self.peer)
-        return dests
+        if peer not in dests:
+            dests.append(peer)
+        self._dests = dests
+        if peer not in self._greeted:
+            self._greeted.add(peer)
+            if self.options.lockstep:  # a new client learns of us at once, not at the next 1 Hz HEARTBEAT
+                self._send(self.codec.heartbeat(self.vehicle), [peer])
 
     def _send(self, msg: Any, dests: list[Address]) -> None:
-        data = self.codec.pack(msg)
+        self._sendto(self.codec.pack(msg), dests)
+
+    def _sendto(self, data: bytes, dests: list[Address]) -> None:
         for dest in dests:
             with contextlib.suppress(OSError):  # nobody listening (yet): UDP telemetry is best effort
                 self.sock.sendto(data, dest)
@@ -282,30 +403,82 @@ class MockServer:
         v = self.vehicle
         lock_sent = False
         lock_id = v.lockstep_message
-        dests = self._destinations()
+        dests = self._dests
         for msg_id in v.due_messages():
             if msg_id in STREAMABLE and v.drop_outgoing():
                 continue
-            msg = self.codec.telemetry(v, msg_id)
-            if msg is not None and dests:
+            if msg_id == MSG_ATTITUDE:
+                if not dests:
+                    continue
+                data = self.codec.attitude_frame(v)
+                if self._tx_ns is not None:
+                    self._stamp(v.time_boot_ms)
+                self._sendto(data, dests)
+            else:
+                msg = self.codec.telemetry(v, msg_id)
+                if msg is None or not dests:
+                    continue
                 self._send(msg, dests)
-                lock_sent = lock_sent or msg_id == lock_id
+            lock_sent = lock_sent or msg_id == lock_id
         return lock_sent
+
+    def _stamp(self, time_boot_ms: int) -> None:
+        """Remember when the ATTITUDE of ``time_boot_ms`` went out (just before its sendto) [ns, CLOCK_REALTIME]."""
+        tx = self._tx_ns
+        if len(tx) >= 1024:
+            del tx[next(iter(tx))]
+        now = time.time_ns()
+        tx[time_boot_ms] = (now, now - self._rx_ns if self._rx_ns >= 0 else -1)
 
     # ------------------------------------------------------------------ input
 
     def _drain(self) -> None:
         """Handle every datagram waiting on the socket."""
+        stamped = self._tx_ns is not None
         while True:
             try:
-                data, addr = self.sock.recvfrom(65535)
+                if stamped:
+                    data, ancillary, _, addr = self.sock.recvmsg(65535, socket.CMSG_SPACE(_TIMESPEC.size))
+                else:
+                    data, addr = self.sock.recvfrom(65535)
             except (BlockingIOError, InterruptedError):
                 return
             except OSError:
                 return
-            self.peer = addr[:2]
+            peer = addr[:2]
+            if peer != self.peer:
+                self._set_peer(peer)
+            setpoint = self.codec.setpoint(data)
+            if setpoint is not None:  # the lockstep's hot path, without pymavlink's generic parser
+                if stamped:
+                    self._record_latency(setpoint.time_boot_ms, ancillary)
+                if self.codec.for_us(setpoint):
+                    self._on_setpoint(setpoint, peer)
+                    self._show_events()
+                    if self._awaiting:
+                        return  # the lockstep's answer: step now, read what else came after the step
+                continue
+            if self.codec.ignorable(data, HANDLED_MESSAGES):  # e.g. the client's HEARTBEAT, NAMED_VALUE_FLOAT
+                continue
             for msg in self.codec.decode(data):
-                self._handle(msg, self.peer)
+                if stamped and msg.get_type() == "SET_ATTITUDE_TARGET":
+                    self._record_latency(msg.time_boot_ms, ancillary)
+                self._handle(msg, peer)
+
+    def _record_latency(self, time_boot_ms: int, ancillary: list) -> None:
+        sent = self._tx_ns.pop(time_boot_ms, None)
+        if sent is None:
+            return
+        tx, mock = sent
+        rx = None
+        for level, kind, value in ancillary:
+            if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(value) >= _TIMESPEC.size:
+                sec, nsec = _TIMESPEC.unpack_from(value)
+                rx = sec * 1_000_000_000 + nsec
+        if rx is None:
+            rx = time.time_ns()
+        self._rx_ns = rx
+        self._latency.append((time_boot_ms, rx - tx, mock))
 
     def _handle(self, msg: Any, sender: Address) -> None:
         kind = msg.get_type()
@@ -326,12 +499,16 @@ class MockServer:
             handler(msg, sender)
             self._show_events()
 
-    def _on_setpoint(self, msg: Any, sender: Address) -> None:
+    def _on_setpoint(self, msg: Any | Setpoint, sender: Address) -> None:
         self.setpoints += 1
         self._last_setpoint_wall = time.monotonic()
         if self.vehicle.drop_incoming():
             return
-        self.vehicle.set_attitude_target(*setpoint_fields(msg))
+        if type(msg) is Setpoint:  # the fast frame: its fields are already ints and floats
+            rates = (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate)
+            self.vehicle.set_attitude_target(msg.type_mask, msg.q, rates, msg.thrust)
+        else:
+            self.vehicle.set_attitude_target(*setpoint_fields(msg))
 
     def _ack(self, msg: Any, command: int, result: int, sender: Address) -> None:
         self._send(self.codec.command_ack(command, result, msg.get_srcSystem(), msg.get_srcComponent()), [sender])

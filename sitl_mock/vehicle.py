@@ -21,6 +21,7 @@ Rules simulated:
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass
 
@@ -131,6 +132,9 @@ AP_SPEED_UP_M_S, AP_SPEED_DN_M_S = 2.5, 1.5
 #: Attitude loop gains [1/s] for attitude setpoints: PX4 MC_ROLL_P/MC_PITCH_P/MC_YAW_P, ArduPilot ATC_ANG_*_P.
 ATTITUDE_P = {PX4: (6.5, 6.5, 2.8), ARDUPILOT: (4.5, 4.5, 4.5)}
 
+HALF_PI = 0.5 * math.pi
+TWO_PI = 2.0 * math.pi
+
 PARAM_REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
 PARAM_INT32 = mavlink.MAV_PARAM_TYPE_INT32
 
@@ -213,6 +217,35 @@ def default_params(settings: MockSettings) -> dict[str, tuple[float, int]]:
     return params
 
 
+class DisturbanceSignal:
+    """d(t) of the scenario's three expressions, as the plant asks for it; the last few values are kept per time.
+
+    ``RigidBody.step`` asks for d at t, t + dt/2 and t + dt, the log's truth again at t: ``prepare`` evaluates the
+    next step's d(t + dt/2) and d(t + dt) while the vehicle waits for its client, so the step only looks them up.
+    The arrays returned are read-only (shared between those callers).
+    """
+
+    def __init__(self, exprs) -> None:
+        self._exprs = tuple(exprs)
+        self._values: dict[float, np.ndarray] = {}
+
+    def __call__(self, t_s: float) -> np.ndarray:
+        d = self._values.get(t_s)
+        if d is None:
+            d = np.array([e(t_s) for e in self._exprs])
+            d.flags.writeable = False
+            if len(self._values) >= 8:
+                del self._values[next(iter(self._values))]  # the oldest
+            self._values[t_s] = d
+        return d
+
+    def prepare(self, t_s: float, dt_s: float) -> None:
+        """Evaluate d at t + dt/2 and t + dt of the step starting at ``t_s`` (the floats ``RigidBody.step``
+        computes; d(t) is the previous step's d(t + dt), which the plant keeps)."""
+        self(t_s + 0.5 * dt_s)
+        self(t_s + dt_s)
+
+
 # ------------------------------------------------------------------------------------------------------ values
 
 
@@ -254,8 +287,8 @@ class MockVehicle:
         self.dt_s = float(settings.dt_s)
         dist = no_disturbance
         if settings.disturbance is not None:
-            exprs = settings.disturbance
-            dist = lambda t: np.array([e(t) for e in exprs])  # noqa: E731
+            dist = DisturbanceSignal(settings.disturbance)
+        self._disturbance = dist
         self.plant = RigidBody(
             inertia_nominal=np.array(settings.inertia),
             inertia_uncertainty=np.array(settings.inertia_uncertainty),
@@ -291,6 +324,7 @@ class MockVehicle:
         self._loss_in_rng = np.random.default_rng(in_seq)
         latency_steps = max(0, round(settings.latency_s / self.dt_s))
         self._history: deque[VehicleState] = deque([self.state] * (latency_steps + 1), maxlen=latency_steps + 1)
+        self._rate_limit: tuple[tuple[float, ...], np.ndarray, np.ndarray] | None = None
         self.measured = self._measure()
 
     # ------------------------------------------------------------------ clock and status
@@ -345,11 +379,20 @@ class MockVehicle:
     @property
     def rate_limit_rad_s(self) -> np.ndarray:
         """Setpoint limits from the MC_*RATE_MAX / ATC_RATE_*_MAX parameters [rad/s] (inf where the param is 0)."""
+        return self._rate_limits()[1].copy()
+
+    def _rate_limits(self) -> tuple[tuple[float, ...], np.ndarray, np.ndarray]:
+        """(the three parameter values, +limit, -limit) [rad/s], recomputed only when a parameter changed."""
         names = ("MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX")
         if self.flavor == ARDUPILOT:
             names = ("ATC_RATE_R_MAX", "ATC_RATE_P_MAX", "ATC_RATE_Y_MAX")
-        deg = np.array([self.params[n][0] for n in names])
-        return np.where(deg > 0.0, np.deg2rad(deg), np.inf)
+        values = tuple(self.params[n][0] for n in names)
+        cached = self._rate_limit
+        if cached is None or cached[0] != values:
+            deg = np.array(values)
+            lim = np.where(deg > 0.0, np.deg2rad(deg), np.inf)
+            cached = self._rate_limit = (values, lim, -lim)
+        return cached
 
     def param(self, name: str) -> float:
         return self.params[name][0]
@@ -365,10 +408,15 @@ class MockVehicle:
     def set_attitude_target(self, type_mask: int, q: np.ndarray, rates_rad_s: np.ndarray, thrust: float) -> bool:
         """Handle a SET_ATTITUDE_TARGET addressed to us; True if it is (or will be, PX4) flown."""
         self.setpoints_received += 1
-        q = np.asarray(q, dtype=float)
-        rates = np.asarray(rates_rad_s, dtype=float)
-        if not (np.all(np.isfinite(rates)) and np.all(np.isfinite(q)) and np.isfinite(thrust)):
-            return False
+        if type(q) is tuple and type(rates_rad_s) is tuple:  # floats straight off the wire: check them as floats
+            if not all(map(math.isfinite, (*q, *rates_rad_s, thrust))):
+                return False
+            q, rates = np.array(q, dtype=float), np.array(rates_rad_s, dtype=float)
+        else:
+            q = np.asarray(q, dtype=float)
+            rates = np.array(rates_rad_s, dtype=float)  # a copy: the target keeps it
+            if not (np.isfinite(rates).all() and np.isfinite(q).all() and math.isfinite(thrust)):
+                return False
         attitude = None
         if not type_mask & MASK_ATTITUDE_IGNORE:
             norm = float(np.linalg.norm(q))
@@ -381,9 +429,10 @@ class MockVehicle:
         return self._ardupilot_setpoint(type_mask, attitude, rates, ignored, thrust)
 
     def _px4_setpoint(self, type_mask, attitude, rates, ignored, thrust) -> bool:
-        rates = np.where(ignored, 0.0, rates)
+        if any(ignored):
+            rates = np.where(ignored, 0.0, rates)
         keep = self.target.thrust if self.target is not None else self.param("MPC_THR_HOVER")
-        thrust = keep if type_mask & MASK_THROTTLE_IGNORE else float(np.clip(thrust, 0.0, 1.0))
+        thrust = keep if type_mask & MASK_THROTTLE_IGNORE else min(max(float(thrust), 0.0), 1.0)
         self.target = Target(rates, thrust, attitude, self.t_s)
         self.last_setpoint_t = self.t_s
         if self.in_offboard:
@@ -505,7 +554,15 @@ class MockVehicle:
         euler = old.euler_rad
         if self.settings.noise_deg > 0.0:
             euler = euler + self._noise_rng.normal(0.0, np.deg2rad(self.settings.noise_deg), 3)
-        return VehicleState(canonical_euler(euler), old.body_rates_rad_s.copy())
+        roll, pitch, yaw = euler.tolist()
+        if -HALF_PI <= pitch <= HALF_PI:  # roll and yaw are 2 pi periodic: wrap them (what the quaternion gives)
+            if not (-math.pi <= roll <= math.pi and -math.pi <= yaw <= math.pi):
+                euler = np.array((math.remainder(roll, TWO_PI), pitch, math.remainder(yaw, TWO_PI)))
+            else:
+                euler = euler.copy()  # already canonical (the quaternion round trip would only add rounding)
+        else:
+            euler = canonical_euler(euler)
+        return VehicleState(euler, old.body_rates_rad_s.copy())
 
     # ------------------------------------------------------------------ stepping
 
@@ -534,11 +591,12 @@ class MockVehicle:
         if target.attitude_q is not None:
             q = euler_to_quaternion(self.state.euler_rad)
             rates = rates + attitude_error_rates(q, target.attitude_q, np.array(ATTITUDE_P[self.flavor]))
-        lim = self.rate_limit_rad_s
-        return np.clip(rates, -lim, lim), (target.thrust if self.armed else 0.0)
+        _, lim, neg = self._rate_limits()
+        return np.minimum(np.maximum(rates, neg), lim), (target.thrust if self.armed else 0.0)  # np.clip, cheaper
 
     def step(self, truth: bool = False) -> StepRecord:
-        """Advance the sim by one physics step dt_s; ``truth`` also computes the true d and Delta for the log."""
+        """Advance the sim by one physics step dt_s; ``truth`` also computes the true d and Delta for the log
+        (``with_truth`` does it later, from the record)."""
         self._failsafes()
         t = self.t_s
         state = self.state
@@ -546,32 +604,49 @@ class MockVehicle:
         zero = np.zeros(3)
         if self.armed:
             unit = self.rate_loop.update(rate_sp, state.body_rates_rad_s, self.dt_s)
-            command = Command(self.plant.applied_torque(Command(unit * self.torque_per_unit_nm, zero)), zero)
+            torque = self.plant.applied_torque(Command(unit * self.torque_per_unit_nm, zero))
+            self.state = self.plant.step(state, Command(torque, zero), t, self.dt_s)
         else:
-            command = Command(zero, zero)
-        dist = delta = None
-        if truth:
-            dist = self.plant.disturbance_torque(t, state.body_rates_rad_s) + np.zeros(3)
-            delta = self.plant.lumped_disturbance(state, command, t)
-        if self.armed:
-            self.state = self.plant.step(state, command, t, self.dt_s)
-        else:
+            torque = zero
             self.state = VehicleState(state.euler_rad, np.zeros(3))  # on the ground: nothing moves
-        self.rate_sp_rad_s, self.thrust, self.torque_nm = rate_sp, thrust, command.torque_nm
+        self.rate_sp_rad_s, self.thrust, self.torque_nm = rate_sp, thrust, torque
         self.step_index += 1
         self._history.append(self.state)
         self.measured = self._measure()
-        return StepRecord(
+        record = StepRecord(
             t_s=t,
             euler_rad=state.euler_rad,
             body_rates_rad_s=state.body_rates_rad_s,
             rate_sp_rad_s=rate_sp,
-            torque_nm=command.torque_nm,
-            disturbance_nm=dist,
-            delta_rad_s2=delta,
+            torque_nm=torque,
+            disturbance_nm=None,
+            delta_rad_s2=None,
             armed=self.armed,
             custom_mode=self.custom_mode,
         )
+        return self.with_truth(record) if truth else record
+
+    def with_truth(self, record: StepRecord) -> StepRecord:
+        """``record`` with the true d(t) [N m] and lumped Delta [rad/s^2] of its step (pure: from the record's state
+        and applied torque, so it can be computed after the step, e.g. while waiting for the client)."""
+        w = record.body_rates_rad_s
+        command = Command(record.torque_nm, np.zeros(3))  # applied torque: the plant's saturation changes nothing
+        plant = vars(self.plant)
+        memo = dict(plant)  # the plant may memoize its last d(t) for the next step: leave that as the step left it
+        try:
+            dist = self.plant.disturbance_torque(record.t_s, w) + np.zeros(3)
+            delta = self.plant.lumped_disturbance(VehicleState(record.euler_rad, w), command, record.t_s)
+        finally:
+            plant.clear()
+            plant.update(memo)
+        r = record
+        return StepRecord(r.t_s, r.euler_rad, w, r.rate_sp_rad_s, r.torque_nm, dist, delta, r.armed, r.custom_mode)
+
+    def prepare_step(self) -> None:
+        """Work of the next ``step`` that does not depend on the client (the disturbance within the step); call it
+        while waiting for a setpoint. Optional: ``step`` gives the same result without it."""
+        if isinstance(self._disturbance, DisturbanceSignal):
+            self._disturbance.prepare(self.t_s, self.dt_s)
 
     def due_messages(self) -> list[int]:
         """Message ids due at the current step (HEARTBEAT and SYS_STATUS at 1 Hz sim time, then the streams)."""

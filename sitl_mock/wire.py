@@ -3,11 +3,16 @@
 
 Every outgoing message is built from a ``MockVehicle``'s state as the flavour fills it; times are sim time
 (time_boot_ms [ms]), angles [rad], rates [rad/s]. No sockets here.
+
+The lockstep's two messages have fast frames: ``Codec.attitude_frame`` packs ATTITUDE and ``Codec.setpoint``
+decodes a datagram holding one SET_ATTITUDE_TARGET, with the same bytes and values as pymavlink's generic packer
+and parser (which handle everything else: other messages, signed frames, several frames in one datagram).
 """
 
 from __future__ import annotations
 
-from typing import Any
+import struct
+from typing import Any, NamedTuple
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -53,6 +58,39 @@ SENSORS = (
 )
 
 
+MAVLINK2_MAGIC = 0xFD
+#: MAVLink 2 header: magic, len, incompat_flags, compat_flags, seq, sysid, compid, msgid (24 bit: 16 + 8).
+_V2_HEADER = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
+_ATTITUDE = mavlink.MAVLink_attitude_message
+_ATTITUDE_CRC_EXTRA = bytes((_ATTITUDE.crc_extra,))
+_SETPOINT = mavlink.MAVLink_set_attitude_target_message
+_SETPOINT_ID = mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET  # 82
+_SETPOINT_SIZE = _SETPOINT.unpacker.size  # 39
+_SETPOINT_CRC_EXTRA = bytes((_SETPOINT.crc_extra,))
+
+
+def _crc(body: bytes, crc_extra: bytes) -> int:
+    """MAVLink's checksum of header-without-magic + payload + crc_extra (pymavlink's x25crc)."""
+    return mavlink.x25crc(body + crc_extra).crc
+
+
+class Setpoint(NamedTuple):
+    """The fields of a SET_ATTITUDE_TARGET decoded by ``Codec.setpoint`` and its sender's ids."""
+
+    src_system: int
+    src_component: int
+    time_boot_ms: int
+    target_system: int
+    target_component: int
+    type_mask: int
+    q: tuple[float, float, float, float]
+    body_roll_rate: float
+    body_pitch_rate: float
+    body_yaw_rate: float
+    thrust: float
+
+
 class Codec:
     """One MAVLink 2 endpoint (system ``sysid``, component 1): ``decode`` datagrams, ``pack`` messages."""
 
@@ -60,6 +98,14 @@ class Codec:
         self.mav = mavlink.MAVLink(None, srcSystem=int(sysid), srcComponent=MAV_COMP_ID_AUTOPILOT1)
         self.mav.robust_parsing = True
         self.sysid = int(sysid)
+        self._builders = {
+            MSG_HEARTBEAT: self.heartbeat,
+            MSG_SYS_STATUS: self.sys_status,
+            MSG_ATTITUDE: self.attitude,
+            MSG_ATTITUDE_QUATERNION: self.attitude_quaternion,
+            MSG_ATTITUDE_TARGET: self.attitude_target,
+            MSG_AUTOPILOT_VERSION: self.autopilot_version,
+        }
 
     def decode(self, data: bytes) -> list[Any]:
         """The messages in one datagram (bad bytes are skipped)."""
@@ -70,7 +116,57 @@ class Codec:
 
     def pack(self, msg: Any) -> bytes:
         """The wire bytes of ``msg`` (advances the sequence number)."""
-        return msg.pack(self.mav)
+        data = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        return data
+
+    def _fast_in(self) -> bool:
+        """True when a datagram may bypass the parser: no signing, nothing half-parsed, no parser callback."""
+        mav = self.mav
+        return mav.signing.secret_key is None and not mav.buf_len() and mav.callback is None
+
+    def attitude_frame(self, v: MockVehicle) -> bytes:
+        """``pack(attitude(v))``: the same bytes (and sequence number), without building a pymavlink message."""
+        if self.mav.signing.sign_outgoing:
+            return self.pack(self.attitude(v))
+        e, w = v.measured.euler_rad, v.measured.body_rates_rad_s
+        payload = _ATTITUDE.unpacker.pack(v.time_boot_ms, *e.tolist(), *w.tolist())
+        plen = len(payload)
+        while plen > 1 and payload[plen - 1] == 0:  # MAVLink 2 drops trailing zero bytes
+            plen -= 1
+        mav = self.mav
+        header = _V2_HEADER.pack(MAVLINK2_MAGIC, plen, 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, MSG_ATTITUDE, 0)
+        body = header[1:] + payload[:plen]
+        mav.seq = (mav.seq + 1) % 256
+        return header[:1] + body + _CRC.pack(_crc(body, _ATTITUDE_CRC_EXTRA))
+
+    def ignorable(self, data: bytes, handled: frozenset[int]) -> bool:
+        """True when ``data`` is exactly one unsigned MAVLink 2 frame of a message id not in ``handled``: nothing the
+        mock acts on, so it need not be decoded (decoding it would give a message that is then ignored)."""
+        n = len(data)
+        if n < 12 or data[0] != MAVLINK2_MAGIC or data[2] or n != data[1] + 12 or not self._fast_in():
+            return False
+        return (data[7] | data[8] << 8 | data[9] << 16) not in handled
+
+    def setpoint(self, data: bytes) -> Setpoint | None:
+        """The SET_ATTITUDE_TARGET of a datagram that is exactly one unsigned MAVLink 2 SET_ATTITUDE_TARGET frame
+        with a valid checksum; None for anything else (give it to ``decode``). Values as pymavlink decodes them."""
+        n = len(data)
+        if n < 12 or data[0] != MAVLINK2_MAGIC or data[2] or data[7] != _SETPOINT_ID or data[8] or data[9]:
+            return None
+        plen = data[1]
+        if n != plen + 12 or not 0 < plen <= _SETPOINT_SIZE or not self._fast_in():
+            return None
+        end = 10 + plen
+        if _CRC.unpack_from(data, end)[0] != _crc(data[1:end], _SETPOINT_CRC_EXTRA):
+            return None
+        payload = data[10:end]
+        if plen < _SETPOINT_SIZE:
+            payload += bytes(_SETPOINT_SIZE - plen)
+        t_ms, q0, q1, q2, q3, p, q, r, thrust, ts, tc, mask = _SETPOINT.unpacker.unpack(payload)
+        self.mav.total_bytes_received += n
+        self.mav.total_packets_received += 1
+        return Setpoint(data[5], data[6], t_ms, ts, tc, mask, (q0, q1, q2, q3), p, q, r, thrust)
 
     def for_us(self, msg: Any) -> bool:
         """False when ``msg`` is addressed to another system or component."""
@@ -111,14 +207,7 @@ class Codec:
 
     def telemetry(self, v: MockVehicle, msg_id: int) -> Any | None:
         """The message ``msg_id`` of the vehicle's state, or None if not one the mock can send."""
-        build = {
-            MSG_HEARTBEAT: self.heartbeat,
-            MSG_SYS_STATUS: self.sys_status,
-            MSG_ATTITUDE: self.attitude,
-            MSG_ATTITUDE_QUATERNION: self.attitude_quaternion,
-            MSG_ATTITUDE_TARGET: self.attitude_target,
-            MSG_AUTOPILOT_VERSION: self.autopilot_version,
-        }.get(msg_id)
+        build = self._builders.get(msg_id)
         return None if build is None else build(v)
 
     def autopilot_version(self, v: MockVehicle) -> Any:

@@ -486,7 +486,7 @@ def test_mock_flight(flavor, tmp_path):
 
 @needs_mock
 def test_mock_killed_is_stale_telemetry():
-    result = _fly_mock("px4", 30.0, during=_wait_engaged_then(3.0, lambda m: m.proc.kill()))
+    result = _fly_mock("px4", 600.0, during=_wait_engaged_then(3.0, lambda m: m.proc.kill()))
     assert result.stop_reason is StopReason.STALE_TELEMETRY, result.message
     assert result.engaged
 
@@ -504,7 +504,7 @@ def test_mock_mode_taken_by_gcs():
             time.sleep(0.1)
         link.close()
 
-    result = _fly_mock("px4", 30.0, during=gcs)
+    result = _fly_mock("px4", 600.0, during=gcs)
     assert result.stop_reason is StopReason.MODE_LEFT, result.message
     assert result.engaged and "POSCTL" in result.message
 

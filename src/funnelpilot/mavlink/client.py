@@ -10,7 +10,9 @@ One thin socket loop around pure parts (``codec``, ``control.rate_mapping``, the
 4. ArduPilot: read GUID_OPTIONS; unless bit 3 (8) is set the thrust field would be a climb rate: refuse
    (``unsafe-config``) unless ``allow_climb_rate_thrust``;
 5. answer every ATTITUDE with a SET_ATTITUDE_TARGET at once: a neutral setpoint (zero rates, hover thrust) until
-   control engages, the law's command after; stream for ``prestream_s`` before asking for the mode;
+   control engages, the law's command after; stream for ``prestream_s`` of the autopilot's clock (the clock on
+   which the autopilot judges the stream; the wall clock on a real vehicle, faster in a lockstep SITL) before
+   asking for the mode;
 6. DO_SET_MODE: PX4 OFFBOARD / ArduPilot GUIDED_NOGPS (or GUIDED); TEMPORARILY_REJECTED is retried, other refusals
    end the flight (``autopilot-refused``, with the autopilot's STATUSTEXT); optional arming (``arm=True``);
 7. control engages on the first ATTITUDE after the HEARTBEAT shows the offboard mode: ``law.reset`` there, the
@@ -23,6 +25,12 @@ One thin socket loop around pure parts (``codec``, ``control.rate_mapping``, the
 
 Time inside the law is the autopilot's ``time_boot_ms`` (unwrapped), never the wall clock; the wall clock
 (``time.monotonic``) is used for timeouts and ``time.perf_counter`` for the ATTITUDE -> command latency.
+
+The loop's hot path (ATTITUDE in -> SET_ATTITUDE_TARGET out) sends the command before any bookkeeping (log rows,
+CSV, NAMED_VALUE_FLOAT); on a UDP link it decodes ATTITUDE and packs SET_ATTITUDE_TARGET with ``codec``'s fast
+frames (the same bytes as pymavlink; anything else goes through pymavlink). When the autopilot answers a command
+with the next ATTITUDE within ``SPIN_WINDOW_S`` (a lockstep SITL), the loop polls the socket for that long
+instead of sleeping in ``select``: waking a sleeping process costs tens of microseconds per message.
 """
 
 from __future__ import annotations
@@ -31,6 +39,8 @@ import contextlib
 import csv
 import logging
 import math
+import os
+import select
 import struct
 import time
 from collections import deque
@@ -51,6 +61,18 @@ from funnelpilot.vehicle.kinematics import PITCH_LIMIT_RAD
 log = logging.getLogger("funnelpilot.mavlink")
 
 AXES = ("roll", "pitch", "yaw")
+
+#: Messages the client reads (HEARTBEAT, PARAM_VALUE, ATTITUDE, COMMAND_ACK, STATUSTEXT); on a UDP link a datagram
+#: that is one valid frame of another message is logged and dropped undecoded (PX4 streams many).
+USED_MESSAGES = frozenset({0, 22, 30, 77, 253})
+#: Poll the link instead of sleeping when the autopilot answered our last command within this [s] (lockstep SITL);
+#: never with a single CPU (the poll would take it from the autopilot).
+_CPUS = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+SPIN_WINDOW_S = 0.5e-3 if _CPUS > 1 else 0.0
+#: Fewest neutral setpoints streamed before the mode request, whatever the autopilot's clock says.
+PRESTREAM_MIN_SETPOINTS = 5
+#: The pre-stream ends after at most this many times ``prestream_s`` of wall time (a stalled autopilot clock).
+PRESTREAM_WALL_FACTOR = 10.0
 
 
 class StopReason(str, Enum):
@@ -227,6 +249,45 @@ def split_url(url: str) -> tuple[str, int]:
     return url, 57600
 
 
+class _Track:
+    """The engaged steps' values as one growing float array, one row per step (a list of per-step tuples and dicts
+    costs milliseconds to stack at the end of a flight, and its garbage collections pause the loop)."""
+
+    #: (FlightResult field, width), in column order
+    LAYOUT = (
+        ("t", 1),
+        ("euler", 3),
+        ("reference", 3),
+        ("e", 3),
+        ("theta_b", 3),
+        ("u", 3),
+        ("delta_hat", 3),
+        ("omega_sp", 3),
+        ("thrust", 1),
+    )
+    WIDTH = sum(w for _, w in LAYOUT)
+
+    def __init__(self, capacity: int = 1024) -> None:
+        self.n = 0
+        self._data = np.empty((max(capacity, 16), self.WIDTH))
+
+    def append(self, values: list[float]) -> None:
+        """One step's values in ``LAYOUT`` order, flattened (``WIDTH`` floats)."""
+        if self.n == len(self._data):
+            self._data = np.concatenate([self._data, np.empty_like(self._data)])
+        self._data[self.n] = values
+        self.n += 1
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """Each field's array: (n,) for width 1, (n, width) otherwise."""
+        out, col = {}, 0
+        for name, width in self.LAYOUT:
+            block = self._data[: self.n, col : col + width]
+            out[name] = block[:, 0].copy() if width == 1 else block.copy()
+            col += width
+        return out
+
+
 class _Phase(Enum):
     WAIT_HEARTBEAT = 0
     SETUP = 1  # target known, neutral setpoints streamed
@@ -260,6 +321,10 @@ class OffboardClient:
         self._tlog: TlogWriter | None = None
         self._custom_mode = 0
         self._armed = False
+        self._udp = False  #: a mavutil UDP link: datagrams are read here and ATTITUDE decoded by codec
+        self._fd: int | None = None  #: the link's file descriptor for polling (None: cannot poll)
+        self._spin_s = 0.0  #: how long to poll before sleeping in select [s] (0: do not poll)
+        self._command_sent_at = -math.inf  #: perf_counter of the last SET_ATTITUDE_TARGET answering an ATTITUDE
 
     # ------------------------------------------------------------------------------------------------- link
 
@@ -281,6 +346,9 @@ class OffboardClient:
         conn.WIRE_PROTOCOL_VERSION = "2.0"
         conn.first_byte = False
         self._conn = conn
+        self._udp = type(conn) is mavutil.mavudp
+        fd = getattr(conn, "fd", None)
+        self._fd = fd if isinstance(fd, int) and fd >= 0 else None
         return self
 
     def local_address(self) -> tuple[str, int] | None:
@@ -318,6 +386,8 @@ class OffboardClient:
 
         ``autopilot``: "auto" | "px4" | "ardupilot" (heartbeats of another autopilot are ignored).
         ``log_path``: write a .tlog there and the controller internals to the same name with suffix .csv.
+        ``reference_fn`` is a function of time: it is evaluated for the next ATTITUDE expected (one period ahead)
+        while the autopilot computes, so that the command goes out sooner; never beyond ``duration_s``.
         Raises ``AutopilotNotFoundError`` / ``ClientError`` when no flight could start; every other end is a
         ``FlightResult`` with its ``stop_reason``.
         """
@@ -365,7 +435,7 @@ class OffboardClient:
             raise _Stop(StopReason.STALE_TELEMETRY, f"no ATTITUDE within {s.first_attitude_timeout_s:g} s")
         if self.autopilot == "ardupilot":
             self._check_guid_options()
-        self._pump_until(lambda: False, s.prestream_s)
+        self._prestream()
         if not codec.is_offboard_mode(self.autopilot, self._custom_mode):
             self._set_mode(self._offboard_mode(), "offboard")
         self._mode_requested = True
@@ -382,6 +452,27 @@ class OffboardClient:
                 f"mode change accepted but the heartbeat still shows {self._mode_name()} after "
                 f"{s.engage_timeout_s:g} s" + self._statustext_suffix(),
             )
+
+    def _prestream(self) -> None:
+        """Stream neutral setpoints (every ATTITUDE is answered) for ``prestream_s`` of the autopilot's clock.
+
+        PX4 refuses OFFBOARD unless setpoints stream; it judges the stream on its own clock, so the stream is timed
+        on the ATTITUDE time: on a real vehicle that is the wall clock, in a lockstep SITL it runs faster. At least
+        ``PRESTREAM_MIN_SETPOINTS`` are sent, and the wall clock bounds the wait (``PRESTREAM_WALL_FACTOR``) should
+        the autopilot's clock stall while its telemetry still flows.
+        """
+        s = self.settings
+        if not s.prestream_s > 0:
+            return
+        t_start, sent = self._attitude_t, self._neutral_sent
+
+        def streamed() -> bool:
+            return (
+                self._attitude_t - t_start >= s.prestream_s - 1e-9
+                and self._neutral_sent - sent >= PRESTREAM_MIN_SETPOINTS
+            )
+
+        self._pump_until(streamed, PRESTREAM_WALL_FACTOR * s.prestream_s)
 
     def _offboard_mode(self) -> int:
         if self.autopilot == "px4":
@@ -491,11 +582,67 @@ class OffboardClient:
                 return False
             wait = 0.02 if deadline is None else min(0.02, deadline - now)
             if wait > 0:
-                self._conn.select(wait)
+                self._wait(wait)
+
+    def _wait(self, timeout_s: float) -> None:
+        """Wait for data on the link for up to ``timeout_s`` [s]: poll for ``_spin_s`` first, then sleep."""
+        fd = self._fd
+        if self._spin_s > 0.0 and fd is not None:
+            start = time.perf_counter()
+            end = start + min(self._spin_s, timeout_s)
+            while True:
+                if select.select((fd,), (), (), 0.0)[0]:
+                    return
+                now = time.perf_counter()
+                if now >= end:
+                    break
+            timeout_s -= now - start
+            if timeout_s <= 0.0:
+                return
+        self._conn.select(timeout_s)
+
+    def _recv(self) -> Any:
+        """The next message on the link, or None: ``recv_msg``, with ATTITUDE decoded by codec on a UDP link."""
+        conn = self._conn
+        mav = conn.mav
+        if not self._udp or mav.buf_len() or mav.signing.secret_key is not None or mav.callback is not None:
+            return conn.recv_msg()
+        # mavudp.recv_msg without pymavlink's generic parser for the one message of the hot path, and without
+        # decoding the messages the client ignores
+        while True:
+            conn.pre_message()
+            data = conn.recv()
+            if not data:
+                return None
+            msg = codec.parse_attitude_frame(data)
+            if msg is not None:
+                self._count_frame(data)
+                return msg
+            if not codec.unused_frame(data, USED_MESSAGES):
+                msg = mav.parse_char(data)
+                if msg is not None:
+                    conn.post_message(msg)
+                return msg
+            self._count_frame(data)
+            if self._tlog is not None:
+                self._tlog.write(data)
+
+    def _count_frame(self, data: bytes) -> None:
+        """What pymavlink counts for a frame it parses: bytes, packets, and sequence gaps per (system, component)."""
+        conn = self._conn
+        mav = conn.mav
+        mav.total_bytes_received += len(data)
+        mav.total_packets_received += 1
+        src = (data[5], data[6])
+        last = conn.last_seq.get(src, -1)
+        if last != -1 and data[4] != (last + 1) % 256:
+            conn.mav_loss += (data[4] - last - 1) % 256
+        conn.last_seq[src] = data[4]
+        conn.mav_count += 1
 
     def _drain(self) -> None:
         while True:
-            msg = self._conn.recv_msg()
+            msg = self._recv()
             if msg is None:
                 return
             arrival = time.perf_counter()
@@ -565,8 +712,15 @@ class OffboardClient:
             self._pending_stop = _Stop(StopReason.MODE_LEFT, f"the autopilot switched to {self._mode_name()}")
 
     def _on_attitude(self, msg: Any, arrival: float) -> None:
+        # poll for the next ATTITUDE when this one answered our last command at once (lockstep)
+        self._spin_s = SPIN_WINDOW_S if arrival - self._command_sent_at < SPIN_WINDOW_S else 0.0
         try:
-            _, state = codec.attitude_to_state(msg)
+            if type(msg) is codec.AttitudeMessage:
+                _, state = codec.attitude_values_to_state(
+                    msg.time_boot_ms, msg.roll, msg.pitch, msg.yaw, msg.rollspeed, msg.pitchspeed, msg.yawspeed
+                )
+            else:
+                _, state = codec.attitude_to_state(msg)
         except codec.TelemetryError as err:
             self._rejected += 1
             if self._rejected <= 3:
@@ -581,6 +735,9 @@ class OffboardClient:
                 self._gaps += 1
         if self._attitude_first_t is None:
             self._attitude_first_t = t_s
+        else:
+            self._period_ms = msg.time_boot_ms - self._attitude_ms
+        self._attitude_ms = msg.time_boot_ms
         self._attitude_t = t_s
         self._attitude_wall = time.monotonic()
         self._attitude_in += 1
@@ -594,11 +751,14 @@ class OffboardClient:
                 self._pending_stop = _Stop(StopReason.DURATION, f"{self._duration:g} s flown")
                 self._send_neutral(msg.time_boot_ms, state)
                 return
-            rates, thrust = self._control(t_s, state)
-            self._send_rates(msg.time_boot_ms, rates, thrust)
-            self._latency.append(time.perf_counter() - arrival)
+            ref, omega_sp, u_applied, thrust = self._control(t_s, state)
+            self._send_rates(msg.time_boot_ms, omega_sp, thrust)
+            self._command_sent_at = sent = time.perf_counter()
+            self._latency.append(sent - arrival)
+            self._record(t_s, state, ref, omega_sp, u_applied, thrust)  # after the command: off the hot path
         elif phase in (_Phase.SETUP, _Phase.ENGAGING, _Phase.HANDBACK):
             self._send_neutral(msg.time_boot_ms, state)
+            self._command_sent_at = time.perf_counter()
 
     # ------------------------------------------------------------------------------------------------ control
 
@@ -616,28 +776,49 @@ class OffboardClient:
         ref = self._reference_fn(t_since_engage)
         if self._yaw0 == 0.0:
             return ref
-        return replace(ref, euler_rad=np.asarray(ref.euler_rad, dtype=float) + np.array([0.0, 0.0, self._yaw0]))
+        euler = np.asarray(ref.euler_rad, dtype=float) + np.array([0.0, 0.0, self._yaw0])
+        if type(ref) is Reference:
+            return Reference(euler, ref.euler_rates_rad_s, ref.euler_accel_rad_s2)
+        return replace(ref, euler_rad=euler)
 
-    def _control(self, t_s: float, state: VehicleState) -> tuple[np.ndarray, float]:
+    def _control(self, t_s: float, state: VehicleState) -> tuple[Reference, np.ndarray, np.ndarray, float]:
+        """The law's step and its setpoint: (reference, omega_sp [rad/s], u applied [rad/s^2], thrust [0..1])."""
         s = self.settings
-        ref = self._reference(t_s - self._t0)
+        t_rel = t_s - self._t0
+        ahead, self._ref_ahead = self._ref_ahead, None
+        ref = ahead[1] if ahead is not None and ahead[0] == t_rel else self._reference(t_rel)
         command = self._law.step(t_s, state, ref)
         omega_sp, u_applied = body_rate_setpoint(
             state.euler_rad,
             state.body_rates_rad_s,
             command.euler_accel_rad_s2,
-            s.rate_loop_time_constant_s,
-            s.rate_limit_rad_s,
-            getattr(self._law, "pitch_limit_rad", PITCH_LIMIT_RAD),
+            self._time_constant,
+            self._rate_limit,
+            self._pitch_limit,
         )
+        thrust = thrust_setpoint(state.euler_rad, s.hover_thrust, s.tilt_compensation)
+        return ref, omega_sp, u_applied, thrust
+
+    def _record(
+        self, t_s: float, state: VehicleState, ref: Reference, omega_sp: np.ndarray, u_applied: np.ndarray, thrust
+    ) -> None:
+        """After the command went out: feed the USDE the applied u, log the step, send the telemetry when due."""
+        s = self.settings
         usde = getattr(self._law, "usde", None)
         if usde is not None:
             usde.hold_input(u_applied)  # the USDE must see the u the clipped setpoint realises
-        thrust = thrust_setpoint(state.euler_rad, s.hover_thrust, s.tilt_compensation)
         status = self._law.status()
         nan3 = np.full(3, np.nan)
         row = {k: np.asarray(status.get(k, nan3), dtype=float) for k in ("e", "theta_b", "zeta", "z", "delta_hat")}
-        self._rows.append((t_s - self._t0, state.euler_rad, ref.euler_rad, row, u_applied, omega_sp, thrust))
+        self._track.append(
+            [t_s - self._t0, *state.euler_rad.tolist(), *np.asarray(ref.euler_rad, dtype=float).tolist()]
+            + row["e"].tolist()
+            + row["theta_b"].tolist()
+            + np.asarray(u_applied, dtype=float).tolist()
+            + row["delta_hat"].tolist()
+            + np.asarray(omega_sp, dtype=float).tolist()
+            + [float(thrust)]
+        )
         if self._csv is not None:
             values = [t_s - self._t0]
             for key in ("e", "theta_b", "zeta", "z", "delta_hat"):
@@ -646,7 +827,17 @@ class OffboardClient:
         if t_s >= self._telemetry_due:
             self._telemetry_due = t_s + 1.0 / s.telemetry_rate_hz
             self._send_named_values(row)
-        return omega_sp, thrust
+        self._reference_ahead()
+
+    def _reference_ahead(self) -> None:
+        """Evaluate the reference for the next ATTITUDE expected (one more period of time_boot_ms) while the
+        autopilot computes; ``_control`` uses it if that ATTITUDE comes, and evaluates afresh otherwise."""
+        ms, period = self._attitude_ms, self._period_ms
+        if period <= 0 or ms + period >= codec.UINT32_RANGE:
+            return
+        t_rel = self._unwrap.peek(ms + period) - self._t0
+        if t_rel < self._duration:  # the step after the last is never flown: do not ask for it
+            self._ref_ahead = (t_rel, self._reference(t_rel))
 
     def _send_named_values(self, row: dict[str, np.ndarray]) -> None:
         t_ms = int(round(self._attitude_t * 1000.0))
@@ -658,10 +849,29 @@ class OffboardClient:
                 self._send(self._conn.mav.named_value_float_encode(**codec.named_value_fields(t_ms, name, value)))
 
     def _send_rates(self, time_boot_ms: int, rates: np.ndarray, thrust: float) -> None:
-        fields_ = codec.rates_command_fields(
-            time_boot_ms, rates, thrust, target_system=self.target_system, target_component=self.target_component
-        )
-        self._send(codec.encode_set_attitude_target(self._conn.mav, fields_))
+        mav = self._conn.mav
+        if mav.signing.sign_outgoing or mav.send_callback is not None:
+            fields_ = codec.rates_command_fields(
+                time_boot_ms, rates, thrust, target_system=self.target_system, target_component=self.target_component
+            )
+            self._send(codec.encode_set_attitude_target(mav, fields_))
+        else:  # MAVLink.send with codec's packer: the same frame, the same counters
+            frame = codec.rates_command_frame(
+                time_boot_ms,
+                rates,
+                thrust,
+                mav.seq,
+                mav.srcSystem,
+                mav.srcComponent,
+                target_system=self.target_system,
+                target_component=self.target_component,
+            )
+            mav.file.write(frame)
+            mav.seq = (mav.seq + 1) % 256
+            mav.total_packets_sent += 1
+            mav.total_bytes_sent += len(frame)
+            if self._tlog is not None:
+                self._tlog.write(frame)
         self._commands_out += 1
 
     def _send_neutral(self, time_boot_ms: int, state: VehicleState | None) -> None:
@@ -771,6 +981,13 @@ class OffboardClient:
 
     def _start_run(self, law: Any, reference_fn: Callable, duration_s: float, autopilot: str, log_path) -> None:
         self._law, self._reference_fn, self._duration, self._want = law, reference_fn, float(duration_s), autopilot
+        s = self.settings
+        self._time_constant = np.asarray(s.rate_loop_time_constant_s, dtype=float)
+        self._rate_limit = np.asarray(s.rate_limit_rad_s, dtype=float)
+        self._pitch_limit = getattr(law, "pitch_limit_rad", PITCH_LIMIT_RAD)
+        self._spin_s, self._command_sent_at = 0.0, -math.inf
+        self._ref_ahead: tuple[float, Reference] | None = None  #: (t since engagement [s], reference) looked ahead
+        self._attitude_ms = self._period_ms = 0  #: time_boot_ms of the last ATTITUDE and its step from the one before
         self._phase = _Phase.WAIT_HEARTBEAT if self.autopilot is None else _Phase.SETUP
         if self.autopilot is not None and autopilot not in ("auto", self.autopilot):
             self.autopilot = self.target_system = None
@@ -791,7 +1008,7 @@ class OffboardClient:
         self._attitude_in = self._rejected = self._out_of_order = self._gaps = 0
         self._commands_out = self._neutral_sent = 0
         self._latency: list[float] = []
-        self._rows: list[tuple] = []
+        self._track = _Track(min(int(duration_s * self.settings.attitude_rate_hz) + 64, 1 << 16))  # grows if need be
         self._t0 = math.nan
         self._yaw0 = 0.0
         self._widened = np.zeros(3, dtype=bool)
@@ -827,27 +1044,15 @@ class OffboardClient:
         return (self._attitude_in - 1) / (self._attitude_t - self._attitude_first_t)
 
     def _result(self) -> FlightResult:
-        rows = self._rows
-        n = len(rows)
-
-        def stack(values: list, width: int = 3) -> np.ndarray:
-            return np.array(values, dtype=float).reshape(n, width) if width > 1 else np.array(values, dtype=float)
-
-        latency_ms = np.asarray(self._latency) * 1e3
+        n = self._track.n
+        track = self._track.columns()
+        latency_ms = sorted(x * 1e3 for x in self._latency)
         restarts = self._law.status().get("restarts", np.zeros(3)) if n else np.zeros(3)
         return FlightResult(
             autopilot=self.autopilot or "unknown",
             stop_reason=self._stop_reason,
             message=self._stop_message,
-            t=stack([r[0] for r in rows], 1),
-            euler=stack([r[1] for r in rows]),
-            reference=stack([r[2] for r in rows]),
-            e=stack([r[3]["e"] for r in rows]),
-            theta_b=stack([r[3]["theta_b"] for r in rows]),
-            u=stack([r[4] for r in rows]),
-            delta_hat=stack([r[3]["delta_hat"] for r in rows]),
-            omega_sp=stack([r[5] for r in rows]),
-            thrust=stack([r[6] for r in rows], 1),
+            **track,
             engaged=n > 0,
             t0_s=self._t0,
             widened=self._widened,
@@ -858,11 +1063,35 @@ class OffboardClient:
             out_of_order=self._out_of_order,
             gaps=self._gaps,
             attitude_rate_hz=self._measured_rate(),
-            latency_ms_median=float(np.median(latency_ms)) if latency_ms.size else math.nan,
-            latency_ms_p99=float(np.percentile(latency_ms, 99)) if latency_ms.size else math.nan,
+            latency_ms_median=_median(latency_ms),
+            latency_ms_p99=_percentile(latency_ms, 99.0),
             handback=self._handback,
             warnings=list(self._warnings),
         )
+
+
+def _median(ordered: list[float]) -> float:
+    """``np.median`` of values sorted ascending; nan if there are none."""
+    n = len(ordered)
+    if n == 0:
+        return math.nan
+    mid = n // 2
+    return float(ordered[mid] if n % 2 else (ordered[mid - 1] + ordered[mid]) / 2.0)
+
+
+def _percentile(ordered: list[float], q: float) -> float:
+    """``np.percentile(values, q)`` (linear interpolation) of values sorted ascending; nan if there are none.
+
+    These two are written out because numpy's median/percentile import ``numpy.ma`` on first use (several ms at
+    the end of a flight, inside the demo's wall time)."""
+    n = len(ordered)
+    if n == 0:
+        return math.nan
+    pos = (n - 1) * (q / 100.0)
+    lo = math.floor(pos)
+    hi = min(lo + 1, n - 1)
+    a, b, frac = ordered[lo], ordered[hi], pos - lo
+    return float(b - (b - a) * (1.0 - frac) if frac >= 0.5 else a + (b - a) * frac)
 
 
 def fly(

@@ -9,6 +9,9 @@
 - Modes: PX4's custom_mode packs main mode << 16 | sub mode << 24; ArduPilot Copter's custom_mode is the mode
   number. Helpers decode/encode both and tell whether a HEARTBEAT shows the offboard mode.
 - COMMAND_LONG payloads (``command_long_fields``) for SET_MESSAGE_INTERVAL, DO_SET_MODE and ARM_DISARM.
+- Fast frames for the control loop's two messages (``parse_attitude_frame``, ``set_attitude_target_frame``): the
+  same bytes and values as pymavlink's generic parser and packer, in a fraction of the time; anything else (another
+  message, a signed frame, several frames in one datagram) is left to pymavlink.
 
 All message objects come from pymavlink's MAVLink 2 ``ardupilotmega`` dialect (a superset of ``common``),
 imported directly so that the wire version does not depend on the ``MAVLINK20`` environment variable.
@@ -17,6 +20,7 @@ imported directly so that the wire version does not depend on the ``MAVLINK20`` 
 from __future__ import annotations
 
 import math
+import struct
 from typing import Any
 
 import numpy as np
@@ -159,10 +163,45 @@ def attitude_to_state(msg: Any) -> tuple[float, VehicleState]:
     for name in ("rollspeed", "pitchspeed", "yawspeed"):
         if abs(values[name]) > MAX_BODY_RATE_RAD_S:
             raise TelemetryError(name, values[name], f"|rate| above {MAX_BODY_RATE_RAD_S} rad/s")
-    yaw = (values["yaw"] + math.pi) % (2 * math.pi) - math.pi
-    euler = np.array([values["roll"], values["pitch"], yaw])
-    rates = np.array([values["rollspeed"], values["pitchspeed"], values["yawspeed"]])
-    return t_ms / 1000.0, VehicleState(euler, rates)
+    return _state(t_ms, *values.values())
+
+
+_ROLL_MAX = math.pi + ANGLE_SLACK_RAD
+_PITCH_MAX = math.pi / 2 + ANGLE_SLACK_RAD
+_YAW_MAX = 2 * math.pi + ANGLE_SLACK_RAD
+
+
+def _state(
+    t_ms: int, roll: float, pitch: float, yaw: float, p: float, q: float, r: float
+) -> tuple[float, VehicleState]:
+    yaw = (yaw + math.pi) % (2 * math.pi) - math.pi
+    return t_ms / 1000.0, VehicleState(np.array([roll, pitch, yaw]), np.array([p, q, r]))
+
+
+def attitude_values_to_state(
+    time_boot_ms: int, roll: float, pitch: float, yaw: float, rollspeed: float, pitchspeed: float, yawspeed: float
+) -> tuple[float, VehicleState]:
+    """``attitude_to_state`` of the ATTITUDE fields given as values (as ``parse_attitude_frame`` returns them).
+
+    The same result and the same ``TelemetryError`` as ``attitude_to_state``; the check of valid values (all but
+    never a refusal) costs a few comparisons.
+    """
+    if (
+        abs(roll) <= _ROLL_MAX  # False for NaN: the full check below names the field
+        and abs(pitch) <= _PITCH_MAX
+        and abs(yaw) <= _YAW_MAX
+        and abs(rollspeed) <= MAX_BODY_RATE_RAD_S
+        and abs(pitchspeed) <= MAX_BODY_RATE_RAD_S
+        and abs(yawspeed) <= MAX_BODY_RATE_RAD_S
+        and type(time_boot_ms) is int
+        and 0 <= time_boot_ms < UINT32_RANGE
+    ):
+        return _state(
+            time_boot_ms, float(roll), float(pitch), float(yaw), float(rollspeed), float(pitchspeed), float(yawspeed)
+        )
+    return attitude_to_state(
+        AttitudeMessage(0, 0, time_boot_ms, roll, pitch, yaw, rollspeed, pitchspeed, yawspeed, b"")
+    )
 
 
 class BootTimeUnwrapper:
@@ -174,10 +213,18 @@ class BootTimeUnwrapper:
 
     def __call__(self, time_boot_ms: int) -> float:
         """Time [s] for this sample; a jump back of more than half the range counts as a wrap."""
+        t_s = self.peek(time_boot_ms)
         if self._last_ms is not None and time_boot_ms < self._last_ms - UINT32_RANGE // 2:
             self._offset_ms += UINT32_RANGE
         self._last_ms = time_boot_ms
-        return (time_boot_ms + self._offset_ms) / 1000.0
+        return t_s
+
+    def peek(self, time_boot_ms: int) -> float:
+        """The time [s] ``__call__`` would return for this sample next, without taking it."""
+        offset = self._offset_ms
+        if self._last_ms is not None and time_boot_ms < self._last_ms - UINT32_RANGE // 2:
+            offset += UINT32_RANGE
+        return (time_boot_ms + offset) / 1000.0
 
 
 # ------------------------------------------------------------------------------------------------------ commands
@@ -283,6 +330,171 @@ def heartbeat_fields() -> dict[str, Any]:
         "custom_mode": 0,
         "system_status": mavlink2.MAV_STATE_ACTIVE,
     }
+
+
+# -------------------------------------------------------------------------------------------------- fast frames
+
+MAVLINK2_MAGIC = 0xFD  # 253
+#: MAVLink 2 header: magic, len, incompat_flags, compat_flags, seq, sysid, compid, msgid (24 bit: 16 + 8).
+_V2_HEADER = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
+_ATTITUDE = mavlink2.MAVLink_attitude_message
+_ATTITUDE_SIZE = _ATTITUDE.unpacker.size  # 28
+_ATTITUDE_CRC_EXTRA = bytes((_ATTITUDE.crc_extra,))
+_SET_ATTITUDE_TARGET = mavlink2.MAVLink_set_attitude_target_message
+_SET_ATTITUDE_TARGET_ID = mavlink2.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET  # 82
+_SET_ATTITUDE_TARGET_CRC_EXTRA = bytes((_SET_ATTITUDE_TARGET.crc_extra,))
+
+
+def _crc(body: bytes, crc_extra: bytes) -> int:
+    """MAVLink's checksum (CRC-16/MCRF4XX of header-without-magic + payload + crc_extra), pymavlink's x25crc."""
+    return mavlink2.x25crc(body + crc_extra).crc
+
+
+class AttitudeMessage:
+    """An ATTITUDE decoded by ``parse_attitude_frame``: the fields and the few methods of a pymavlink message that
+    the client uses (``get_type``, ``get_srcSystem``, ``get_srcComponent``, ``get_msgbuf``)."""
+
+    __slots__ = (
+        "_src_system",
+        "_src_component",
+        "time_boot_ms",
+        "roll",
+        "pitch",
+        "yaw",
+        "rollspeed",
+        "pitchspeed",
+        "yawspeed",
+        "_msgbuf",
+    )
+
+    def __init__(
+        self, src_system, src_component, time_boot_ms, roll, pitch, yaw, rollspeed, pitchspeed, yawspeed, msgbuf: bytes
+    ) -> None:
+        self._src_system, self._src_component = src_system, src_component
+        self.time_boot_ms, self.roll, self.pitch, self.yaw = time_boot_ms, roll, pitch, yaw
+        self.rollspeed, self.pitchspeed, self.yawspeed = rollspeed, pitchspeed, yawspeed
+        self._msgbuf = msgbuf
+
+    def get_type(self) -> str:
+        return "ATTITUDE"
+
+    def get_srcSystem(self) -> int:
+        return self._src_system
+
+    def get_srcComponent(self) -> int:
+        return self._src_component
+
+    def get_msgbuf(self) -> bytes:
+        return self._msgbuf
+
+
+def parse_attitude_frame(data: bytes) -> AttitudeMessage | None:
+    """The ATTITUDE of a datagram that is exactly one unsigned MAVLink 2 ATTITUDE frame with a valid checksum.
+
+    None for anything else (another message, a signed or MAVLink 1 frame, several frames, a bad checksum): hand
+    those to pymavlink's parser. The values are the ones pymavlink decodes (payload zero-padded to its full size).
+    """
+    n = len(data)
+    # magic, incompat_flags 0 (unsigned), msgid 30 (low, mid, high bytes)
+    if n < 12 or data[0] != MAVLINK2_MAGIC or data[2] or data[7] != 30 or data[8] or data[9]:
+        return None
+    plen = data[1]
+    if n != plen + 12 or not 0 < plen <= _ATTITUDE_SIZE:
+        return None
+    end = 10 + plen
+    if _CRC.unpack_from(data, end)[0] != _crc(data[1:end], _ATTITUDE_CRC_EXTRA):
+        return None
+    payload = data[10:end]
+    if plen < _ATTITUDE_SIZE:
+        payload += bytes(_ATTITUDE_SIZE - plen)
+    t_ms, roll, pitch, yaw, p, q, r = _ATTITUDE.unpacker.unpack(payload)
+    return AttitudeMessage(data[5], data[6], t_ms, roll, pitch, yaw, p, q, r, bytes(data))
+
+
+def unused_frame(data: bytes, used: frozenset[int] | set[int]) -> bool:
+    """True when ``data`` is exactly one unsigned MAVLink 2 frame of a known message whose id is not in ``used``,
+    with a valid checksum: a frame the caller may log and drop without decoding it (pymavlink would decode it to a
+    message the caller ignores)."""
+    n = len(data)
+    if n < 12 or data[0] != MAVLINK2_MAGIC or data[2] or n != data[1] + 12:
+        return False
+    msg_id = data[7] | data[8] << 8 | data[9] << 16
+    if msg_id in used:
+        return False
+    msg_type = mavlink2.mavlink_map.get(msg_id)
+    if msg_type is None:
+        return False
+    return _CRC.unpack_from(data, n - 2)[0] == _crc(data[1 : n - 2], bytes((msg_type.crc_extra,)))
+
+
+def set_attitude_target_frame(fields: dict[str, Any], seq: int, src_system: int, src_component: int) -> bytes:
+    """The wire bytes of the ``SET_ATTITUDE_TARGET`` of ``fields`` (``rates_command_fields``): unsigned MAVLink 2
+    from ``src_system``/``src_component`` with sequence number ``seq``, byte for byte what pymavlink packs
+    (``encode_set_attitude_target(mav, fields).pack(mav)``; trailing zero bytes of the payload stripped)."""
+    q = fields["q"]
+    payload = _SET_ATTITUDE_TARGET.unpacker.pack(
+        fields["time_boot_ms"],
+        q[0],
+        q[1],
+        q[2],
+        q[3],
+        fields["body_roll_rate"],
+        fields["body_pitch_rate"],
+        fields["body_yaw_rate"],
+        fields["thrust"],
+        fields["target_system"],
+        fields["target_component"],
+        fields["type_mask"],
+    )
+    plen = len(payload)
+    while plen > 1 and payload[plen - 1] == 0:
+        plen -= 1
+    msg_id = _SET_ATTITUDE_TARGET_ID
+    header = _V2_HEADER.pack(MAVLINK2_MAGIC, plen, 0, 0, seq, src_system, src_component, msg_id & 0xFFFF, msg_id >> 16)
+    body = header[1:] + payload[:plen]
+    return header[:1] + body + _CRC.pack(_crc(body, _SET_ATTITUDE_TARGET_CRC_EXTRA))
+
+
+def rates_command_frame(
+    time_boot_ms: int,
+    rates_rad_s,
+    thrust: float,
+    seq: int,
+    src_system: int,
+    src_component: int,
+    *,
+    target_system: int = 1,
+    target_component: int = MAV_COMP_ID_AUTOPILOT1,
+) -> bytes:
+    """``set_attitude_target_frame(rates_command_fields(...), seq, src_system, src_component)`` in one go: the
+    same checks (``ValueError``), the same bytes."""
+    r0, r1, r2 = np.asarray(rates_rad_s, dtype=float).reshape(3).tolist()
+    if not (math.isfinite(r0) and math.isfinite(r1) and math.isfinite(r2)):
+        raise ValueError(f"body-rate setpoint must be finite, got {[r0, r1, r2]!r}")
+    thrust = float(thrust)
+    if not (math.isfinite(thrust) and 0.0 <= thrust <= 1.0):
+        raise ValueError(f"thrust must lie in [0, 1], got {thrust!r}")
+    payload = _SET_ATTITUDE_TARGET.unpacker.pack(
+        int(time_boot_ms) % UINT32_RANGE,
+        1.0,
+        0.0,
+        0.0,
+        0.0,
+        r0,
+        r1,
+        r2,
+        thrust,
+        int(target_system),
+        int(target_component),
+        RATES_THRUST_TYPE_MASK,  # the last payload byte, never 0: nothing to strip
+    )
+    msg_id = _SET_ATTITUDE_TARGET_ID
+    header = _V2_HEADER.pack(
+        MAVLINK2_MAGIC, len(payload), 0, 0, seq, src_system, src_component, msg_id & 0xFFFF, msg_id >> 16
+    )
+    body = header[1:] + payload
+    return header[:1] + body + _CRC.pack(_crc(body, _SET_ATTITUDE_TARGET_CRC_EXTRA))
 
 
 # --------------------------------------------------------------------------------------------------------- modes
