@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import argparse
+import copy
 import gc
 import signal
 import sys
 
-from funnelpilot.config import ConfigError
-from sitl_mock.server import MockServer, ServerOptions, parse_address
-from sitl_mock.settings import ARDUPILOT, FLAVORS, PX4, load_settings
+import yaml
+
+from funnelpilot.config import ConfigError, load_config, validate
+from sitl_mock.server import MockServer, ServerOptions, parse_address, read_signing_key
+from sitl_mock.settings import ARDUPILOT, FLAVORS, PX4, settings_from_config
 from sitl_mock.vehicle import MockVehicle
 
 #: Default (bind, target) per flavour: PX4 SITL's offboard/API link; ArduPilot SITL's usual GCS output.
@@ -45,6 +48,24 @@ def build_parser() -> argparse.ArgumentParser:
         "--param", action="append", default=[], metavar="NAME=VALUE", help="set a parameter at boot (repeatable)"
     )
     p.add_argument("--armed", action="store_true", help="boot armed (for clients that never arm)")
+    p.add_argument(
+        "--mock",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a mock: config key, e.g. loss_ratio=0.1, outage_start_s=3 (repeatable; see docs/mock.md)",
+    )
+    p.add_argument(
+        "--signing-key",
+        default=None,
+        metavar="FILE",
+        help="MAVLink 2 signing: FILE holds the 32-byte secret; sign what is sent, reject unsigned/badly signed input",
+    )
+    p.add_argument(
+        "--accept-any-peer",
+        action="store_true",
+        help="obey setpoints, arming and mode changes from any sender (default: only the client it armed for)",
+    )
     return p
 
 
@@ -57,6 +78,30 @@ def parse_params(items: list[str]) -> dict[str, float]:
             raise ValueError(f"--param expects NAME=VALUE, got {item!r}")
         out[name.strip().upper()] = float(value)
     return out
+
+
+def parse_mock_overrides(items: list[str]) -> dict[str, object]:
+    """["KEY=VALUE", ...] -> {KEY: VALUE} with VALUE read as YAML (0.1, null, true); raises ValueError."""
+    out: dict[str, object] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ValueError(f"--mock expects KEY=VALUE, got {item!r}")
+        try:
+            out[key.strip()] = yaml.safe_load(value)
+        except yaml.YAMLError:
+            raise ValueError(f"--mock {key.strip()}: cannot read the value {value!r}") from None
+    return out
+
+
+def load_mock_config(path: str | None, overrides: dict[str, object]) -> dict:
+    """The validated config at ``path`` with ``mock:`` keys replaced by ``overrides`` (validated again)."""
+    cfg = load_config(path)
+    if overrides:
+        cfg = copy.deepcopy(cfg)
+        cfg["mock"].update(overrides)
+        cfg = validate(cfg, cfg["scenario"]["name"])
+    return cfg
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -72,7 +117,9 @@ def main(argv: list[str] | None = None) -> int:
         bind = parse_address(args.bind or bind_text)
         target_text = args.target or target_text
         target = None if target_text.lower() == "none" else parse_address(target_text)
-        settings = load_settings(args.config, args.flavor, params=parse_params(args.param), armed_at_boot=args.armed)
+        cfg = load_mock_config(args.config, parse_mock_overrides(args.mock))
+        settings = settings_from_config(cfg, args.flavor, params=parse_params(args.param), armed_at_boot=args.armed)
+        key = read_signing_key(args.signing_key) if args.signing_key else None
         vehicle = MockVehicle(settings)
         options = ServerOptions(
             bind=bind,
@@ -83,6 +130,8 @@ def main(argv: list[str] | None = None) -> int:
             log_path=args.log,
             sysid=args.sysid,
             latency_log=args.latency_log,
+            signing_key=key,
+            accept_any_peer=True if args.accept_any_peer else None,
         )
         server = MockServer(vehicle, options)
     except (ConfigError, ValueError, OSError) as exc:

@@ -36,7 +36,16 @@ from typing import IO, Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sitl_mock.vehicle import MSG_ATTITUDE, STREAMABLE, MockVehicle, StepRecord, param_int
+from sitl_mock.faults import LinkFaults
+from sitl_mock.vehicle import (
+    MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_DO_SET_MODE,
+    MSG_ATTITUDE,
+    STREAMABLE,
+    MockVehicle,
+    StepRecord,
+    param_int,
+)
 from sitl_mock.wire import (
     MAV_CMD_GET_MESSAGE_INTERVAL,
     MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
@@ -136,6 +145,31 @@ class ServerOptions:
     sysid: int = 1
     lockstep_timeout_s: float = 0.2  #: wall time to wait for the client's setpoint [s]
     latency_log: str | None = None  #: CSV of the client's loop latency, ATTITUDE sent -> its setpoint received
+    signing_key: bytes | None = None  #: MAVLink 2 signing secret (32 bytes): sign what is sent, reject unsigned input
+    accept_any_peer: bool | None = None  #: None: the config's mock.accept_any_peer
+
+
+#: MAVLink 2 signing secret length [bytes].
+SIGNING_KEY_BYTES = 32
+#: MAVLink 2 signing epoch (2015-01-01 00:00 UTC) [s since the Unix epoch]; signing timestamps count 10 us from it.
+SIGNING_EPOCH_S = 1420070400
+#: Largest MAVLink message id (24 bits; MESSAGE_INTERVAL.message_id is a uint16).
+MAX_MESSAGE_ID = 65535
+#: Most internal errors shown on stderr (every one is counted in ``errors=``).
+MAX_ERRORS_SHOWN = 3
+
+
+def read_signing_key(path: str) -> bytes:
+    """The 32-byte signing secret in the file ``path`` (raw bytes); ValueError naming the file, never the key."""
+    try:
+        with open(path, "rb") as f:
+            key = f.read(SIGNING_KEY_BYTES + 1)
+    except OSError as exc:
+        raise ValueError(f"--signing-key: cannot read {path!r} ({exc.strerror or exc})") from None
+    if len(key) != SIGNING_KEY_BYTES:
+        size = f"{len(key)} bytes" if len(key) <= SIGNING_KEY_BYTES else f"more than {SIGNING_KEY_BYTES} bytes"
+        raise ValueError(f"--signing-key: {path!r} must hold exactly {SIGNING_KEY_BYTES} bytes, it holds {size}")
+    return key
 
 
 class CsvLog:
@@ -168,6 +202,25 @@ class MockServer:
         self.options = options
         self.err = err if err is not None else sys.stderr
         self.codec = Codec(options.sysid)
+        if options.signing_key is not None:
+            if len(options.signing_key) != SIGNING_KEY_BYTES:
+                raise ValueError(f"the signing key must be {SIGNING_KEY_BYTES} bytes")
+            signing = self.codec.mav.signing
+            signing.secret_key = bytes(options.signing_key)
+            signing.sign_outgoing = True
+            signing.allow_unsigned_callback = None  # unsigned frames are rejected
+            signing.timestamp = int((time.time() - SIGNING_EPOCH_S) * 100_000)
+        self.faults = LinkFaults(vehicle.settings.faults)
+        self._delays = vehicle.settings.faults.delays
+        any_peer = options.accept_any_peer
+        self.accept_any_peer = vehicle.settings.accept_any_peer if any_peer is None else bool(any_peer)
+        self.owner: tuple[int, int] | None = None  #: (sysid, compid) of the client obeyed
+        self.foreign = 0  #: setpoints, arming and mode commands from another sender, ignored
+        self.rejected = 0  #: datagrams with no valid frame (bad bytes, CRC, signature) + malformed values
+        self.bad_signature = 0  #: frames refused for their signature (unsigned, wrong key, replayed)
+        self.errors = 0  #: datagrams whose handling raised (a bug; the mock goes on)
+        self.lost_out = self.lost_in = 0  #: telemetry and setpoints lost to loss_ratio
+        self._reboot_t: float | None = None  #: sim time of the reboot [s]
         self.target: Address | None = None  #: the target with its host resolved (compared with senders)
         if options.target is not None:
             try:
@@ -226,6 +279,8 @@ class MockServer:
             self._anchor(wall_start)
             self._emit()
             while self.stop_reason is None:
+                if self._delays:
+                    self._release()
                 self._drain()
                 if self._done():
                     break
@@ -257,7 +312,10 @@ class MockServer:
         return (
             f"sitl_mock: {v.flavor} stopped ({self.stop_reason}) t={v.t_s:.3f} s steps={v.step_index} "
             f"wall={wall_s:.2f} s setpoints={self.setpoints} obeyed={v.setpoints_obeyed} mode={v.mode_name} "
-            f"armed={'yes' if v.armed else 'no'} lockstep_timeouts={self.lockstep_timeouts}"
+            f"armed={'yes' if v.armed else 'no'} lockstep_timeouts={self.lockstep_timeouts} "
+            f"rejected={self.rejected + v.setpoints_rejected + v.params_rejected} bad_signature={self.bad_signature} "
+            f"foreign={self.foreign} errors={self.errors} lost_out={self.lost_out} lost_in={self.lost_in} "
+            f"{self.faults.summary()} reboots={v.reboots} obeyed_since_boot={v.obeyed_since_boot}"
         )
 
     # ------------------------------------------------------------------ clock
@@ -276,6 +334,7 @@ class MockServer:
         last = self._last_setpoint_wall
         return (
             self.options.lockstep
+            and not self._silent()
             and self.vehicle.attitude_streaming
             and last is not None
             and now - last < self.options.lockstep_timeout_s
@@ -332,6 +391,8 @@ class MockServer:
                 self._flush_log()
             while pending and not select.select(self._rlist, (), (), 0.0)[0]:
                 self._log.write(self.vehicle.with_truth(pending.pop(0)))
+        if self._delays:
+            timeout_s = min(timeout_s, self.faults.next_release_s() - time.monotonic())
         if timeout_s <= 0.0:
             return
         if spin_s > 0.0:
@@ -350,7 +411,12 @@ class MockServer:
 
     def _step(self) -> bool:
         """One physics step and its telemetry; True if an attitude message went out."""
-        record = self.vehicle.step()
+        v = self.vehicle
+        if self.faults.reboot_due(v.t_s, self._reboot_t is not None):
+            self._reboot_t = v.t_s
+            self.owner = None  # the rebooted autopilot has forgotten whom it obeyed
+            v.reboot()
+        record = v.step()
         self._prepared = False
         self._show_events()
         sent = self._emit()
@@ -393,10 +459,39 @@ class MockServer:
     def _send(self, msg: Any, dests: list[Address]) -> None:
         self._sendto(self.codec.pack(msg), dests)
 
-    def _sendto(self, data: bytes, dests: list[Address]) -> None:
+    def _silent(self) -> bool:
+        """True while nothing goes out or comes in: the telemetry outage, the boot after a reboot (sim time)."""
+        t = self.vehicle.t_s
+        if self._reboot_t is not None and t < self._reboot_t + self.faults.settings.reboot_boot_s - 1e-9:
+            return True
+        return self.faults.in_outage(t)
+
+    def _sendto(self, data: bytes, dests: list[Address]) -> bool:
+        """Send (or, with link faults, schedule) ``data`` to ``dests``; False if silenced (outage, reboot)."""
+        if self._silent():
+            self.faults.counts.silenced += 1
+            return False
+        if self._delays:
+            now = time.monotonic()
+            for dest in dests:
+                for release_s, frame, to in self.faults.schedule(data, dest, now):
+                    if release_s <= now:
+                        self._raw_send(frame, to)
+                    else:
+                        self.faults.hold(release_s, frame, to)
+            return True
         for dest in dests:
-            with contextlib.suppress(OSError):  # nobody listening (yet): UDP telemetry is best effort
-                self.sock.sendto(data, dest)
+            self._raw_send(data, dest)
+        return True
+
+    def _raw_send(self, data: bytes, dest: Address) -> None:
+        with contextlib.suppress(OSError):  # nobody listening (yet): UDP telemetry is best effort
+            self.sock.sendto(data, dest)
+
+    def _release(self) -> None:
+        """Send the held-back datagrams now due."""
+        for data, dest in self.faults.release(time.monotonic()):
+            self._raw_send(data, dest)
 
     def _emit(self) -> bool:
         """Send the telemetry due at this step; True if the lockstep's attitude message went out (not lost)."""
@@ -406,6 +501,7 @@ class MockServer:
         dests = self._dests
         for msg_id in v.due_messages():
             if msg_id in STREAMABLE and v.drop_outgoing():
+                self.lost_out += 1
                 continue
             if msg_id == MSG_ATTITUDE:
                 if not dests:
@@ -413,13 +509,13 @@ class MockServer:
                 data = self.codec.attitude_frame(v)
                 if self._tx_ns is not None:
                     self._stamp(v.time_boot_ms)
-                self._sendto(data, dests)
+                sent = self._sendto(data, dests)
             else:
                 msg = self.codec.telemetry(v, msg_id)
                 if msg is None or not dests:
                     continue
-                self._send(msg, dests)
-            lock_sent = lock_sent or msg_id == lock_id
+                sent = self._sendto(self.codec.pack(msg), dests)
+            lock_sent = lock_sent or (sent and msg_id == lock_id)
         return lock_sent
 
     def _stamp(self, time_boot_ms: int) -> None:
@@ -445,25 +541,73 @@ class MockServer:
                 return
             except OSError:
                 return
-            peer = addr[:2]
-            if peer != self.peer:
-                self._set_peer(peer)
-            setpoint = self.codec.setpoint(data)
-            if setpoint is not None:  # the lockstep's hot path, without pymavlink's generic parser
-                if stamped:
-                    self._record_latency(setpoint.time_boot_ms, ancillary)
-                if self.codec.for_us(setpoint):
-                    self._on_setpoint(setpoint, peer)
-                    self._show_events()
-                    if self._awaiting:
-                        return  # the lockstep's answer: step now, read what else came after the step
-                continue
-            if self.codec.ignorable(data, HANDLED_MESSAGES):  # e.g. the client's HEARTBEAT, NAMED_VALUE_FLOAT
-                continue
-            for msg in self.codec.decode(data):
-                if stamped and msg.get_type() == "SET_ATTITUDE_TARGET":
+            if self.receive(data, addr[:2], ancillary if stamped else None) and self._awaiting:
+                return  # the lockstep's answer: step now, read what else came after the step
+
+    def receive(self, data: bytes, peer: Address, ancillary: list | None = None) -> bool:
+        """Handle one datagram from ``peer``; True if it held a setpoint for us. Never raises: an error in the
+        handling is counted (``errors``) and shown (the first few) and the mock goes on."""
+        try:
+            return self.receive_unguarded(data, peer, ancillary)
+        except Exception as exc:  # noqa: BLE001 - a bad datagram must not stop the autopilot
+            self.errors += 1
+            if self.errors <= MAX_ERRORS_SHOWN:
+                print(f"sitl_mock: t={self.vehicle.t_s:.3f} internal error on a datagram: {exc!r}", file=self.err)
+            return False
+
+    def receive_unguarded(self, data: bytes, peer: Address, ancillary: list | None = None) -> bool:
+        """``receive`` without the guard (the fuzzer calls it to see any exception)."""
+        if self._silent():
+            self.faults.counts.silenced += 1
+            return False
+        if peer != self.peer:
+            self._set_peer(peer)
+        setpoint = self.codec.setpoint(data)
+        if setpoint is not None:  # the lockstep's hot path, without pymavlink's generic parser
+            if ancillary is not None:
+                self._record_latency(setpoint.time_boot_ms, ancillary)
+            if self.codec.for_us(setpoint):
+                self._on_setpoint(setpoint, peer)
+                self._show_events()
+                return True
+            return False
+        if self.codec.ignorable(data, HANDLED_MESSAGES):  # e.g. the client's HEARTBEAT, NAMED_VALUE_FLOAT
+            return False
+        mav = self.codec.mav
+        errors_before = mav.total_receive_errors
+        msgs, bad_sig = self.codec.decode_counted(data)
+        self.bad_signature += bad_sig
+        if not msgs and (mav.total_receive_errors > errors_before or bad_sig or data):
+            self.rejected += 1
+        got_setpoint = False
+        for msg in msgs:
+            if msg.get_type() == "SET_ATTITUDE_TARGET":
+                got_setpoint = got_setpoint or self.codec.for_us(msg)
+                if ancillary is not None:
                     self._record_latency(msg.time_boot_ms, ancillary)
-                self._handle(msg, peer)
+            self._handle(msg, peer)
+        return got_setpoint
+
+    # ------------------------------------------------------------------ peers
+
+    def _obeys(self, msg: Any, claim: bool) -> bool:
+        """Whether a setpoint, arming or mode command from ``msg``'s sender is obeyed: from the owner (the sender
+        whose arming was accepted; before that the first sender of a setpoint), or anyone with
+        ``accept_any_peer``. ``claim``: a sender that may become the owner when there is none yet."""
+        if self.accept_any_peer:
+            return True
+        src = (
+            (msg.src_system, msg.src_component)
+            if type(msg) is Setpoint
+            else (msg.get_srcSystem(), msg.get_srcComponent())
+        )
+        if self.owner is None and claim:
+            self.owner = src
+            return True
+        if src == self.owner:
+            return True
+        self.foreign += 1
+        return False
 
     def _record_latency(self, time_boot_ms: int, ancillary: list) -> None:
         sent = self._tx_ns.pop(time_boot_ms, None)
@@ -500,9 +644,12 @@ class MockServer:
             self._show_events()
 
     def _on_setpoint(self, msg: Any | Setpoint, sender: Address) -> None:
+        if not self._obeys(msg, claim=not self.vehicle.armed or self.vehicle.settings.armed_at_boot):
+            return
         self.setpoints += 1
         self._last_setpoint_wall = time.monotonic()
         if self.vehicle.drop_incoming():
+            self.lost_in += 1
             return
         if type(msg) is Setpoint:  # the fast frame: its fields are already ints and floats
             rates = (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate)
@@ -516,6 +663,10 @@ class MockServer:
     def _on_command(self, msg: Any, sender: Address) -> None:
         v = self.vehicle
         params = command_params(msg)
+        if msg.command == MAV_CMD_COMPONENT_ARM_DISARM and not self._obeys(msg, claim=params[0] == 1.0):
+            return
+        if msg.command == MAV_CMD_DO_SET_MODE and not self._mode_allowed(msg, self._commanded_mode(params)):
+            return
         result = v.command(msg.command, params)
         if result is not None:
             self._ack(msg, msg.command, result, sender)
@@ -526,15 +677,33 @@ class MockServer:
             reply = self.codec.telemetry(v, msg_id)
         elif msg.command == MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             reply = self.codec.telemetry(v, MSG_AUTOPILOT_VERSION)
-        elif msg.command == MAV_CMD_GET_MESSAGE_INTERVAL:
+        elif msg.command == MAV_CMD_GET_MESSAGE_INTERVAL and 0 <= msg_id <= MAX_MESSAGE_ID:
             reply = self.codec.message_interval(msg_id, v.message_interval_us(msg_id))
         ok = reply is not None
         self._ack(msg, msg.command, mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_UNSUPPORTED, sender)
         if ok:
             self._send(reply, [sender])
 
+    def _commanded_mode(self, params: tuple[float, ...]) -> int:
+        """The custom_mode a DO_SET_MODE asks for (PX4 main << 16 | sub << 24, ArduPilot the mode number)."""
+        main, sub = param_int(params[1]), param_int(params[2])
+        return ((main & 0xFF) << 16 | (sub & 0xFF) << 24) if self.vehicle.flavor == "px4" else main
+
+    def _mode_allowed(self, msg: Any, custom_mode: int) -> bool:
+        """A mode change that leaves (or avoids) the offboard mode is obeyed from anyone, as a pilot or GCS takes
+        over on a real vehicle; entering the offboard mode only from the owner (``_obeys``), if there is one (without
+        one no setpoint came: PX4 refuses OFFBOARD then, ArduPilot's GUIDED flies nothing until a setpoint)."""
+        v = self.vehicle
+        saved = v.custom_mode
+        v.custom_mode = custom_mode
+        entering = v.in_offboard
+        v.custom_mode = saved
+        return not entering or self.owner is None or self._obeys(msg, claim=False)
+
     def _on_set_mode(self, msg: Any, sender: Address) -> None:
         v = self.vehicle
+        if not self._mode_allowed(msg, int(msg.custom_mode)):
+            return
         if msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             result = v.set_custom_mode(msg.custom_mode)
         else:

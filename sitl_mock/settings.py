@@ -14,6 +14,7 @@ from typing import Any
 from funnelpilot.config import ConfigError, load_config
 from funnelpilot.expressions import Expression, parse_expression
 from funnelpilot.vehicle import rate_loop
+from sitl_mock.faults import REBOOT_BOOT_S, FaultSettings
 
 PX4 = "px4"
 ARDUPILOT = "ardupilot"
@@ -62,6 +63,8 @@ class MockSettings:
     guid_options: int = 8  #: ArduPilot GUID_OPTIONS (bit 3 = 8: SET_ATTITUDE_TARGET thrust is thrust)
     params: dict[str, float] = field(default_factory=dict)  #: parameter overrides by name (e.g. COM_OF_LOSS_T)
     armed_at_boot: bool = False  #: start armed (for clients that never arm)
+    faults: FaultSettings = field(default_factory=FaultSettings)  #: link faults (sitl_mock.faults)
+    accept_any_peer: bool = False  #: obey setpoints, arming and mode changes from any sender
 
 
 def _vec3(cfg_key: str, value: Any) -> tuple[float, float, float]:
@@ -88,6 +91,22 @@ def rate_gains_for(flavor: str, cfg_gains: dict[str, Any] | None) -> dict[str, t
             raise ConfigError(f"mock.rate_gains.{key}: must be >= 0 on every axis, got {value!r}")
         gains[key] = xs
     return gains
+
+
+def faults_from_config(mock: dict[str, Any]) -> FaultSettings:
+    """The link faults of a config's ``mock`` section (validated ranges: ``funnelpilot.config.SCHEMA``)."""
+    start, reboot = mock.get("outage_start_s"), mock.get("reboot_at_s")
+    return FaultSettings(
+        link_delay_s=float(mock.get("link_delay_s", 0.0)),
+        jitter_s=float(mock.get("jitter_s", 0.0)),
+        reorder_ratio=float(mock.get("reorder_ratio", 0.0)),
+        duplicate_ratio=float(mock.get("duplicate_ratio", 0.0)),
+        outage_start_s=None if start is None else float(start),
+        outage_duration_s=float(mock.get("outage_duration_s", 0.0)),
+        reboot_at_s=None if reboot is None else float(reboot),
+        reboot_boot_s=float(mock.get("reboot_boot_s", REBOOT_BOOT_S)),
+        seed=int(mock.get("seed", 0)),
+    )
 
 
 def settings_from_config(cfg: dict[str, Any], flavor: str, **overrides: Any) -> MockSettings:
@@ -124,6 +143,8 @@ def settings_from_config(cfg: dict[str, Any], flavor: str, **overrides: Any) -> 
         "loss_ratio": float(mock.get("loss_ratio", 0.0)),
         "seed": int(mock.get("seed", 0)),
         "guid_options": int(mock.get("guid_options", 8)),
+        "faults": faults_from_config(mock),
+        "accept_any_peer": bool(mock.get("accept_any_peer", False)),
     }
     values.update(overrides)
     return MockSettings(**values)

@@ -14,9 +14,10 @@ Rules simulated:
 - ArduPilot: SET_ATTITUDE_TARGET is obeyed only in GUIDED / GUIDED_NOGPS, needs all three rates or none and a
   thrust; thrust is thrust if GUID_OPTIONS has bit 3 (8), else a climb rate (0.5 = hold altitude); with no setpoint
   for GUID_TIMEOUT (3 s) the rates go to zero.
-- Both: setpoints are clipped to the rate limits (MC_*RATE_MAX / ATC_RATE_*_MAX [deg/s], 0 = none); disarmed, the
-  vehicle sits still (no torque, attitude held, rate loop reset). An attitude quaternion (type_mask without
-  ATTITUDE_IGNORE) is flown by a proportional attitude loop (MC_ROLL_P-like gains) plus the given rates.
+- Both: setpoints are clipped to the rate limits (MC_*RATE_MAX / ATC_RATE_*_MAX [deg/s], 0 = the 1800 deg/s
+  ceiling); disarmed, the vehicle sits still (no torque, attitude held, rate loop reset). An attitude quaternion
+  (type_mask without ATTITUDE_IGNORE) is flown by a proportional attitude loop (MC_ROLL_P-like gains)
+  plus the given rates.
 """
 
 from __future__ import annotations
@@ -131,6 +132,23 @@ AP_SPEED_UP_M_S, AP_SPEED_DN_M_S = 2.5, 1.5
 
 #: Attitude loop gains [1/s] for attitude setpoints: PX4 MC_ROLL_P/MC_PITCH_P/MC_YAW_P, ArduPilot ATC_ANG_*_P.
 ATTITUDE_P = {PX4: (6.5, 6.5, 2.8), ARDUPILOT: (4.5, 4.5, 4.5)}
+
+#: Hard ceiling of the body-rate setpoint [deg/s] (PX4's MC_ROLLRATE_MAX maximum): a rate-limit parameter of 0
+#: ("no limit") or above means this.
+HARD_RATE_LIMIT_DEG_S = 1800.0
+
+#: Accepted range of each parameter (PARAM_SET outside it is refused); units as the parameter's.
+PARAM_RANGES: dict[str, tuple[float, float]] = {
+    "COM_OF_LOSS_T": (0.0, 60.0),  # [s]
+    "GUID_TIMEOUT": (0.0, 60.0),  # [s]
+    "MPC_THR_HOVER": (0.0, 1.0),
+    "MOT_THST_HOVER": (0.0, 1.0),
+    "GUID_OPTIONS": (0.0, 2.0**31 - 1.0),
+    **{n: (0.0, HARD_RATE_LIMIT_DEG_S) for n in ("MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX")},
+    **{n: (0.0, HARD_RATE_LIMIT_DEG_S) for n in ("ATC_RATE_R_MAX", "ATC_RATE_P_MAX", "ATC_RATE_Y_MAX")},
+}
+#: Longest message interval accepted [us] (MESSAGE_INTERVAL.interval_us is an int32).
+MAX_INTERVAL_US = 2**31 - 1
 
 HALF_PI = 0.5 * math.pi
 TWO_PI = 2.0 * math.pi
@@ -305,7 +323,7 @@ class MockVehicle:
             np.array(settings.initial_attitude_rad, dtype=float), np.array(settings.initial_body_rates_rad_s, float)
         )
         self.armed = bool(settings.armed_at_boot)
-        self.custom_mode = px4_custom_mode(PX4_POSCTL) if self.flavor == PX4 else AP_STABILIZE
+        self.custom_mode = self.boot_mode
         self.target: Target | None = None
         self.last_setpoint_t: float | None = None  #: sim time of the last setpoint that counts for the timeouts [s]
         self.rate_sp_rad_s = np.zeros(3)  #: the body-rate setpoint flown in the last step [rad/s]
@@ -313,6 +331,11 @@ class MockVehicle:
         self.torque_nm = np.zeros(3)  #: the applied torque of the last step [N m]
         self.setpoints_received = 0
         self.setpoints_obeyed = 0
+        self.setpoints_rejected = 0  #: malformed setpoints refused (non-finite values, bad quaternion)
+        self.params_rejected = 0  #: PARAM_SET with a non-finite or out-of-range value
+        self.reboots = 0
+        self.obeyed_since_boot = 0  #: setpoints obeyed since the last (re)boot
+        self._boot_step = 0  #: step_index of the last (re)boot: time_boot_ms counts from there
         self.events: list[str] = []
         self.intervals_steps: dict[int, int] = {}
         for msg_id, interval_s in DEFAULT_INTERVALS_S[self.flavor].items():
@@ -336,8 +359,27 @@ class MockVehicle:
 
     @property
     def time_boot_ms(self) -> int:
-        """Sim time since boot [ms], as the uint32 of MAVLink."""
-        return round(self.step_index * self.dt_s * 1000.0) % (1 << 32)
+        """Time since the last (re)boot [ms], as the uint32 of MAVLink."""
+        return round((self.step_index - self._boot_step) * self.dt_s * 1000.0) % (1 << 32)
+
+    @property
+    def boot_mode(self) -> int:
+        """The flavour's custom_mode at boot (PX4 POSCTL, ArduPilot STABILIZE)."""
+        return px4_custom_mode(PX4_POSCTL) if self.flavor == PX4 else AP_STABILIZE
+
+    def reboot(self) -> None:
+        """The autopilot restarts (the airframe's physics go on): time_boot_ms restarts at 0, disarmed, the boot
+        mode, no setpoint, the streams at their defaults; parameters are kept (stored on a real autopilot)."""
+        self._event("rebooting")
+        self._boot_step = self.step_index
+        self.reboots += 1
+        self.obeyed_since_boot = 0
+        self.armed = False
+        self.custom_mode = self.boot_mode
+        self.target = None
+        self.last_setpoint_t = None
+        self.rate_loop.reset()
+        self.intervals_steps = {m: self._steps(i) for m, i in DEFAULT_INTERVALS_S[self.flavor].items()}
 
     @property
     def mode_name(self) -> str:
@@ -378,7 +420,7 @@ class MockVehicle:
 
     @property
     def rate_limit_rad_s(self) -> np.ndarray:
-        """Setpoint limits from the MC_*RATE_MAX / ATC_RATE_*_MAX parameters [rad/s] (inf where the param is 0)."""
+        """Setpoint limits from the MC_*RATE_MAX / ATC_RATE_*_MAX parameters [rad/s] (HARD_RATE_LIMIT_DEG_S where 0)."""
         return self._rate_limits()[1].copy()
 
     def _rate_limits(self) -> tuple[tuple[float, ...], np.ndarray, np.ndarray]:
@@ -390,7 +432,7 @@ class MockVehicle:
         cached = self._rate_limit
         if cached is None or cached[0] != values:
             deg = np.array(values)
-            lim = np.where(deg > 0.0, np.deg2rad(deg), np.inf)
+            lim = np.deg2rad(np.where((deg > 0.0) & (deg < HARD_RATE_LIMIT_DEG_S), deg, HARD_RATE_LIMIT_DEG_S))
             cached = self._rate_limit = (values, lim, -lim)
         return cached
 
@@ -410,17 +452,23 @@ class MockVehicle:
         self.setpoints_received += 1
         if type(q) is tuple and type(rates_rad_s) is tuple:  # floats straight off the wire: check them as floats
             if not all(map(math.isfinite, (*q, *rates_rad_s, thrust))):
+                self.setpoints_rejected += 1
                 return False
             q, rates = np.array(q, dtype=float), np.array(rates_rad_s, dtype=float)
         else:
             q = np.asarray(q, dtype=float)
             rates = np.array(rates_rad_s, dtype=float)  # a copy: the target keeps it
+            if q.shape != (4,) or rates.shape != (3,):
+                self.setpoints_rejected += 1
+                return False
             if not (np.isfinite(rates).all() and np.isfinite(q).all() and math.isfinite(thrust)):
+                self.setpoints_rejected += 1
                 return False
         attitude = None
         if not type_mask & MASK_ATTITUDE_IGNORE:
             norm = float(np.linalg.norm(q))
             if abs(norm - 1.0) > 1e-3:
+                self.setpoints_rejected += 1
                 return False  # ill-defined quaternion: both autopilots drop the message
             attitude = q / norm
         ignored = [bool(type_mask & bit) for bit in RATE_IGNORE_BITS]
@@ -437,6 +485,7 @@ class MockVehicle:
         self.last_setpoint_t = self.t_s
         if self.in_offboard:
             self.setpoints_obeyed += 1
+            self.obeyed_since_boot += 1
         return self.in_offboard
 
     def _ardupilot_setpoint(self, type_mask, attitude, rates, ignored, thrust) -> bool:
@@ -456,6 +505,7 @@ class MockVehicle:
         self.target = Target(rates, thrust, attitude, self.t_s, climb)
         self.last_setpoint_t = self.t_s
         self.setpoints_obeyed += 1
+        self.obeyed_since_boot += 1
         return True
 
     def command(self, command_id: int, params: tuple[float, ...]) -> int | None:
@@ -511,7 +561,7 @@ class MockVehicle:
         """MAV_CMD_SET_MESSAGE_INTERVAL: interval [us], -1 = stop, 0 = the flavour's default; the MAV_RESULT."""
         if msg_id not in STREAMABLE:
             return MAV_RESULT_UNSUPPORTED
-        if not np.isfinite(interval_us):
+        if not np.isfinite(interval_us) or interval_us > MAX_INTERVAL_US:
             return MAV_RESULT_DENIED
         if interval_us < 0:
             self.intervals_steps.pop(msg_id, None)
@@ -531,8 +581,13 @@ class MockVehicle:
         return -1 if steps is None else round(steps * self.dt_s * 1e6)
 
     def set_param(self, name: str, value: float) -> bool:
-        """PARAM_SET of a known parameter (ints rounded); False if unknown."""
+        """PARAM_SET of a known parameter (ints rounded); False if unknown or the value is non-finite or outside
+        ``PARAM_RANGES`` (counted in ``params_rejected``)."""
         if name not in self.params:
+            return False
+        low, high = PARAM_RANGES.get(name, (-math.inf, math.inf))
+        if not (math.isfinite(value) and low <= value <= high):
+            self.params_rejected += 1
             return False
         kind = self.params[name][1]
         self.params[name] = (float(round(value)) if kind == PARAM_INT32 else float(value), kind)
@@ -650,7 +705,7 @@ class MockVehicle:
 
     def due_messages(self) -> list[int]:
         """Message ids due at the current step (HEARTBEAT and SYS_STATUS at 1 Hz sim time, then the streams)."""
-        k = self.step_index
+        k = self.step_index - self._boot_step
         due = [MSG_HEARTBEAT, MSG_SYS_STATUS] if k % self._heartbeat_steps == 0 else []
         due += [
             msg_id for msg_id in STREAMABLE if msg_id in self.intervals_steps and k % self.intervals_steps[msg_id] == 0

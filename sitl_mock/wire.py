@@ -97,6 +97,8 @@ class Codec:
     def __init__(self, sysid: int = 1) -> None:
         self.mav = mavlink.MAVLink(None, srcSystem=int(sysid), srcComponent=MAV_COMP_ID_AUTOPILOT1)
         self.mav.robust_parsing = True
+        self._pymavlink_check_signature = self.mav.check_signature
+        self.mav.check_signature = self._check_signature
         self.sysid = int(sysid)
         self._builders = {
             MSG_HEARTBEAT: self.heartbeat,
@@ -113,6 +115,32 @@ class Codec:
             return [m for m in (self.mav.parse_buffer(data) or []) if m.get_type() != "BAD_DATA"]
         except mavlink.MAVError:
             return []
+
+    def _check_signature(self, msgbuf: bytearray, src_system: int, src_component: int) -> bool:
+        """pymavlink's signature check, except that a frame failing it leaves its stream's last timestamp as it was
+        (pymavlink records the timestamp before comparing the hash, so one forged frame with a future timestamp
+        would make the genuine sender's next frames look replayed)."""
+        stamps = self.mav.signing.stream_timestamps
+        key = (msgbuf[-13], src_system, src_component)
+        before = stamps.get(key)
+        ok = self._pymavlink_check_signature(msgbuf, src_system, src_component)
+        if not ok:
+            if before is None:
+                stamps.pop(key, None)
+            else:
+                stamps[key] = before
+        return ok
+
+    def decode_counted(self, data: bytes) -> tuple[list[Any], int]:
+        """The messages in one datagram and how many frames were refused for their signature (unsigned, wrong
+        key or a replayed timestamp, with signing on). Bad bytes are skipped."""
+        try:
+            parsed = self.mav.parse_buffer(data) or []
+        except mavlink.MAVError:
+            return [], 0
+        good = [m for m in parsed if m.get_type() != "BAD_DATA"]
+        bad_sig = sum(1 for m in parsed if m.get_type() == "BAD_DATA" and "signature" in str(m.reason))
+        return good, bad_sig
 
     def pack(self, msg: Any) -> bytes:
         """The wire bytes of ``msg`` (advances the sequence number)."""

@@ -133,8 +133,21 @@ SCHEMA: dict[str, dict[str, Any]] = {
         "noise_deg": Param("float", 0.0, "deg", "attitude noise (1 sigma)", low=0.0),
         "latency_s": Param("float", 0.0, "s", "telemetry latency", low=0.0, high=1.0),
         "loss_ratio": Param("float", 0.0, "", "packet loss ratio", low=0.0, high=0.9),
-        "seed": Param("int", 0, "", "random seed of the noise and loss"),
+        "seed": Param("int", 0, "", "random seed of the noise, loss and link faults"),
         "guid_options": Param("int", 8, "", "ArduPilot GUID_OPTIONS (bit 3: thrust is thrust)", low=0, high=65535),
+        "link_delay_s": Param("float", 0.0, "s", "wall-clock delay of every outgoing datagram", low=0.0, high=1.0),
+        "jitter_s": Param(
+            "float", 0.0, "s", "extra uniform delay in [0, jitter_s] per outgoing datagram", low=0.0, high=1.0
+        ),
+        "reorder_ratio": Param("float", 0.0, "", "share of outgoing datagrams held back 20 ms", low=0.0, high=0.5),
+        "duplicate_ratio": Param("float", 0.0, "", "share of outgoing datagrams sent twice", low=0.0, high=0.5),
+        "outage_start_s": Param("float", None, "s", "sim time a telemetry outage starts", low=0.0, nullable=True),
+        "outage_duration_s": Param("float", 0.0, "s", "length of the outage (sim time)", low=0.0, high=3600.0),
+        "reboot_at_s": Param("float", None, "s", "sim time the autopilot reboots", low=0.0, nullable=True),
+        "reboot_boot_s": Param(
+            "float", 1.5, "s", "silence after a reboot before the first HEARTBEAT", low=0.0, high=60.0
+        ),
+        "accept_any_peer": Param("bool", False, "", "obey setpoints, arming and mode changes from any sender"),
     },
 }
 
