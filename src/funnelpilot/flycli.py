@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import json
+import logging
 import signal
 import subprocess
 import sys
@@ -17,7 +19,8 @@ import numpy as np
 
 from funnelpilot import metrics
 from funnelpilot.config import load_config
-from funnelpilot.mavlink import ClientError, FlightResult, OffboardClient, OffboardSettings, StopReason, fly
+from funnelpilot.mavlink import ClientError, FlightResult, OffboardClient, OffboardSettings, StopReason
+from funnelpilot.mavlink.client import LinkError, Terminated, read_signing_key
 from funnelpilot.scenario import DEG, FunnelSpec, ReferenceSignal, build_law
 from funnelpilot.vehicle.kinematics import body_to_euler_rates
 
@@ -43,6 +46,12 @@ def flight_summary(result: FlightResult, cfg: dict[str, Any]) -> dict[str, Any]:
             "rejected": result.rejected,
             "out_of_order": result.out_of_order,
             "gaps": result.gaps,
+            "rejected_by": dict(result.rejected_by),
+            "ignored_peers": result.ignored_peers,
+            "ignored_by": dict(result.ignored_by),
+            "guarded_commands": result.guarded_commands,
+            "reengaged": result.reengaged,
+            "signed": result.signed,
             "attitude_rate_hz": result.attitude_rate_hz,
             "latency_ms_median": result.latency_ms_median,
             "latency_ms_p99": result.latency_ms_p99,
@@ -61,27 +70,74 @@ def flight_summary(result: FlightResult, cfg: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+#: Exit status of a usage, configuration or link-opening error (nothing was sent).
+EXIT_USAGE = 2
+#: Exit status of a flight that did not end as planned.
+EXIT_FAILED = 1
+
+
+def _raise_terminated(signum: int, _frame: Any) -> None:
+    """SIGTERM handler: end the flight like Ctrl-C (hand back, summary, exit)."""
+    raise Terminated(f"signal {signum}")
+
+
+@contextlib.contextmanager
+def sigterm_ends_flight():
+    """Within the block, SIGTERM raises ``Terminated`` (a KeyboardInterrupt) instead of killing the process."""
+    try:
+        previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def cmd_fly(args: argparse.Namespace) -> int:
+    if args.debug:
+        logging.basicConfig(level=logging.DEBUG, format="%(name)s: %(message)s")
     cfg = load_config(args.config)
     duration = args.duration if args.duration is not None else cfg["scenario"]["duration_s"]
-    law = build_law(cfg)
-    ref = ReferenceSignal(cfg["scenario"]["reference_deg"])
-    settings = OffboardSettings.from_config(
-        cfg,
-        heartbeat_timeout_s=args.heartbeat_timeout,
-        force_arm=args.force_arm,
-        ardupilot_mode=args.ardupilot_mode.upper().replace("-", "_"),
-    )
     try:
-        result = fly(args.url, law, ref, settings, duration, autopilot=args.autopilot, arm=args.arm, log_path=args.log)
+        key = read_signing_key(args.signing_key) if args.signing_key is not None else None
+        law = build_law(cfg)
+        ref = ReferenceSignal(cfg["scenario"]["reference_deg"])
+        settings = OffboardSettings.from_config(
+            cfg,
+            heartbeat_timeout_s=args.heartbeat_timeout,
+            force_arm=args.force_arm,
+            ardupilot_mode=args.ardupilot_mode.upper().replace("-", "_"),
+            **({} if args.reboot_wait is None else {"reboot_wait_s": args.reboot_wait}),
+        )
+        client = OffboardClient(args.url, settings, signing_key=key).open()
+    except (ClientError, ValueError, TypeError) as exc:
+        print(f"funnelpilot fly: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        with sigterm_ends_flight():
+            result = client.fly(law, ref, duration, autopilot=args.autopilot, arm=args.arm, log_path=args.log)
+    except LinkError as exc:
+        print(f"funnelpilot fly: {exc}", file=sys.stderr)
+        return EXIT_USAGE
     except ClientError as exc:
         print(f"funnelpilot fly: {exc}", file=sys.stderr)
-        return 1
+        return EXIT_FAILED
+    except Exception as exc:
+        if args.debug:
+            raise
+        print(f"funnelpilot fly: internal error (run with --debug for the traceback): {exc!r}", file=sys.stderr)
+        return EXIT_FAILED
+    finally:
+        client.close()
     if args.json:
         print(json.dumps({"flight": flight_summary(result, cfg)}))
     else:
         print(result.summary())
-    return 0 if result.stop_reason in CLEAN_STOPS else 1
+    if result.stop_reason is StopReason.LAW_ERROR:
+        print(f"funnelpilot fly: stopped: {result.message}", file=sys.stderr)
+    return 0 if result.stop_reason in CLEAN_STOPS else EXIT_FAILED
 
 
 def _start_mock(flavor: str, port: int, config: str | None, log_path: Path) -> subprocess.Popen:
@@ -204,7 +260,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
     cfg = load_config(args.config)
     duration = args.duration if args.duration is not None else cfg["scenario"]["duration_s"]
-    with tempfile.TemporaryDirectory(prefix="funnelpilot-demo-") as tmp:
+    with sigterm_ends_flight(), tempfile.TemporaryDirectory(prefix="funnelpilot-demo-") as tmp:
         mock_csv = Path(tmp) / "mock.csv"
         client = OffboardClient("udpin:127.0.0.1:0", cfg).open()
         wall0 = time.perf_counter()
@@ -272,6 +328,21 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         help="wait this long for the autopilot's HEARTBEAT (default: %(default)s s)",
     )
     f.add_argument("--json", action="store_true", help="print the flight's figures as one JSON object")
+    f.add_argument(
+        "--signing-key",
+        default=None,
+        metavar="FILE",
+        help="MAVLink 2 signing: FILE holds the 32-byte secret key (sign outgoing, refuse unsigned incoming)",
+    )
+    f.add_argument("--debug", action="store_true", help="debug logging; show tracebacks of internal errors")
+    f.add_argument(
+        "--reboot-wait",
+        type=float,
+        default=None,
+        metavar="S",
+        help="after telemetry is lost, wait S seconds (silent) for the autopilot to come back rebooted and engage "
+        "again (default: offboard.reboot_wait_s, 0: stop at once)",
+    )
     f.set_defaults(func=cmd_fly)
     d = sub.add_parser("demo", help="fly the bundled mock autopilot over loopback UDP in lockstep")
     d.add_argument("--flavor", default="px4", choices=("px4", "ardupilot"))

@@ -37,6 +37,8 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import hashlib
+import hmac
 import logging
 import math
 import os
@@ -73,6 +75,29 @@ SPIN_WINDOW_S = 0.5e-3 if _CPUS > 1 else 0.0
 PRESTREAM_MIN_SETPOINTS = 5
 #: The pre-stream ends after at most this many times ``prestream_s`` of wall time (a stalled autopilot clock).
 PRESTREAM_WALL_FACTOR = 10.0
+#: The .tlog and CSV are flushed to the OS at least this often [s wall] (at most this much is lost on SIGKILL).
+LOG_FLUSH_INTERVAL_S = 0.5
+#: time_boot_ms going back by more than this [ms] (and less than half the uint32 range) is an autopilot reboot.
+REBOOT_BACKSTEP_MS = 1000
+#: Re-engagements after autopilot reboots before the flight ends (``autopilot-reboot``).
+MAX_REENGAGEMENTS = 3
+#: Stream-rate check: a window of this much autopilot time [s]; the rate is low below this fraction of the request.
+RATE_WINDOW_S = 1.0
+RATE_LOW_FRACTION = 0.5
+#: Low-rate windows in a row before SET_MESSAGE_INTERVAL is re-sent, and before the flight stops (``stream-rate``).
+RATE_LOW_RESEND_WINDOWS = 2
+RATE_LOW_STOP_WINDOWS = 5
+#: A window longer than this many ``RATE_WINDOW_S`` is a jump of the autopilot's clock and is not judged.
+RATE_JUMP_WINDOWS = 3
+#: Relative slack on the rate limit in the send guard (float32 rounding on the wire is applied after the guard).
+GUARD_RATE_SLACK = 1e-9
+#: A MAVLink 2 signing key is exactly this many bytes.
+SIGNING_KEY_BYTES = 32
+#: Signing timestamps count 10 us units since 2015-01-01 00:00:00 UTC.
+SIGNING_EPOCH_S = 1420070400
+SIGNING_TICKS_PER_S = 100_000
+#: URL schemes pymavlink opens (a serial device is a path such as /dev/ttyUSB0 or COM3).
+URL_SCHEMES = ("udpin", "udpout", "udp", "udpbcast", "tcp", "tcpin")
 
 
 class StopReason(str, Enum):
@@ -84,6 +109,9 @@ class StopReason(str, Enum):
     INTERRUPTED = "interrupted"
     AUTOPILOT_REFUSED = "autopilot-refused"
     UNSAFE_CONFIG = "unsafe-config"
+    LAW_ERROR = "law-error"
+    AUTOPILOT_REBOOT = "autopilot-reboot"
+    STREAM_RATE = "stream-rate"
 
     def __str__(self) -> str:
         return self.value
@@ -95,6 +123,84 @@ class ClientError(RuntimeError):
 
 class AutopilotNotFoundError(ClientError):
     """No autopilot HEARTBEAT within ``heartbeat_timeout_s``."""
+
+
+class LinkError(ClientError):
+    """The link could not be opened (bad URL, port in use, connection refused, missing device, bad signing key)."""
+
+
+class Terminated(KeyboardInterrupt):  # noqa: N818 - a KeyboardInterrupt like Ctrl-C, raised by a SIGTERM handler
+    """Raised by the CLI's SIGTERM handler: the flight ends like Ctrl-C (hand back, summary)."""
+
+
+def read_signing_key(path: str | Path) -> bytes:
+    """The MAVLink 2 signing key in ``path``: exactly ``SIGNING_KEY_BYTES`` bytes; ``LinkError`` otherwise.
+
+    The key itself never appears in a message."""
+    try:
+        key = Path(path).read_bytes()
+    except OSError as err:
+        raise LinkError(f"cannot read the signing key file {str(path)!r}: {err.strerror or err}") from None
+    if len(key) != SIGNING_KEY_BYTES:
+        raise LinkError(
+            f"the signing key file {str(path)!r} holds {len(key)} bytes; a MAVLink 2 key is exactly "
+            f"{SIGNING_KEY_BYTES} bytes"
+        )
+    return key
+
+
+def signing_timestamp(wall_time_s: float | None = None) -> int:
+    """MAVLink 2 signing timestamp: 10 us units since 2015-01-01 UTC, of ``wall_time_s`` (default now)."""
+    now = time.time() if wall_time_s is None else wall_time_s
+    return int(max(now - SIGNING_EPOCH_S, 0.0) * SIGNING_TICKS_PER_S)
+
+
+def check_url(url: str) -> None:
+    """``LinkError`` for a URL pymavlink cannot open: an unknown scheme, a missing host or port."""
+    device, _ = split_url(url)
+    if device.startswith("/") or device.upper().startswith("COM"):
+        return
+    scheme, sep, rest = device.partition(":")
+    if not sep or scheme not in URL_SCHEMES:
+        raise LinkError(
+            f"cannot open {url!r}: unknown URL scheme {scheme!r} (use {', '.join(URL_SCHEMES)} or a serial device)"
+        )
+    host, sep, port = rest.rpartition(":")
+    if not sep or not port.isdigit() or not 0 <= int(port) <= 65535:
+        raise LinkError(f"cannot open {url!r}: expected {scheme}:HOST:PORT with a port in 0..65535")
+
+
+def command_is_safe(rates, thrust: float, rate_limit) -> bool:
+    """True when a body-rate [rad/s] (3,) + thrust [0..1] setpoint is finite and within ``rate_limit`` [rad/s] (3,)
+    (NaN fails every comparison, so the bounds checks refuse it too)."""
+    r0, r1, r2 = np.asarray(rates, dtype=float).reshape(3).tolist()
+    l0, l1, l2 = rate_limit
+    slack = 1.0 + GUARD_RATE_SLACK
+    return abs(r0) <= l0 * slack and abs(r1) <= l1 * slack and abs(r2) <= l2 * slack and 0.0 <= float(thrust) <= 1.0
+
+
+def telemetry_category(err: codec.TelemetryError) -> str:
+    """The ``rejected_by`` key of a refused ATTITUDE: attitude-time, attitude-non-finite or attitude-range."""
+    if err.field == "time_boot_ms":
+        return "attitude-time"
+    value = err.value
+    if isinstance(value, (int, float, np.floating)) and not math.isfinite(float(value)):
+        return "attitude-non-finite"
+    if not isinstance(value, (int, float, np.floating)):
+        return "attitude-non-finite"
+    return "attitude-range"
+
+
+def bad_data_category(reason: str) -> str:
+    """The ``rejected_by`` key of a pymavlink BAD_DATA: bad-signature, bad-crc, unknown-id or bad-frame."""
+    text = reason.lower()
+    if "signature" in text:
+        return "bad-signature"
+    if "crc" in text:
+        return "bad-crc"
+    if "unknown" in text:
+        return "unknown-id"
+    return "bad-frame"
 
 
 @dataclass(frozen=True)
@@ -125,6 +231,9 @@ class OffboardSettings:
     relative_yaw: bool = True  #: reference yaw is relative to the heading at engagement
     telemetry_rate_hz: float = 5.0  #: NAMED_VALUE_FLOAT rate [Hz]
     exit_setpoints: int = 10  #: zero-rate setpoints sent on exit with on_exit "zero-rates"
+    #: after stale telemetry, wait this long [s wall], silent, for the autopilot to come back with a restarted clock
+    #: (a reboot) and engage again; 0: stale telemetry ends the flight at once
+    reboot_wait_s: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("rate_loop_time_constant_s", "rate_limit_rad_s"):
@@ -183,7 +292,7 @@ class FlightResult:
     restarts: np.ndarray  #: (3,) funnel restarts during the flight
     attitude_in: int  #: valid ATTITUDE messages received
     commands_out: int  #: SET_ATTITUDE_TARGET sent (neutral ones included)
-    rejected: int  #: ATTITUDE refused by validation
+    rejected: int  #: inputs refused (the sum of ``rejected_by``)
     out_of_order: int  #: ATTITUDE with a time at or before the previous one (skipped)
     gaps: int  #: gaps in time_boot_ms longer than 3 periods of the requested attitude_rate_hz
     attitude_rate_hz: float  #: measured ATTITUDE rate, autopilot clock [Hz]
@@ -191,6 +300,12 @@ class FlightResult:
     latency_ms_p99: float
     handback: str  #: what was done on exit
     warnings: list[str] = field(default_factory=list)
+    rejected_by: dict[str, int] = field(default_factory=dict)  #: refused inputs by category
+    ignored_peers: int = 0  #: messages from another system/component than the engaged autopilot (ignored)
+    ignored_by: dict[str, int] = field(default_factory=dict)  #: ignored messages by "sys/comp"
+    guarded_commands: int = 0  #: setpoints replaced by a safe one at the send point (non-finite / out of limit)
+    reengaged: int = 0  #: re-engagements after an autopilot reboot
+    signed: bool = False  #: MAVLink 2 signing was on
 
     @property
     def widened_axes(self) -> list[str]:
@@ -214,6 +329,13 @@ class FlightResult:
             f"{self.out_of_order} out of order, {self.gaps} gaps, {self.attitude_rate_hz:.0f} Hz; "
             f"latency median {self.latency_ms_median:.2f} ms, p99 {self.latency_ms_p99:.2f} ms",
         ]
+        if self.rejected or self.ignored_peers or self.guarded_commands or self.reengaged or self.signed:
+            by = ", ".join(f"{k} {v}" for k, v in sorted(self.rejected_by.items())) or "none"
+            lines.append(
+                f"safety: rejected by {by}; {self.ignored_peers} from other peers ignored; "
+                f"{self.guarded_commands} commands guarded; {self.reengaged} re-engaged; "
+                f"signing {'on' if self.signed else 'off'}"
+            )
         if self.t.size:
             ratio = ", ".join(f"{a} {r:.2f}" for a, r in zip(AXES, self.funnel_ratio_max, strict=True))
             lines.append(f"max |e|/theta_b: {ratio}; widened at start: {self.widened_axes or 'none'}")
@@ -231,6 +353,10 @@ class TlogWriter:
         """Append one frame stamped with ``wall_time_s`` (default now)."""
         usec = int((time.time() if wall_time_s is None else wall_time_s) * 1e6)
         self._file.write(struct.pack(">Q", usec) + bytes(frame))
+
+    def flush(self) -> None:
+        """Hand what was written to the OS (survives a SIGKILL of this process)."""
+        self._file.flush()
 
     def close(self) -> None:
         self._file.close()
@@ -288,6 +414,45 @@ class _Track:
         return out
 
 
+#: Messages acted on only when they come from the engaged autopilot (system and component); others are counted.
+PEER_CHECKED = frozenset({"ATTITUDE", "HEARTBEAT", "COMMAND_ACK", "PARAM_VALUE", "STATUSTEXT"})
+
+
+#: A signed stream first heard may lag our signing clock by at most this [10 us units] (one minute, as pymavlink).
+SIGNING_NEW_STREAM_LAG = 60 * SIGNING_TICKS_PER_S
+
+
+class _SigningMAVLink(codec.MAVLINK.MAVLink):
+    """pymavlink's MAVLink with the signature checked before the timestamp is believed.
+
+    pymavlink's ``check_signature`` records a frame's timestamp for its (link id, system, component) stream before
+    it verifies the signature: one forged frame with a future timestamp would make every genuine frame after it
+    look like a replay. Here the HMAC is verified first; then a timestamp at or before the stream's last one (a
+    replay) is refused, as is a new stream more than a minute behind our clock."""
+
+    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:  # noqa: N803
+        signing = self.signing
+        digest = hashlib.sha256(signing.secret_key + bytes(msgbuf[:-6])).digest()[:6]
+        if not hmac.compare_digest(digest, bytes(msgbuf[-6:])):
+            return False
+        tlow, thigh = self.mav_sign_unpacker.unpack(msgbuf[-12:-6])
+        timestamp = tlow + (thigh << 32)
+        stream = (msgbuf[-13], srcSystem, srcComponent)
+        last = signing.stream_timestamps.get(stream)
+        if last is not None and timestamp <= last:
+            return False  # a replay (or a reordered frame)
+        if last is None and timestamp + SIGNING_NEW_STREAM_LAG < signing.timestamp:
+            return False  # a new stream with an old timestamp
+        signing.stream_timestamps[stream] = timestamp
+        signing.timestamp = max(signing.timestamp, timestamp)
+        return True
+
+
+def _refuse_unsigned(_mav: Any, _msg_id: int) -> bool:
+    """pymavlink's allow_unsigned_callback with signing on: no unsigned (or wrongly signed) frame is accepted."""
+    return False
+
+
 class _Phase(Enum):
     WAIT_HEARTBEAT = 0
     SETUP = 1  # target known, neutral setpoints streamed
@@ -297,6 +462,10 @@ class _Phase(Enum):
     DONE = 5
 
 
+class _LawError(Exception):
+    """The law (or the reference) raised inside the loop; carries the original exception."""
+
+
 class _Stop(Exception):  # noqa: N818 - internal control flow, not an error
     def __init__(self, reason: StopReason, message: str) -> None:
         super().__init__(message)
@@ -304,10 +473,27 @@ class _Stop(Exception):  # noqa: N818 - internal control flow, not an error
         self.message = message
 
 
+class _Reboot(_Stop):
+    """The autopilot's clock restarted (a reboot): stop commanding, run the handshake again."""
+
+
 class OffboardClient:
     """One MAVLink link to one autopilot; ``open()`` then ``fly()`` (possibly several times), ``close()``."""
 
-    def __init__(self, url: str, settings: OffboardSettings | Mapping[str, Any] | None = None) -> None:
+    def __init__(
+        self,
+        url: str,
+        settings: OffboardSettings | Mapping[str, Any] | None = None,
+        *,
+        signing_key: bytes | None = None,
+        signing_link_id: int = 0,
+    ) -> None:
+        """``signing_key``: a 32-byte MAVLink 2 key: outgoing frames are signed, unsigned or wrongly signed
+        incoming frames are refused (counted in ``rejected_by``). Never logged."""
+        if signing_key is not None and len(signing_key) != SIGNING_KEY_BYTES:
+            raise LinkError(f"a MAVLink 2 signing key is exactly {SIGNING_KEY_BYTES} bytes, got {len(signing_key)}")
+        self._signing_key = None if signing_key is None else bytes(signing_key)
+        self._signing_link_id = int(signing_link_id) & 0xFF
         if settings is None:
             settings = OffboardSettings()
         elif isinstance(settings, Mapping):
@@ -332,19 +518,28 @@ class OffboardClient:
         """Open the link (MAVLink 2). Returns self."""
         if self._conn is not None:
             return self
+        check_url(self.url)
         device, baud = split_url(self.url)
         s = self.settings
         try:
             conn = mavutil.mavlink_connection(
                 device, baud=baud, source_system=s.source_system, source_component=s.source_component
             )
-        except (OSError, ValueError) as err:
-            raise ClientError(f"cannot open {self.url!r}: {err}") from err
+        except Exception as err:  # noqa: BLE001 - pymavlink raises many kinds; each is "cannot open"
+            raise LinkError(f"cannot open {self.url!r}: {err}") from None
         # MAVLink 2 whatever MAVLINK20 says, and no auto-switch that would replace this parser.
-        conn.mav = codec.MAVLINK.MAVLink(conn, srcSystem=s.source_system, srcComponent=s.source_component)
+        mav_class = codec.MAVLINK.MAVLink if self._signing_key is None else _SigningMAVLink
+        conn.mav = mav_class(conn, srcSystem=s.source_system, srcComponent=s.source_component)
         conn.mav.robust_parsing = True
         conn.WIRE_PROTOCOL_VERSION = "2.0"
         conn.first_byte = False
+        if self._signing_key is not None:
+            signing = conn.mav.signing
+            signing.secret_key = self._signing_key
+            signing.sign_outgoing = True
+            signing.allow_unsigned_callback = _refuse_unsigned
+            signing.link_id = self._signing_link_id
+            signing.timestamp = signing_timestamp()
         self._conn = conn
         self._udp = type(conn) is mavutil.mavudp
         fd = getattr(conn, "fd", None)
@@ -399,12 +594,18 @@ class OffboardClient:
         self._start_run(law, reference_fn, duration_s, autopilot, log_path)
         try:
             try:
-                self._handshake(arm)
-                self._pump_until(lambda: False)
+                self._fly_engagements(arm)
             except _Stop as stop:
                 self._stop_reason, self._stop_message = stop.reason, stop.message
+            except Terminated:
+                self._stop_reason, self._stop_message = StopReason.INTERRUPTED, "terminated (SIGTERM)"
             except KeyboardInterrupt:
                 self._stop_reason, self._stop_message = StopReason.INTERRUPTED, "interrupted by the user"
+            except _LawError as err:
+                cause = err.args[0]
+                self._stop_reason = StopReason.LAW_ERROR
+                self._stop_message = f"the law raised {type(cause).__name__}: {cause}"
+                log.debug("law error", exc_info=cause)
             except ClientError:
                 raise
             except Exception as err:  # a bug or a bad law/reference: hand back first, then let it surface
@@ -417,6 +618,63 @@ class OffboardClient:
         finally:
             self._close_logs()
         return self._result()
+
+    def _fly_engagements(self, arm: bool) -> None:
+        """Handshake and fly; after an autopilot reboot, stop commanding and run the handshake again."""
+        while True:
+            try:
+                self._handshake(arm)
+                self._pump_until(lambda: False)
+                return
+            except _Stop as stop:
+                if not isinstance(stop, _Reboot):
+                    stop = self._await_reboot(stop)
+                reboot = stop
+                if self._reengaged >= MAX_REENGAGEMENTS:
+                    raise _Stop(
+                        StopReason.AUTOPILOT_REBOOT, f"{reboot.message}; {self._reengaged} re-engagements"
+                    ) from None
+                self._reengaged += 1
+                self._warn(f"{reboot.message}: commanding stopped, engaging again ({self._reengaged})")
+                self._after_reboot()
+
+    def _await_reboot(self, stop: _Stop) -> _Reboot:
+        """On stale telemetry with ``reboot_wait_s`` > 0: send nothing and wait that long for the autopilot to come
+        back with a restarted clock; return that reboot, or raise ``stop`` (also when telemetry resumes without
+        a reboot: the link came back but the offboard-loss failsafe has acted)."""
+        wait_s = self.settings.reboot_wait_s
+        if (
+            stop.reason is not StopReason.STALE_TELEMETRY
+            or not wait_s > 0
+            or self._reengaged >= MAX_REENGAGEMENTS
+            or self._phase not in (_Phase.SETUP, _Phase.ENGAGING, _Phase.ENGAGED)
+        ):
+            raise stop
+        if self._phase is _Phase.ENGAGED and self._attitude_t is not None:
+            self._flown_s = self._attitude_t - self._t0 + max(self._period_ms, 1) / 1000.0
+        self._phase = _Phase.DONE  # silent: no setpoint answers telemetry while waiting
+        last_wall = self._attitude_wall
+        log.info("telemetry lost: waiting %.1f s for the autopilot to come back", wait_s)
+        try:
+            self._pump_until(lambda: self._attitude_wall != last_wall, wait_s)
+        except _Reboot as reboot:
+            return reboot
+        raise stop
+
+    def _after_reboot(self) -> None:
+        """Forget the autopilot's clock and mode; keep the target, the counters and the flown time."""
+        if self._phase is _Phase.ENGAGED and self._attitude_t is not None:
+            self._flown_s = self._attitude_t - self._t0 + max(self._period_ms, 1) / 1000.0  # the next step
+        self._phase = _Phase.SETUP
+        self._unwrap = codec.BootTimeUnwrapper()
+        self._attitude_t = self._attitude_first_t = self._attitude_wall = None
+        self._attitude_in_run = 0
+        self._attitude_ms = self._period_ms = 0
+        self._ref_ahead = None
+        self._mode_requested = self._seen_offboard = False
+        self._offboard_now = False
+        self._rate_window = None
+        self._rate_low = 0
 
     # ------------------------------------------------------------------------------------------- handshake
 
@@ -431,7 +689,7 @@ class OffboardClient:
                 f"SET_MESSAGE_INTERVAL(ATTITUDE, {s.attitude_rate_hz:g} Hz): "
                 f"{'no COMMAND_ACK' if result is None else codec.result_name(result)}; using the default stream"
             )
-        if not self._pump_until(lambda: self._attitude_in > 0, s.first_attitude_timeout_s):
+        if not self._pump_until(lambda: self._attitude_t is not None, s.first_attitude_timeout_s):
             raise _Stop(StopReason.STALE_TELEMETRY, f"no ATTITUDE within {s.first_attitude_timeout_s:g} s")
         if self.autopilot == "ardupilot":
             self._check_guid_options()
@@ -646,7 +904,12 @@ class OffboardClient:
             if msg is None:
                 return
             arrival = time.perf_counter()
-            if msg.get_type() == "BAD_DATA":
+            kind = msg.get_type()
+            if kind == "BAD_DATA":
+                self._reject(bad_data_category(str(getattr(msg, "reason", ""))))
+                continue
+            if kind.startswith("UNKNOWN_"):  # pymavlink's message of an id outside the dialect
+                self._reject("unknown-id")
                 continue
             if self._tlog is not None:
                 self._tlog.write(msg.get_msgbuf())
@@ -662,6 +925,9 @@ class OffboardClient:
 
     def _periodic(self, now: float) -> None:
         self._heartbeat_if_due(now)
+        if now >= self._flush_due:
+            self._flush_due = now + LOG_FLUSH_INTERVAL_S
+            self._flush_logs()
         if self._phase in (_Phase.SETUP, _Phase.ENGAGING, _Phase.ENGAGED) and self._attitude_wall is not None:
             silent = now - self._attitude_wall
             if silent > self.settings.stale_timeout_s:
@@ -672,16 +938,28 @@ class OffboardClient:
         if self._tlog is not None:
             self._tlog.write(msg.get_msgbuf())
 
+    def _reject(self, category: str, count: int = 1) -> None:
+        self._rejected_by[category] = self._rejected_by.get(category, 0) + count
+
+    def _ignore(self, msg: Any) -> None:
+        key = f"{msg.get_srcSystem()}/{msg.get_srcComponent()}"
+        self._ignored_by[key] = self._ignored_by.get(key, 0) + 1
+
     def _handle(self, msg: Any, arrival: float) -> None:
         kind = msg.get_type()
         if kind == "HEARTBEAT":
             self._on_heartbeat(msg)
             return
-        if self.target_system is None or msg.get_srcSystem() != self.target_system:
+        if (
+            self.target_system is None
+            or msg.get_srcSystem() != self.target_system
+            or msg.get_srcComponent() != self.target_component
+        ):
+            if kind in PEER_CHECKED and self.target_system is not None:  # before the first HEARTBEAT: no peer yet
+                self._ignore(msg)
             return
         if kind == "ATTITUDE":
-            if msg.get_srcComponent() == self.target_component:
-                self._on_attitude(msg, arrival)
+            self._on_attitude(msg, arrival)
         elif kind == "COMMAND_ACK":
             if getattr(msg, "target_system", 0) in (0, self.settings.source_system):
                 self._acks[msg.command] = msg.result
@@ -697,10 +975,13 @@ class OffboardClient:
         if flavor is None or (wanted is not None and src != wanted) or self._want not in ("auto", flavor):
             if src != self.settings.source_system:
                 self._other_heartbeats.add(f"sys {src} comp {msg.get_srcComponent()} type {msg.type}")
+                if self.target_system is not None:
+                    self._ignore(msg)
             return
         if self.target_system is None:
             self.autopilot, self.target_system = flavor, src
-        elif src != self.target_system:
+        elif src != self.target_system or msg.get_srcComponent() != self.target_component:
+            self._ignore(msg)
             return
         self._custom_mode = int(msg.custom_mode)
         self._armed = bool(msg.base_mode & codec.MAV_MODE_FLAG_SAFETY_ARMED)
@@ -723,16 +1004,28 @@ class OffboardClient:
                 _, state = codec.attitude_to_state(msg)
         except codec.TelemetryError as err:
             self._rejected += 1
+            self._reject(telemetry_category(err))
             if self._rejected <= 3:
                 self._warn(f"telemetry refused: {err}")
             return
-        t_s = self._unwrap(msg.time_boot_ms)
+        if self._attitude_t is not None:
+            back_ms = self._attitude_ms - msg.time_boot_ms
+            if REBOOT_BACKSTEP_MS < back_ms < codec.UINT32_RANGE // 2:
+                self._reject("attitude-reboot")
+                self._pending_stop = _Reboot(
+                    StopReason.AUTOPILOT_REBOOT,
+                    f"autopilot reboot: time_boot_ms went back from {self._attitude_ms} to {msg.time_boot_ms} ms",
+                )
+                return
+        t_s = self._unwrap.peek(msg.time_boot_ms)
         if self._attitude_t is not None:
             if t_s <= self._attitude_t:
                 self._out_of_order += 1
+                self._reject("attitude-out-of-order")
                 return
             if t_s - self._attitude_t > 3.0 / self.settings.attitude_rate_hz:
                 self._gaps += 1
+        self._unwrap(msg.time_boot_ms)
         if self._attitude_first_t is None:
             self._attitude_first_t = t_s
         else:
@@ -741,7 +1034,10 @@ class OffboardClient:
         self._attitude_t = t_s
         self._attitude_wall = time.monotonic()
         self._attitude_in += 1
+        self._attitude_in_run += 1
         phase = self._phase
+        if phase is _Phase.ENGAGED:
+            self._check_rate(t_s)
         if phase is _Phase.ENGAGING and self._offboard_now:
             self._engage(t_s, state)
             phase = _Phase.ENGAGED
@@ -763,9 +1059,12 @@ class OffboardClient:
     # ------------------------------------------------------------------------------------------------ control
 
     def _engage(self, t_s: float, state: VehicleState) -> None:
-        self._t0 = t_s
+        self._t0 = t_s - self._flown_s
         self._yaw0 = float(state.euler_rad[2]) if self.settings.relative_yaw else 0.0
-        self._law.reset(t_s, state, self._reference(0.0))
+        try:
+            self._law.reset(t_s, state, self._reference(self._flown_s))
+        except Exception as err:  # noqa: BLE001 - any law failure ends the flight as law-error
+            raise _LawError(err) from err
         self._widened = np.asarray(getattr(self._law, "widened_at_start", np.zeros(3, bool)), dtype=bool)
         self._phase = _Phase.ENGAGED
         if not self._armed:
@@ -786,8 +1085,11 @@ class OffboardClient:
         s = self.settings
         t_rel = t_s - self._t0
         ahead, self._ref_ahead = self._ref_ahead, None
-        ref = ahead[1] if ahead is not None and ahead[0] == t_rel else self._reference(t_rel)
-        command = self._law.step(t_s, state, ref)
+        try:
+            ref = ahead[1] if ahead is not None and ahead[0] == t_rel else self._reference(t_rel)
+            command = self._law.step(t_s, state, ref)
+        except Exception as err:  # noqa: BLE001 - any law failure ends the flight as law-error
+            raise _LawError(err) from err
         omega_sp, u_applied = body_rate_setpoint(
             state.euler_rad,
             state.body_rates_rad_s,
@@ -837,7 +1139,10 @@ class OffboardClient:
             return
         t_rel = self._unwrap.peek(ms + period) - self._t0
         if t_rel < self._duration:  # the step after the last is never flown: do not ask for it
-            self._ref_ahead = (t_rel, self._reference(t_rel))
+            try:
+                self._ref_ahead = (t_rel, self._reference(t_rel))
+            except Exception as err:  # noqa: BLE001 - a failing reference is a law error
+                raise _LawError(err) from err
 
     def _send_named_values(self, row: dict[str, np.ndarray]) -> None:
         t_ms = int(round(self._attitude_t * 1000.0))
@@ -849,6 +1154,14 @@ class OffboardClient:
                 self._send(self._conn.mav.named_value_float_encode(**codec.named_value_fields(t_ms, name, value)))
 
     def _send_rates(self, time_boot_ms: int, rates: np.ndarray, thrust: float) -> None:
+        """The one send point of SET_ATTITUDE_TARGET: an unsafe setpoint (non-finite, beyond the rate limit, thrust
+        outside [0, 1]) is replaced by zero rates at hover thrust and counted (``guarded_commands``)."""
+        if not command_is_safe(rates, thrust, self._guard_limit):
+            self._guarded += 1
+            self._reject("command-guard")
+            if self._guarded <= 3:
+                self._warn(f"unsafe setpoint replaced by zero rates at hover thrust: {rates!r}, thrust {thrust!r}")
+            rates, thrust = np.zeros(3), self.settings.hover_thrust
         mav = self._conn.mav
         if mav.signing.sign_outgoing or mav.send_callback is not None:
             fields_ = codec.rates_command_fields(
@@ -984,6 +1297,7 @@ class OffboardClient:
         s = self.settings
         self._time_constant = np.asarray(s.rate_loop_time_constant_s, dtype=float)
         self._rate_limit = np.asarray(s.rate_limit_rad_s, dtype=float)
+        self._guard_limit = tuple(float(v) for v in s.rate_limit_rad_s)  #: the send guard's rate limit [rad/s]
         self._pitch_limit = getattr(law, "pitch_limit_rad", PITCH_LIMIT_RAD)
         self._spin_s, self._command_sent_at = 0.0, -math.inf
         self._ref_ahead: tuple[float, Reference] | None = None  #: (t since engagement [s], reference) looked ahead
@@ -1006,6 +1320,14 @@ class OffboardClient:
         self._attitude_first_t: float | None = None
         self._attitude_wall: float | None = None
         self._attitude_in = self._rejected = self._out_of_order = self._gaps = 0
+        self._attitude_in_run = 0  #: valid ATTITUDE since the last (re-)start of the autopilot's clock
+        self._rejected_by: dict[str, int] = {}
+        self._ignored_by: dict[str, int] = {}
+        self._guarded = self._reengaged = 0
+        self._flown_s = 0.0  #: engaged time flown before the last autopilot reboot [s]
+        self._flush_due = -math.inf
+        self._rate_window: tuple[float, int] | None = None  #: (autopilot time [s], attitude_in) at window start
+        self._rate_low = 0  #: low-rate windows in a row
         self._commands_out = self._neutral_sent = 0
         self._latency: list[float] = []
         self._track = _Track(min(int(duration_s * self.settings.attitude_rate_hz) + 64, 1 << 16))  # grows if need be
@@ -1023,6 +1345,50 @@ class OffboardClient:
             self._csv = csv.writer(self._csv_file)
             self._csv.writerow(CSV_COLUMNS)
 
+    def _flush_logs(self) -> None:
+        if self._tlog is not None:
+            self._tlog.flush()
+        if self._csv_file is not None:
+            self._csv_file.flush()
+
+    def _check_rate(self, t_s: float) -> None:
+        """Stream-rate watch on the autopilot clock: after ``RATE_LOW_RESEND_WINDOWS`` windows below
+        ``RATE_LOW_FRACTION`` of the requested rate re-send SET_MESSAGE_INTERVAL and warn; stop after
+        ``RATE_LOW_STOP_WINDOWS``."""
+        s = self.settings
+        if self._rate_window is None:
+            self._rate_window = (t_s, self._attitude_in)
+            return
+        t_start, n_start = self._rate_window
+        if t_s - t_start < RATE_WINDOW_S:
+            return
+        rate = (self._attitude_in - n_start) / (t_s - t_start)
+        self._rate_window = (t_s, self._attitude_in)
+        if t_s - t_start > RATE_JUMP_WINDOWS * RATE_WINDOW_S:  # a time jump, not a slow stream: judge the next one
+            return
+        if rate >= RATE_LOW_FRACTION * s.attitude_rate_hz:
+            self._rate_low = 0
+            return
+        self._rate_low += 1
+        if self._rate_low == RATE_LOW_RESEND_WINDOWS:
+            self._warn(
+                f"ATTITUDE rate dropped to {rate:.1f} Hz (requested {s.attitude_rate_hz:g} Hz); "
+                "SET_MESSAGE_INTERVAL sent again"
+            )
+            fields_ = codec.command_long_fields(
+                codec.MAV_CMD_SET_MESSAGE_INTERVAL,
+                codec.message_interval_params(codec.MSG_ID_ATTITUDE, s.attitude_rate_hz),
+                target_system=self.target_system,
+                target_component=self.target_component,
+            )
+            self._send(self._conn.mav.command_long_encode(**fields_))
+        elif self._rate_low >= RATE_LOW_STOP_WINDOWS:
+            self._pending_stop = _Stop(
+                StopReason.STREAM_RATE,
+                f"ATTITUDE at {rate:.1f} Hz for {self._rate_low:d} windows of {RATE_WINDOW_S:g} s, requested "
+                f"{s.attitude_rate_hz:g} Hz (MAVProxy --streamrate? SR*_EXTRA1?)",
+            )
+
     def _close_logs(self) -> None:
         if self._tlog is not None:
             self._tlog.close()
@@ -1039,9 +1405,10 @@ class OffboardClient:
         return codec.mode_name(self.autopilot, self._custom_mode) if self.autopilot else "unknown"
 
     def _measured_rate(self) -> float:
-        if self._attitude_in < 2 or self._attitude_t is None or self._attitude_t <= self._attitude_first_t:
+        n = self._attitude_in_run  # since the last start of the autopilot's clock
+        if n < 2 or self._attitude_t is None or self._attitude_t <= self._attitude_first_t:
             return math.nan
-        return (self._attitude_in - 1) / (self._attitude_t - self._attitude_first_t)
+        return (n - 1) / (self._attitude_t - self._attitude_first_t)
 
     def _result(self) -> FlightResult:
         n = self._track.n
@@ -1059,7 +1426,7 @@ class OffboardClient:
             restarts=np.asarray(restarts),
             attitude_in=self._attitude_in,
             commands_out=self._commands_out,
-            rejected=self._rejected,
+            rejected=sum(self._rejected_by.values()),
             out_of_order=self._out_of_order,
             gaps=self._gaps,
             attitude_rate_hz=self._measured_rate(),
@@ -1067,6 +1434,12 @@ class OffboardClient:
             latency_ms_p99=_percentile(latency_ms, 99.0),
             handback=self._handback,
             warnings=list(self._warnings),
+            rejected_by=dict(self._rejected_by),
+            ignored_peers=sum(self._ignored_by.values()),
+            ignored_by=dict(self._ignored_by),
+            guarded_commands=self._guarded,
+            reengaged=self._reengaged,
+            signed=self._signing_key is not None,
         )
 
 
@@ -1103,10 +1476,12 @@ def fly(
     autopilot: str = "auto",
     arm: bool = False,
     log_path: str | Path | None = None,
+    signing_key: bytes | None = None,
 ) -> FlightResult:
     """Open ``url``, fly ``law`` on ``reference_fn`` for ``duration_s`` [s], close. See ``OffboardClient.fly``.
 
     ``settings``: ``OffboardSettings``, a config dict (whole config or its ``offboard`` section), or None.
+    ``signing_key``: a 32-byte MAVLink 2 signing key (``read_signing_key``), or None.
     """
-    with OffboardClient(url, settings) as client:
+    with OffboardClient(url, settings, signing_key=signing_key) as client:
         return client.fly(law, reference_fn, duration_s, autopilot=autopilot, arm=arm, log_path=log_path)
