@@ -3,20 +3,13 @@
 from __future__ import annotations
 
 import json
-import socket
 import subprocess
 import sys
 
 import pytest
 from pymavlink import mavutil
 
-from .conftest import ROOT
-
-
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from .conftest import ROOT, free_udp_port, mock_argv
 
 
 @pytest.mark.parametrize("flavor", ["px4", "ardupilot"])
@@ -64,20 +57,9 @@ def test_demo_json(flavor, tmp_path):
 
 
 def test_fly_against_the_mock_with_log(tmp_path):
-    port = _free_udp_port()
+    port = free_udp_port()
     mock = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "sitl_mock",
-            "--flavor",
-            "px4",
-            "--lockstep",
-            "--bind",
-            "127.0.0.1:0",
-            "--target",
-            f"127.0.0.1:{port}",
-        ],
+        mock_argv("px4", port),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -120,7 +102,7 @@ def test_fly_against_the_mock_with_log(tmp_path):
 
 
 def test_fly_without_autopilot_fails_clearly():
-    port = _free_udp_port()
+    port = free_udp_port()
     out = subprocess.run(
         [
             sys.executable,

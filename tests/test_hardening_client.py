@@ -24,6 +24,7 @@ from pymavlink import mavutil
 from funnelpilot.mavlink import codec, fuzz
 from funnelpilot.mavlink.client import OffboardClient, StopReason
 
+from .conftest import mock_argv
 from .test_client import (
     DEG,
     FakeAutopilot,
@@ -38,7 +39,6 @@ from .test_client import (
 ROOT = Path(__file__).resolve().parents[1]
 mavlink = codec.MAVLINK
 KEY = bytes(range(32))
-
 
 # ------------------------------------------------------------------------------------------------ helpers
 
@@ -445,18 +445,7 @@ def _start_flight(tmp_path: Path, *extra: str) -> tuple[subprocess.Popen, subpro
         cwd=tmp_path,
     )
     mock = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "sitl_mock",
-            "--flavor",
-            "px4",
-            "--lockstep",
-            "--bind",
-            "127.0.0.1:0",
-            "--target",
-            f"127.0.0.1:{port}",
-        ],
+        mock_argv("px4", port),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -593,20 +582,7 @@ def test_signed_flight_end_to_end_with_the_mock(tmp_path):
         cwd=tmp_path,
     )
     mock = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "sitl_mock",
-            "--flavor",
-            "px4",
-            "--lockstep",
-            "--bind",
-            "127.0.0.1:0",
-            "--target",
-            f"127.0.0.1:{port}",
-            "--signing-key",
-            str(key),
-        ],
+        mock_argv("px4", port, "--signing-key", str(key)),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -680,19 +656,7 @@ def _fly_against_mock(
         cwd=tmp_path,
     )
     mock = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "sitl_mock",
-            "--flavor",
-            "px4",
-            "--lockstep",
-            "--bind",
-            "127.0.0.1:0",
-            "--target",
-            f"127.0.0.1:{port}",
-            *mock_args,
-        ],
+        mock_argv("px4", port, *mock_args),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

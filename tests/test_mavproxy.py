@@ -22,7 +22,6 @@ import os
 import selectors
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -33,7 +32,7 @@ from pymavlink import mavutil
 
 from funnelpilot.mavlink import codec
 
-from .conftest import ROOT
+from .conftest import ROOT, free_udp_port, mock_argv
 
 DURATION_S = 3.0
 RATE_HZ = 250.0  #: offboard.attitude_rate_hz of the bundled demo scenario
@@ -45,12 +44,6 @@ def _mavproxy() -> str | None:
     if local.is_file() and os.access(local, os.X_OK):
         return str(local)
     return shutil.which("mavproxy.py")
-
-
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _first_line(proc: subprocess.Popen, timeout_s: float) -> str:
@@ -108,7 +101,7 @@ def test_fly_the_mock_through_mavproxy(flavor, tmp_path):
     exe = _mavproxy()
     if exe is None:
         pytest.skip("mavproxy.py is not installed (pip install MAVProxy; the test extra should bring it)")
-    master_port, client_port = _free_udp_port(), _free_udp_port()
+    master_port, client_port = free_udp_port(), free_udp_port()
     home = tmp_path / "mavproxy"
     home.mkdir()
     mp_out = home / "stdout.txt"
@@ -143,18 +136,7 @@ def test_fly_the_mock_through_mavproxy(flavor, tmp_path):
             )
         with open(mock_err, "w") as err:
             mock = subprocess.Popen(
-                [
-                    sys.executable,
-                    "-m",
-                    "sitl_mock",
-                    "--flavor",
-                    flavor,
-                    "--lockstep",
-                    "--bind",
-                    "127.0.0.1:0",
-                    "--target",
-                    f"127.0.0.1:{master_port}",
-                ],
+                mock_argv(flavor, master_port),
                 stdin=subprocess.DEVNULL,
                 stdout=subprocess.PIPE,
                 stderr=err,

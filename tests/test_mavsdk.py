@@ -18,7 +18,6 @@ import asyncio
 import os
 import re
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -26,6 +25,8 @@ from importlib.resources import files
 from pathlib import Path
 
 import pytest
+
+from .conftest import free_udp_port
 
 mavsdk = pytest.importorskip("mavsdk_grpc", reason="MAVSDK's gRPC wrapper is not installed (pip install mavsdk-grpc)")
 from mavsdk_grpc.info import InfoError  # noqa: E402
@@ -45,12 +46,6 @@ def server_binary() -> Path:
     if not (path.is_file() and os.access(path, os.X_OK)):
         pytest.skip(f"mavsdk-grpc has no bundled mavsdk_server for this platform ({path})")
     return path
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def wait_for_line(path: Path, pattern: re.Pattern, proc: subprocess.Popen, timeout_s: float) -> re.Match:

@@ -7,7 +7,6 @@ from __future__ import annotations
 import csv
 import json
 import re
-import socket
 import subprocess
 import sys
 
@@ -16,13 +15,7 @@ import numpy as np
 from funnelpilot.config import load_config
 from funnelpilot.vehicle.kinematics import body_to_euler_rates
 
-from .conftest import ROOT
-
-
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from .conftest import ROOT, free_udp_port, mock_argv
 
 
 def _read_csv(path):
@@ -32,23 +25,10 @@ def _read_csv(path):
 
 
 def test_replayed_mock_flight_estimates_the_true_disturbance(tmp_path):
-    port = _free_udp_port()
+    port = free_udp_port()
     mock_csv = tmp_path / "mock.csv"
     mock = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "sitl_mock",
-            "--flavor",
-            "px4",
-            "--lockstep",
-            "--bind",
-            "127.0.0.1:0",
-            "--target",
-            f"127.0.0.1:{port}",
-            "--log",
-            str(mock_csv),
-        ],
+        mock_argv("px4", port, "--log", str(mock_csv)),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
