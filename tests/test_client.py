@@ -100,6 +100,7 @@ class FakeAutopilot(threading.Thread):
         time_constant_s=(0.06, 0.08, 0.25),
         disturbance=lambda t: np.array([0.5 * math.sin(1.3 * t), 0.4 * math.cos(0.9 * t), 0.1]),
         mode_reply: int = codec.MAV_RESULT_ACCEPTED,
+        arm_reply: int = codec.MAV_RESULT_ACCEPTED,
         guid_options: int = 8,
         initial_euler_deg=(0.0, 0.0, 0.0),
         boot_s: float = 7.0,
@@ -117,6 +118,7 @@ class FakeAutopilot(threading.Thread):
         self.t_r = np.asarray(time_constant_s, dtype=float)
         self.disturbance = disturbance
         self.mode_reply = mode_reply
+        self.arm_reply = arm_reply
         self.guid_options = guid_options
         self.euler = np.asarray(initial_euler_deg, dtype=float) * DEG
         self.omega = np.zeros(3)
@@ -226,8 +228,9 @@ class FakeAutopilot(threading.Thread):
                     self.mav.send(self.mav.statustext_encode(4, b"offboard not allowed in this test"))
                 self._ack(msg.command, result)
             elif msg.command == codec.MAV_CMD_COMPONENT_ARM_DISARM:
-                self.armed = params[0] == 1.0
-                self._ack(msg.command, codec.MAV_RESULT_ACCEPTED)
+                if self.arm_reply == codec.MAV_RESULT_ACCEPTED:
+                    self.armed = params[0] == 1.0
+                self._ack(msg.command, self.arm_reply)
             else:
                 self._ack(msg.command, codec.MAV_RESULT_UNSUPPORTED)
         elif kind == "PARAM_REQUEST_READ" and msg.param_id == "GUID_OPTIONS":
@@ -361,6 +364,15 @@ def test_fake_px4_refuses_offboard(reply, word):
     attempts = sum(1 for c, _ in fake.commands if c == codec.MAV_CMD_DO_SET_MODE)
     assert attempts == (3 if reply == codec.MAV_RESULT_TEMPORARILY_REJECTED else 1)
     assert result.handback == "none"
+
+
+@pytest.mark.parametrize("flavor", ["px4", "ardupilot"])
+def test_fake_arming_refused_is_a_clear_stop(flavor):
+    """The autopilot refuses to arm: the client never engages, stops with autopilot-refused and says why."""
+    result, fake = _fly_fake(flavor, 3.0, arm_reply=codec.MAV_RESULT_DENIED)
+    assert result.stop_reason is StopReason.AUTOPILOT_REFUSED
+    assert "arming refused" in result.message and "DENIED" in result.message
+    assert not result.engaged and not fake.armed and result.t.shape == (0,)
 
 
 def test_fake_ardupilot_guid_options_refused_then_allowed():
