@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import copy
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -28,6 +27,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from sitl_mock import process as mock_process
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -59,25 +60,13 @@ def echo(port: int, answers: int, interval_us: int = 4000) -> None:
 
 
 def start_mock(port: int, latency_log: Path, *extra: str) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "sitl_mock", "--flavor", "px4", "--bind", "127.0.0.1:0"]
-    cmd += ["--target", f"127.0.0.1:{port}", "--latency-log", str(latency_log), *extra]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-    line = proc.stdout.readline()
-    if "listening on" not in line:
-        proc.kill()
-        raise RuntimeError(f"the mock did not start: {line!r}")
-    return proc
+    return mock_process.start(
+        "px4", port, "--latency-log", str(latency_log), *extra, lockstep=False, stderr=subprocess.DEVNULL, cwd=ROOT
+    )
 
 
 def stop_mock(proc: subprocess.Popen) -> str:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)
-    try:
-        out, _ = proc.communicate(timeout=10)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        out, _ = proc.communicate()
-    return out.strip().splitlines()[-1] if out.strip() else ""
+    return mock_process.stop(proc)
 
 
 def read_latency(path: Path) -> np.ndarray:

@@ -8,6 +8,8 @@ from pathlib import Path
 import pytest
 
 from funnelpilot.config import load_config
+from sitl_mock import process as mock_process
+from sitl_mock.process import mock_argv  # noqa: F401 - re-exported for the tests
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
@@ -42,32 +44,6 @@ def free_udp_port() -> int:
         return s.getsockname()[1]
 
 
-def mock_argv(flavor: str, target_port: int, *extra: str) -> list[str]:
-    """The command line of the bundled mock in lockstep, bound to a free port, sending to ``target_port``."""
-    import sys
-
-    return [
-        sys.executable,
-        "-m",
-        "sitl_mock",
-        "--flavor",
-        flavor,
-        "--lockstep",
-        "--bind",
-        "127.0.0.1:0",
-        "--target",
-        f"127.0.0.1:{target_port}",
-        *extra,
-    ]
-
-
 def start_mock(flavor: str, target_port: int, *extra: str):
-    """Start the mock (``mock_argv``) and wait for its first line; returns the Popen (text pipes)."""
-    import subprocess
-
-    proc = subprocess.Popen(
-        mock_argv(flavor, target_port, *extra), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT
-    )
-    line = proc.stdout.readline()
-    assert "listening on" in line, f"the mock did not start: {line!r}"
-    return proc
+    """The mock in lockstep sending to ``target_port``, started and past its first line."""
+    return mock_process.start(flavor, target_port, *extra, cwd=ROOT)

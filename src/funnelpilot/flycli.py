@@ -23,6 +23,7 @@ from funnelpilot.mavlink import ClientError, FlightResult, OffboardClient, Offbo
 from funnelpilot.mavlink.client import LinkError, Terminated, read_signing_key
 from funnelpilot.scenario import DEG, FunnelSpec, ReferenceSignal, build_law
 from funnelpilot.vehicle.kinematics import body_to_euler_rates
+from sitl_mock import process as mock_process
 
 #: Stop reasons that end a flight as planned (exit status 0).
 CLEAN_STOPS = (StopReason.DURATION, StopReason.INTERRUPTED)
@@ -141,40 +142,11 @@ def cmd_fly(args: argparse.Namespace) -> int:
 
 
 def _start_mock(flavor: str, port: int, config: str | None, log_path: Path) -> subprocess.Popen:
-    cmd = [
-        sys.executable,
-        "-m",
-        "sitl_mock",
-        "--flavor",
-        flavor,
-        "--lockstep",
-        "--bind",
-        "127.0.0.1:0",
-        "--target",
-        f"127.0.0.1:{port}",
-        "--log",
-        str(log_path),
-    ]
-    if config is not None:
-        cmd += ["--config", str(config)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    line = proc.stdout.readline() if proc.stdout else ""
-    if "listening on" not in line:
-        proc.kill()
-        err = proc.stderr.read() if proc.stderr else ""
-        raise ClientError(f"the mock autopilot did not start: {(line + err).strip()}")
-    return proc
-
-
-def _stop(proc: subprocess.Popen) -> str:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)
+    extra = ["--log", str(log_path)] + (["--config", str(config)] if config is not None else [])
     try:
-        out, _ = proc.communicate(timeout=10)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        out, _ = proc.communicate()
-    return (out or "").strip().splitlines()[-1] if out and out.strip() else ""
+        return mock_process.start(flavor, port, *extra)
+    except RuntimeError as exc:
+        raise ClientError(str(exc)) from None
 
 
 def flown_delta(result: FlightResult, mock_csv: Path) -> np.ndarray | None:
@@ -275,7 +247,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
                     log_path=args.log,
                 )
             finally:
-                mock_line = _stop(mock)
+                mock_line = mock_process.stop(mock)
         finally:
             client.close()
         wall = time.perf_counter() - wall0
