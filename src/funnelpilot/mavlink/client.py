@@ -790,11 +790,14 @@ class OffboardClient:
 
     # ---------------------------------------------------------------------------------------------- commands
 
-    def _command(self, command: int, params: tuple[float, ...]) -> int | None:
-        """COMMAND_LONG and its COMMAND_ACK result (None if none came after the retries)."""
+    def _command(
+        self, command: int, params: tuple[float, ...], attempts: int | None = None, quiet: bool = False
+    ) -> int | None:
+        """COMMAND_LONG and its COMMAND_ACK result (None if none came after ``attempts`` sends, default
+        command_retries + 1). ``quiet``: during hand-back, serve the link ignoring stale telemetry (no _Stop)."""
         s = self.settings
         self._statustext.clear()
-        for confirmation in range(s.command_retries + 1):
+        for confirmation in range(s.command_retries + 1 if attempts is None else attempts):
             self._acks.pop(command, None)
             fields_ = codec.command_long_fields(
                 command,
@@ -805,12 +808,23 @@ class OffboardClient:
             )
             self._send(self._conn.mav.command_long_encode(**fields_))
             deadline = time.monotonic() + s.command_timeout_s
-            while self._pump_until(lambda: command in self._acks, deadline - time.monotonic()):
+            while self._serve_until(lambda: command in self._acks, deadline - time.monotonic(), quiet):
                 result = self._acks.pop(command)
                 if result != codec.MAV_RESULT_IN_PROGRESS:
                     return result
                 deadline = time.monotonic() + s.command_timeout_s
         return None
+
+    def _serve_until(self, done: Callable[[], bool], timeout_s: float, quiet: bool) -> bool:
+        """``_pump_until``, or with ``quiet`` the hand-back's ``_pump_quietly`` in 10 ms slices."""
+        if not quiet:
+            return self._pump_until(done, timeout_s)
+        deadline = time.monotonic() + timeout_s
+        while not done():
+            if time.monotonic() >= deadline:
+                return False
+            self._pump_quietly(0.01)
+        return True
 
     def _read_param(self, name: str) -> float | None:
         s = self.settings
@@ -1243,7 +1257,9 @@ class OffboardClient:
         tried = []
         for mode in modes:
             name = codec.mode_name(self.autopilot, mode)
-            result = self._command_quietly(codec.MAV_CMD_DO_SET_MODE, codec.set_mode_params(self.autopilot, mode))
+            result = self._command(
+                codec.MAV_CMD_DO_SET_MODE, codec.set_mode_params(self.autopilot, mode), attempts=2, quiet=True
+            )
             if result == codec.MAV_RESULT_ACCEPTED:
                 self._handback = f"hold: {name} accepted"
                 return
@@ -1265,30 +1281,6 @@ class OffboardClient:
     def _drain_quietly(self) -> None:
         with contextlib.suppress(_Stop):
             self._drain()
-
-    def _command_quietly(self, command: int, params: tuple[float, ...]) -> int | None:
-        s = self.settings
-        self._statustext.clear()
-        for confirmation in range(2):
-            self._acks.pop(command, None)
-            fields_ = codec.command_long_fields(
-                command,
-                params,
-                target_system=self.target_system,
-                target_component=self.target_component,
-                confirmation=confirmation,
-            )
-            self._send(self._conn.mav.command_long_encode(**fields_))
-            deadline = time.monotonic() + s.command_timeout_s
-            while time.monotonic() < deadline:
-                self._pump_quietly(0.01)
-                if command in self._acks:
-                    result = self._acks.pop(command)
-                    if result == codec.MAV_RESULT_IN_PROGRESS:
-                        deadline = time.monotonic() + s.command_timeout_s
-                        continue
-                    return result
-        return None
 
     # ----------------------------------------------------------------------------------------------- run state
 
