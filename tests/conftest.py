@@ -47,3 +47,10 @@ def free_udp_port() -> int:
 def start_mock(flavor: str, target_port: int, *extra: str):
     """The mock in lockstep sending to ``target_port``, started and past its first line."""
     return mock_process.start(flavor, target_port, *extra, cwd=ROOT)
+
+
+def cli_argv(*args: str) -> list[str]:
+    """``python -m funnelpilot.cli ARGS``, the command as a user runs it, in this interpreter."""
+    import sys
+
+    return [sys.executable, "-m", "funnelpilot.cli", *args]

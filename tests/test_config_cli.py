@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 
 import pytest
 import yaml
@@ -12,7 +11,7 @@ import yaml
 from funnelpilot.cli import main
 from funnelpilot.config import ConfigError, load_config, validate
 
-from .conftest import ROOT
+from .conftest import ROOT, cli_argv
 
 PAPER = ROOT / "configs" / "paper.yaml"
 
@@ -88,18 +87,7 @@ def test_sim_json_and_table_and_plots(tmp_path):
     path = tmp_path / "short.yaml"
     path.write_text(yaml.safe_dump(d))
     out = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "funnelpilot.cli",
-            "sim",
-            "--config",
-            str(path),
-            "--compare",
-            "--json",
-            "--plot",
-            str(tmp_path / "figs"),
-        ],
+        cli_argv("sim", "--config", str(path), "--compare", "--json", "--plot", str(tmp_path / "figs")),
         capture_output=True,
         text=True,
         check=True,
@@ -128,7 +116,7 @@ def test_sim_json_and_table_and_plots(tmp_path):
         "fig6_errors_pid.png",
     } <= set(figs)
     table = subprocess.run(
-        [sys.executable, "-m", "funnelpilot.cli", "sim", "--config", str(path), "--no-progress"],
+        cli_argv("sim", "--config", str(path), "--no-progress"),
         capture_output=True,
         text=True,
         check=True,

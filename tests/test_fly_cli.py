@@ -4,30 +4,17 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 
 import pytest
 from pymavlink import mavutil
 
-from .conftest import ROOT, free_udp_port, mock_argv
+from .conftest import cli_argv, free_udp_port, start_mock
 
 
 @pytest.mark.parametrize("flavor", ["px4", "ardupilot"])
 def test_demo_json(flavor, tmp_path):
     out = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "funnelpilot.cli",
-            "demo",
-            "--flavor",
-            flavor,
-            "--duration",
-            "3",
-            "--json",
-            "--plot",
-            str(tmp_path / "figs"),
-        ],
+        cli_argv("demo", "--flavor", flavor, "--duration", "3", "--json", "--plot", str(tmp_path / "figs")),
         capture_output=True,
         text=True,
         timeout=120,
@@ -58,31 +45,13 @@ def test_demo_json(flavor, tmp_path):
 
 def test_fly_against_the_mock_with_log(tmp_path):
     port = free_udp_port()
-    mock = subprocess.Popen(
-        mock_argv("px4", port),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        cwd=ROOT,
-    )
+    mock = start_mock("px4", port)
     try:
-        assert "listening on" in mock.stdout.readline()
         log = tmp_path / "flight.tlog"
         out = subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "funnelpilot.cli",
-                "fly",
-                "--url",
-                f"udpin:127.0.0.1:{port}",
-                "--duration",
-                "2",
-                "--arm",
-                "--json",
-                "--log",
-                str(log),
-            ],
+            cli_argv(
+                "fly", "--url", f"udpin:127.0.0.1:{port}", "--duration", "2", "--arm", "--json", "--log", str(log)
+            ),
             capture_output=True,
             text=True,
             timeout=120,
@@ -104,18 +73,7 @@ def test_fly_against_the_mock_with_log(tmp_path):
 def test_fly_without_autopilot_fails_clearly():
     port = free_udp_port()
     out = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "funnelpilot.cli",
-            "fly",
-            "--url",
-            f"udpin:127.0.0.1:{port}",
-            "--duration",
-            "1",
-            "--heartbeat-timeout",
-            "1.5",
-        ],
+        cli_argv("fly", "--url", f"udpin:127.0.0.1:{port}", "--duration", "1", "--heartbeat-timeout", "1.5"),
         capture_output=True,
         text=True,
         timeout=60,

@@ -12,7 +12,6 @@ import signal
 import socket
 import struct
 import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -24,7 +23,7 @@ from pymavlink import mavutil
 from funnelpilot.mavlink import codec, fuzz
 from funnelpilot.mavlink.client import OffboardClient, StopReason
 
-from .conftest import mock_argv
+from .conftest import cli_argv, mock_argv
 from .test_client import (
     DEG,
     FakeAutopilot,
@@ -343,7 +342,7 @@ def test_stream_rate_drop_that_persists_stops():
 
 def _run_fly(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "funnelpilot.cli", "fly", *args],
+        cli_argv("fly", *args),
         capture_output=True,
         text=True,
         timeout=timeout,
@@ -425,20 +424,7 @@ def _start_flight(tmp_path: Path, *extra: str) -> tuple[subprocess.Popen, subpro
     port = _free_port()
     log = tmp_path / "flight.tlog"
     client = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "funnelpilot.cli",
-            "fly",
-            "--url",
-            f"udpin:127.0.0.1:{port}",
-            "--duration",
-            "600",
-            "--arm",
-            "--log",
-            str(log),
-            *extra,
-        ],
+        cli_argv("fly", "--url", f"udpin:127.0.0.1:{port}", "--duration", "600", "--arm", "--log", str(log), *extra),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -562,20 +548,9 @@ def test_signed_flight_end_to_end_with_the_mock(tmp_path):
     key.write_bytes(KEY)
     port = _free_port()
     client = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "funnelpilot.cli",
-            "fly",
-            "--url",
-            f"udpin:127.0.0.1:{port}",
-            "--duration",
-            "3",
-            "--arm",
-            "--json",
-            "--signing-key",
-            str(key),
-        ],
+        cli_argv(
+            "fly", "--url", f"udpin:127.0.0.1:{port}", "--duration", "3", "--arm", "--json", "--signing-key", str(key)
+        ),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -649,7 +624,7 @@ def _fly_against_mock(
     """``funnelpilot fly --arm`` on a free port with ``extra`` arguments, the mock streaming to it; its exit."""
     port = _free_port()
     client = subprocess.Popen(
-        [sys.executable, "-m", "funnelpilot.cli", "fly", "--url", f"udpin:127.0.0.1:{port}", "--arm", *extra],
+        cli_argv("fly", "--url", f"udpin:127.0.0.1:{port}", "--arm", *extra),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

@@ -32,7 +32,7 @@ from pymavlink import mavutil
 
 from funnelpilot.mavlink import codec
 
-from .conftest import ROOT, free_udp_port, mock_argv
+from .conftest import ROOT, cli_argv, free_udp_port, mock_argv
 
 DURATION_S = 3.0
 RATE_HZ = 250.0  #: offboard.attitude_rate_hz of the bundled demo scenario
@@ -146,10 +146,7 @@ def test_fly_the_mock_through_mavproxy(flavor, tmp_path):
         line = _first_line(mock, 10.0)
         assert "listening on" in line, f"mock did not start: {line!r} {_read(mock_err)}"
         fly = subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "funnelpilot.cli",
+            cli_argv(
                 "fly",
                 "--url",
                 f"udpin:127.0.0.1:{client_port}",
@@ -161,7 +158,7 @@ def test_fly_the_mock_through_mavproxy(flavor, tmp_path):
                 "10",
                 "--log",
                 str(flight_tlog),
-            ],
+            ),
             stdin=subprocess.DEVNULL,
             capture_output=True,
             text=True,

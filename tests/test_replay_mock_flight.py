@@ -8,14 +8,13 @@ import csv
 import json
 import re
 import subprocess
-import sys
 
 import numpy as np
 
 from funnelpilot.config import load_config
 from funnelpilot.vehicle.kinematics import body_to_euler_rates
 
-from .conftest import ROOT, free_udp_port, mock_argv
+from .conftest import cli_argv, free_udp_port, start_mock
 
 
 def _read_csv(path):
@@ -27,20 +26,10 @@ def _read_csv(path):
 def test_replayed_mock_flight_estimates_the_true_disturbance(tmp_path):
     port = free_udp_port()
     mock_csv = tmp_path / "mock.csv"
-    mock = subprocess.Popen(
-        mock_argv("px4", port, "--log", str(mock_csv)),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        cwd=ROOT,
-    )
+    mock = start_mock("px4", port, "--log", str(mock_csv))
     try:
-        assert "listening on" in mock.stdout.readline()
         fly = subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "funnelpilot.cli",
+            cli_argv(
                 "fly",
                 "--url",
                 f"udpin:127.0.0.1:{port}",
@@ -50,7 +39,7 @@ def test_replayed_mock_flight_estimates_the_true_disturbance(tmp_path):
                 "--json",
                 "--log",
                 str(tmp_path / "flight.tlog"),
-            ],
+            ),
             capture_output=True,
             text=True,
             timeout=120,
@@ -63,10 +52,7 @@ def test_replayed_mock_flight_estimates_the_true_disturbance(tmp_path):
     # setpoint while the client's log holds the new one, and the replay cannot know. Count them.
     timeouts = int(re.search(r"lockstep_timeouts=(\d+)", summary).group(1))
     out = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "funnelpilot.cli",
+        cli_argv(
             "replay",
             str(tmp_path / "flight.tlog"),
             "--json",
@@ -75,7 +61,7 @@ def test_replayed_mock_flight_estimates_the_true_disturbance(tmp_path):
             "--out",
             str(tmp_path / "replay"),
             "--no-progress",
-        ],
+        ),
         capture_output=True,
         text=True,
         timeout=120,
