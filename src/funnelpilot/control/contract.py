@@ -40,6 +40,13 @@ def per_axis(values, like: np.ndarray) -> np.ndarray:
     return arr if arr.ndim == like.ndim else arr.reshape((3,) + (1,) * (like.ndim - 1))
 
 
+def require_positive(**values) -> None:
+    """Raise ValueError naming the first setting that is not > 0 on every axis (scalar, (3,) or (3, N))."""
+    for key, value in values.items():
+        if np.any(~(np.asarray(value, dtype=float) > 0)):
+            raise ValueError(f"{key} must be > 0 on every axis, got {value!r}")
+
+
 def finite(state: VehicleState) -> bool:
     """True when every value of the state is finite (a sum is NaN or inf as soon as one term is)."""
     return bool(np.isfinite(state.euler_rad.sum() + state.body_rates_rad_s.sum()))

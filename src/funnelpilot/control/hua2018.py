@@ -48,7 +48,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from funnelpilot.control.contract import command_from_accel, finite, per_axis, zero_command
+from funnelpilot.control.contract import command_from_accel, finite, per_axis, require_positive, zero_command
 from funnelpilot.types import Command, Reference, VehicleState
 from funnelpilot.vehicle.kinematics import PITCH_LIMIT_RAD, body_to_euler_rates, wrap_pi
 
@@ -120,9 +120,7 @@ class Hua2018:
             raise ValueError(f"g1 must be finite and > g2 on every axis, got g1={g['g1']!r}, g2={g['g2']!r}")
         if np.any(~((g["rho"] > 0.0) & (g["rho"] < 1.0))):
             raise ValueError(f"rho must lie in (0, 1) on every axis, got {g['rho']!r}")
-        for key, value in (("inertia_nominal", inertia_nominal), ("torque_limit_nm", torque_limit_nm)):
-            if np.any(~(np.asarray(value, dtype=float) > 0)):
-                raise ValueError(f"{key} must be > 0 on every axis, got {value!r}")
+        require_positive(inertia_nominal=inertia_nominal, torque_limit_nm=torque_limit_nm)
         self.inertia_nominal = inertia_nominal
         self.torque_limit_nm = torque_limit_nm
         self.pitch_limit_rad = float(pitch_limit_rad)

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from funnelpilot.control.contract import command_from_accel, finite, per_axis, zero_command
+from funnelpilot.control.contract import command_from_accel, finite, per_axis, require_positive, zero_command
 from funnelpilot.control.funnel import RESTART_RATIO, Funnel, funnel_variable, virtual_control
 from funnelpilot.control.usde import USDE
 from funnelpilot.types import Command, Reference, VehicleState
@@ -53,9 +53,7 @@ class UsdeFunnelLaw:
     ) -> None:
         self.usde = USDE(k_s)
         self.funnel = Funnel(alpha_rad, l_per_s, gamma_rad)
-        for key, value in (("k_theta", k_theta), ("k_omega", k_omega), ("inertia", inertia_nominal)):
-            if np.any(~(np.asarray(value, dtype=float) > 0)):
-                raise ValueError(f"{key} must be > 0 on every axis, got {value!r}")
+        require_positive(k_theta=k_theta, k_omega=k_omega, inertia=inertia_nominal)
         if not cross_weight_rad_s2 >= 0:
             raise ValueError(f"cross term weight must be >= 0, got {cross_weight_rad_s2!r}")
         self.k_theta, self.k_omega = k_theta, k_omega

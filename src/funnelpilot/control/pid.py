@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from funnelpilot.control.contract import command_from_torque, finite, per_axis, zero_command
+from funnelpilot.control.contract import command_from_torque, finite, per_axis, require_positive, zero_command
 from funnelpilot.types import Command, Reference, VehicleState
 from funnelpilot.vehicle.kinematics import PITCH_LIMIT_RAD, euler_to_body_rates, wrap_pi
 from funnelpilot.vehicle.rate_loop import PX4_RATE_D, PX4_RATE_FF, PX4_RATE_I, PX4_RATE_INT_LIM, PX4_RATE_P, RateLoop
@@ -59,15 +59,13 @@ class PX4Cascade:
         torque_limit_nm=np.inf,
         pitch_limit_rad: float = PITCH_LIMIT_RAD,
     ) -> None:
-        for key, value in (
-            ("inertia_nominal", inertia_nominal),
-            ("att_p", att_p),
-            ("rate_max_rad_s", rate_max_rad_s),
-            ("authority_rad_s2", authority_rad_s2),
-            ("torque_limit_nm", torque_limit_nm),
-        ):
-            if np.any(~(np.asarray(value, dtype=float) > 0)):
-                raise ValueError(f"{key} must be > 0 on every axis, got {value!r}")
+        require_positive(
+            inertia_nominal=inertia_nominal,
+            att_p=att_p,
+            rate_max_rad_s=rate_max_rad_s,
+            authority_rad_s2=authority_rad_s2,
+            torque_limit_nm=torque_limit_nm,
+        )
         self.inertia_nominal = inertia_nominal
         self.att_p = att_p
         self.rate_max_rad_s = rate_max_rad_s
