@@ -22,10 +22,10 @@ from funnelpilot.scenario import (
     disturbance,
     initial_state,
 )
-from funnelpilot.types import VehicleState
+from funnelpilot.types import Reference, VehicleState
 from funnelpilot.vehicle.kinematics import wrap_pi
 
-#: Wall time per simulated step below which no progress bar is shown (runs estimated under a second).
+#: Runs with fewer steps than this get no progress bar (they take under about a second).
 _BAR_STEPS = 4000
 
 
@@ -191,7 +191,6 @@ def simulate_batch(cfg: dict[str, Any], n: int, seed: int = 0, controller_name: 
     return BatchResult(worst, int(np.sum(worst < 1.0)), steps, wall)
 
 
-def _column_ref(r):
-    from funnelpilot.types import Reference
-
+def _column_ref(r: Reference) -> Reference:
+    """The reference as (3, 1) columns, to broadcast against a batch's (3, N) states."""
     return Reference(r.euler_rad[:, None], r.euler_rates_rad_s[:, None], r.euler_accel_rad_s2[:, None])
