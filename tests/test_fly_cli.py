@@ -80,3 +80,21 @@ def test_fly_without_autopilot_fails_clearly():
     )
     assert out.returncode != 0
     assert "heartbeat" in out.stderr.lower() and "Traceback" not in out.stderr
+
+
+def test_engaged_bound_restarts_at_each_engagement_and_keeps_widening():
+    import numpy as np
+
+    from funnelpilot.scenario import FunnelSpec
+
+    spec = FunnelSpec(alpha_rad=0.2, l_per_s=1.0, gamma_rad=0.01)
+    t = np.arange(10) * 0.5
+    law_bound = np.repeat(spec.bound(t)[:, None], 3, axis=1)
+    law_bound[4:] = np.repeat(spec.bound(t[4:] - t[4])[:, None], 3, axis=1)  # re-engaged at row 4
+    law_bound[4:, 2] += 0.3  # yaw widened at the re-engagement
+    law_bound[7:, 0] += 1.0  # a later restart of roll: a breach, not followed
+    got = spec.engaged_bound(t, [0, 4], law_bound)
+    assert np.allclose(got[:4], spec.bound(t[:4])[:, None])
+    assert np.allclose(got[4:, :2], spec.bound(t[4:] - t[4])[:, None])
+    assert np.allclose(got[4:, 2], (0.2 + 0.3) * np.exp(-(t[4:] - t[4])) + 0.01)
+    assert np.allclose(spec.engaged_bound(t, [], law_bound)[:, 0], spec.bound(t))  # no engagement list: one funnel

@@ -30,7 +30,8 @@ CLEAN_STOPS = (StopReason.DURATION, StopReason.INTERRUPTED)
 
 
 def flight_summary(result: FlightResult, cfg: dict[str, Any]) -> dict[str, Any]:
-    """The ``flight`` object of ``fly --json``: per-axis figures against the configured funnel, and the link."""
+    """The ``flight`` object of ``fly --json``: per-axis figures against the configured funnel (restarted at
+    each engagement, as the law's is: ``FunnelSpec.engaged_bound``), and the link."""
     out: dict[str, Any] = {
         "autopilot": result.autopilot,
         "stop_reason": str(result.stop_reason.value if hasattr(result.stop_reason, "value") else result.stop_reason),
@@ -60,7 +61,7 @@ def flight_summary(result: FlightResult, cfg: dict[str, Any]) -> dict[str, Any]:
     }
     if result.t.size >= 2:
         m = cfg["metrics"]
-        theta_b = np.repeat(FunnelSpec.from_config(cfg).bound(result.t)[:, None], 3, axis=1)
+        theta_b = FunnelSpec.from_config(cfg).engaged_bound(result.t, result.engaged_rows, result.theta_b)
         window = tuple(m["precision_window_s"]) if m["precision_window_s"] else None
         axes = metrics.axis_metrics(
             result.t, result.e, theta_b, result.u, None, m["convergence_threshold_deg"] * DEG, window

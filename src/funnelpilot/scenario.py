@@ -150,3 +150,20 @@ class FunnelSpec:
     def bound(self, t_s):
         """theta_b(t) [rad]."""
         return self.alpha_rad * np.exp(-self.l_per_s * np.asarray(t_s)) + self.gamma_rad
+
+    def engaged_bound(self, t_s: np.ndarray, starts: list[int], theta_b_rad: np.ndarray) -> np.ndarray:
+        """theta_b (T, 3) [rad] of a flight: this funnel started afresh at each engagement (rows ``starts`` of
+        ``t_s`` [s]), its alpha widened on an axis where the law's own bound ``theta_b_rad`` (T, 3) started wider.
+
+        A flight engages more than once when the autopilot reboots; the law's funnel restarts then, as it does at
+        the first engagement. Its later restarts (|e| reaching 0.98 theta_b) are not followed: they are breaches.
+        """
+        t = np.asarray(t_s, dtype=float)
+        out = np.empty((t.size, 3))
+        edges = [*sorted(set(starts) | {0}), t.size]
+        for lo, hi in zip(edges[:-1], edges[1:], strict=False):
+            if lo >= hi:
+                continue
+            alpha = np.fmax(self.alpha_rad, np.asarray(theta_b_rad[lo], dtype=float) - self.gamma_rad)
+            out[lo:hi] = alpha * np.exp(-self.l_per_s * (t[lo:hi, None] - t[lo])) + self.gamma_rad
+        return out

@@ -305,6 +305,7 @@ class FlightResult:
     ignored_by: dict[str, int] = field(default_factory=dict)  #: ignored messages by "sys/comp"
     guarded_commands: int = 0  #: setpoints replaced by a safe one at the send point (non-finite / out of limit)
     reengaged: int = 0  #: re-engagements after an autopilot reboot
+    engaged_rows: list[int] = field(default_factory=list)  #: first row of each engagement (one per re-engagement)
     signed: bool = False  #: MAVLink 2 signing was on
 
     @property
@@ -1080,6 +1081,7 @@ class OffboardClient:
         except Exception as err:  # noqa: BLE001 - any law failure ends the flight as law-error
             raise _LawError(err) from err
         self._widened = np.asarray(getattr(self._law, "widened_at_start", np.zeros(3, bool)), dtype=bool)
+        self._engaged_rows.append(self._track.n)
         self._phase = _Phase.ENGAGED
         if not self._armed:
             self._warn(f"engaged in {self._mode_name()} but the heartbeat shows the vehicle disarmed")
@@ -1326,6 +1328,7 @@ class OffboardClient:
         self._t0 = math.nan
         self._yaw0 = 0.0
         self._widened = np.zeros(3, dtype=bool)
+        self._engaged_rows: list[int] = []
         self._telemetry_due = -math.inf
         self._handback = "none"
         self._warnings: list[str] = []
@@ -1431,6 +1434,7 @@ class OffboardClient:
             ignored_by=dict(self._ignored_by),
             guarded_commands=self._guarded,
             reengaged=self._reengaged,
+            engaged_rows=list(self._engaged_rows),
             signed=self._signing_key is not None,
         )
 
