@@ -298,3 +298,24 @@ def test_without_cross_term_the_large_disturbance_breaks_the_funnel():
     cfg["scenario"]["duration_s"] = 3.0
     res = simulate_batch(cfg, 48, seed=7)
     assert res.held < 48
+
+
+def test_scenario_signals_on_the_grid_equal_direct_evaluation():
+    """The simulator evaluates r(t) and d(t) once on their grids (vectorised); a lookup equals the scalar
+    evaluation, and a time off the grid is evaluated as asked."""
+    from funnelpilot.config import load_config
+    from funnelpilot.scenario import ReferenceSignal, disturbance
+    from funnelpilot.sim import scenario_signals
+
+    cfg = load_config("paper")
+    cfg["scenario"]["duration_s"] = 2.0
+    ref, dist = scenario_signals(cfg)
+    direct_ref, direct_dist = ReferenceSignal(cfg["scenario"]["reference_deg"]), disturbance(cfg)
+    for t in (0.0, 0.001, 0.0015, 1.234, 2.0, 2.5, 0.00123):
+        np.testing.assert_allclose(dist(t), direct_dist(t), rtol=1e-14, atol=1e-15)
+        for a, b in zip(
+            (ref(t).euler_rad, ref(t).euler_rates_rad_s, ref(t).euler_accel_rad_s2),
+            (direct_ref(t).euler_rad, direct_ref(t).euler_rates_rad_s, direct_ref(t).euler_accel_rad_s2),
+            strict=True,
+        ):
+            np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-15)

@@ -82,3 +82,31 @@ def test_chain_model_is_a_double_integrator():
     for k in range(1000):
         s = plant.step(s, Command(J * u, u), k * 1e-3, 1e-3)
     np.testing.assert_allclose(s.euler_rad, 0.5 * (u + np.array([1.0, -2.0, 0.5])), rtol=1e-9)
+
+
+def test_batch_step_equals_single_steps_and_the_unfused_equations():
+    """One RK4 step on (3, N) arrays gives, column by column, the (3,) step; and its first stage is eq. (1) as
+    written in kinematics.body_to_euler_rates and RigidBody.body_accel."""
+    from funnelpilot.vehicle.rigid_body import _derivative
+
+    rng = np.random.default_rng(5)
+    j_star = rng.uniform(0.0, 0.05, (3, 6))
+    plant = RigidBody(J, j_star, lambda t: np.array([np.sin(t), 0.2, -0.1])[:, None] * np.ones((1, 6)), "torque")
+    s = VehicleState(rng.uniform(-1, 1, (3, 6)), rng.normal(size=(3, 6)))
+    tq = rng.normal(size=(3, 6))
+    batch = plant.step(s, Command(tq, tq), 0.3, 0.001)
+    for i in range(6):
+        one = RigidBody(J, j_star[:, i], lambda t: np.array([np.sin(t), 0.2, -0.1]), "torque")
+        si = one.step(
+            VehicleState(s.euler_rad[:, i], s.body_rates_rad_s[:, i]), Command(tq[:, i], tq[:, i]), 0.3, 0.001
+        )
+        np.testing.assert_allclose(batch.euler_rad[:, i], si.euler_rad, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(batch.body_rates_rad_s[:, i], si.body_rates_rad_s, rtol=0, atol=1e-15)
+    d = plant.disturbance_torque(0.3, s.body_rates_rad_s)
+    x = np.concatenate((s.euler_rad, s.body_rates_rad_s))
+    fused = _derivative(x, (tq + d) / plant.inertia, plant._gyro_coef)
+    np.testing.assert_allclose(fused[:3], body_to_euler_rates(s.euler_rad, s.body_rates_rad_s), atol=1e-14)
+    np.testing.assert_allclose(fused[3:], plant.body_accel(s.body_rates_rad_s, tq, d), atol=1e-13)
+    w, j = s.body_rates_rad_s, plant.inertia
+    by_hand = (tq + d - np.cross(w.T, (j * w).T).T) / j  # J omega_dot = -omega x J omega + F + d
+    np.testing.assert_allclose(fused[3:], by_hand, atol=1e-12)

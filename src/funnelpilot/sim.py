@@ -7,6 +7,7 @@ at once, with the same controller and plant code on (3, N) arrays, and returns p
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -63,13 +64,57 @@ def _progress(total: int, enabled: bool, desc: str):
     return tqdm(total=total, desc=desc, unit="step", leave=False, mininterval=0.5)
 
 
+class _OnGrid:
+    """A signal of t [s] evaluated once, vectorised, at t = i * step_s (i < n): the same expressions, looked up.
+    Times off the grid, and a signal that is not finite on it (so that its error is raised where it occurs), are
+    evaluated as asked. ``shape`` turns one grid value into what the signal's caller expects."""
+
+    def __init__(self, signal: Callable[[Any], Any], step_s: float, n: int, shape: Callable[[Any], Any]) -> None:
+        self._signal, self._step, self._shape = signal, step_s, shape
+        with np.errstate(all="ignore"):  # a domain error shows as nan here, and is raised where it occurs
+            values = signal(np.arange(n) * step_s)
+        parts = (
+            (values.euler_rad, values.euler_rates_rad_s, values.euler_accel_rad_s2)
+            if isinstance(values, Reference)
+            else (values,)
+        )
+        finite = all(np.isfinite(np.asarray(v, dtype=float)).all() for v in parts)
+        self._table = [shape(values, i) for i in range(n)] if finite else []
+
+    def __call__(self, t_s: float):
+        i = round(t_s / self._step)
+        if 0 <= i < len(self._table) and abs(i * self._step - t_s) <= 1e-9:
+            return self._table[i]
+        return self._shape(self._signal(t_s), None)
+
+
+def _reference_row(r: Reference, i: int | None) -> Reference:
+    """Sample ``i`` of a Reference evaluated on a grid (None: r itself)."""
+    if i is None:
+        return r
+    return Reference(r.euler_rad[:, i], r.euler_rates_rad_s[:, i], r.euler_accel_rad_s2[:, i])
+
+
+def _signal_row(values: np.ndarray, i: int | None) -> np.ndarray:
+    """Sample ``i`` (3,) of a signal evaluated on a grid (None: values itself)."""
+    return np.asarray(values, dtype=float) if i is None else np.ascontiguousarray(values[:, i])
+
+
+def scenario_signals(cfg: dict[str, Any]) -> tuple[_OnGrid, _OnGrid]:
+    """The reference r(t) on the control grid and the disturbance on the half-step grid RK4 asks for."""
+    sc = cfg["scenario"]
+    dt, n = sc["dt_s"], int(round(sc["duration_s"] / sc["dt_s"])) + 1
+    ref = _OnGrid(ReferenceSignal(sc["reference_deg"]), dt, n, _reference_row)
+    return ref, _OnGrid(disturbance(cfg), 0.5 * dt, 2 * n + 1, _signal_row)
+
+
 def simulate(cfg: dict[str, Any], controller_name: str = "usde-funnel", progress: bool = False) -> SimResult:
     """Run the config's scenario with one controller and record everything."""
     sc = cfg["scenario"]
     dt, n = sc["dt_s"], int(round(sc["duration_s"] / sc["dt_s"])) + 1
     ctl = build_controller(controller_name, cfg)
-    plant = build_plant(cfg)
-    ref = ReferenceSignal(sc["reference_deg"])
+    ref, dist = scenario_signals(cfg)
+    plant = build_plant(cfg, dist=dist)
     funnel = FunnelSpec.from_config(cfg)
     state = initial_state(cfg)
     rec = {k: np.full((n, 3), np.nan) for k in ("euler", "ref", "u", "torque", "dtrue", "dhat")}
@@ -171,22 +216,22 @@ def simulate_batch(cfg: dict[str, Any], n: int, seed: int = 0, controller_name: 
     sc = cfg["scenario"]
     dt, steps = sc["dt_s"], int(round(sc["duration_s"] / sc["dt_s"])) + 1
     j_star, amp, state = randomised(cfg, n, seed)
-    base = disturbance(cfg)
+    ref, base = scenario_signals(cfg)
     plant = build_plant(cfg, inertia_uncertainty=j_star, dist=lambda t_s: base(t_s)[:, None] * amp)
     ctl = build_controller(controller_name, cfg)
-    ref = ReferenceSignal(sc["reference_deg"])
-    funnel = FunnelSpec.from_config(cfg)
-    worst = np.zeros(n)
+    inv_bound = 1.0 / FunnelSpec.from_config(cfg).bound(np.arange(steps) * dt)
+    worst = np.zeros((3, n))
     t0 = time.perf_counter()
     ctl.reset(0.0, state, _column_ref(ref(0.0)))
     for k in range(steps):
         tk = k * dt
-        r = ref(tk)
-        cmd = ctl.step(tk, state, _column_ref(r))
-        ratio = np.abs(wrap_pi(state.euler_rad - r.euler_rad[:, None])).max(axis=0) / funnel.bound(tk)
-        np.maximum(worst, ratio, out=worst)
+        r = _column_ref(ref(tk))
+        cmd = ctl.step(tk, state, r)
+        ratio = np.abs(wrap_pi(state.euler_rad - r.euler_rad))
+        np.maximum(worst, ratio * inv_bound[k], out=worst)
         state = plant.step(state, cmd, tk, dt)
     wall = time.perf_counter() - t0
+    worst = worst.max(axis=0)
     worst[~np.isfinite(worst)] = np.inf
     return BatchResult(worst, int(np.sum(worst < 1.0)), steps, wall)
 

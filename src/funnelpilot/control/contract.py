@@ -33,11 +33,14 @@ class Controller(Protocol):
 
 
 def per_axis(values, like: np.ndarray) -> np.ndarray:
-    """A gain or limit given per axis (scalar, (3,) or (3, N)) shaped to broadcast against ``like`` (3,) / (3, N)."""
+    """A gain or limit given per axis (scalar, (3,) or (3, N)) as an array of the shape of ``like``, (3,) or
+    (3, N). Full-size, not a (3, 1) column: numpy's broadcasting arithmetic is about twice as slow per call."""
     arr = np.asarray(values, dtype=float)
     if arr.ndim == 0:
         arr = np.full(3, float(arr))
-    return arr if arr.ndim == like.ndim else arr.reshape((3,) + (1,) * (like.ndim - 1))
+    if arr.ndim != like.ndim:
+        arr = arr.reshape((3,) + (1,) * (like.ndim - 1))
+    return arr if arr.shape == like.shape else np.broadcast_to(arr, like.shape).copy()
 
 
 def require_positive(**values) -> None:

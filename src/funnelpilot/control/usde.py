@@ -31,7 +31,7 @@ class USDE:
         """Start at ``t_s`` with Omega2f = Omega2 and uf = 0, so that Delta_hat = 0 (no start-up spike)."""
         self._t = float(t_s)
         self._omega2 = np.array(euler_rates_rad_s, dtype=float)
-        self._omega2_f = self._omega2.copy()
+        self._lag = np.zeros_like(self._omega2)  #: Omega2f - Omega2 [rad/s]
         self._u = np.zeros_like(self._omega2)
         self._u_f = np.zeros_like(self._omega2)
         self.estimate = np.zeros_like(self._omega2)
@@ -49,15 +49,15 @@ class USDE:
         a = math.exp(-h / k)
         b = 1.0 - a
         omega2 = euler_rates_rad_s
-        # (4), exact for Omega2 linear over [t - h, t]: x(h) = v1 - k s + a (x0 - v0 + k s), s = (v1 - v0)/h
-        ks = (k / h) * (omega2 - self._omega2)
-        self._omega2_f = omega2 - ks + a * (self._omega2_f - self._omega2 + ks)
+        # (4), exact for Omega2 linear over [t - h, t] (slope s = (v1 - v0)/h): Omega2f(h) = v1 - k s + a (x0 - v0
+        # + k s), so the lag Omega2f - Omega2 goes from y0 to a y0 - b k s
+        self._lag = a * self._lag - (b * k / h) * (omega2 - self._omega2)
         # (4), exact for u held over [t - h, t]
-        self._u_f = self._u_f + b * (self._u - self._u_f)
+        self._u_f = a * self._u_f + b * self._u
         self._omega2 = omega2
         self._t = float(t_s)
-        # (6)
-        self.estimate = (omega2 - self._omega2_f) / k - self._u_f
+        # (6): Delta_hat = (Omega2 - Omega2f)/k - uf
+        self.estimate = (-1.0 / k) * self._lag - self._u_f
         return self.estimate
 
     def hold_input(self, u_rad_s2: np.ndarray) -> None:

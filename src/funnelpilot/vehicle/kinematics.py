@@ -26,7 +26,7 @@ def euler_trig(euler_rad: np.ndarray, pitch_limit_rad: float | None = None) -> t
     angles = euler_rad[:2]
     pitch = euler_rad[1]
     if pitch_limit_rad is not None and (
-        abs(pitch) > pitch_limit_rad if pitch.ndim == 0 else (np.abs(pitch) > pitch_limit_rad).any()
+        abs(pitch) > pitch_limit_rad if pitch.ndim == 0 else np.abs(pitch).max() > pitch_limit_rad
     ):
         angles = vec3(euler_rad[0], np.clip(euler_rad[1], -pitch_limit_rad, pitch_limit_rad), 0.0)[:2]
     s, c = np.sin(angles), np.cos(angles)

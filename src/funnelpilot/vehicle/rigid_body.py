@@ -29,6 +29,27 @@ def column(values: np.ndarray, like: np.ndarray) -> np.ndarray:
     return values if values.ndim == like.ndim else values.reshape((3,) + (1,) * (like.ndim - 1))
 
 
+#: Row orders (q, r, p) and (r, p, q): (omega[_NEXT] * omega[_AFTER]) is (q r, r p, p q).
+_NEXT, _AFTER = np.array([1, 2, 0]), np.array([2, 0, 1])
+
+
+def _derivative(x: np.ndarray, accel_in: np.ndarray, gyro_coef: np.ndarray) -> np.ndarray:
+    """dx/dt of x = [Theta; omega] (6,) or (6, N): Theta_dot = Gamma(Theta) omega and omega_dot = gyro_coef *
+    (q r, r p, p q) + accel_in, eq. (1) with J diagonal and accel_in = (F + d) / J [rad/s^2]. Gamma's entries are
+    those of ``kinematics.body_to_euler_rates``, written out here because this is the integrator's inner loop."""
+    s, c = np.sin(x[:2]), np.cos(x[:2])
+    sphi, cphi, sec_theta = s[0], c[0], 1.0 / c[1]
+    p, q, r = x[3], x[4], x[5]
+    a = sphi * q + cphi * r
+    w = x[3:]
+    out = np.empty_like(x)
+    out[0] = p + s[1] * sec_theta * a
+    out[1] = cphi * q - sphi * r
+    out[2] = a * sec_theta
+    out[3:] = gyro_coef * w[_NEXT] * w[_AFTER] + accel_in
+    return out
+
+
 @dataclass
 class RigidBody:
     """J omega_dot = -omega x J omega + F + d, Theta_dot = Gamma(Theta) omega (eq. 1).
@@ -55,16 +76,26 @@ class RigidBody:
             raise ValueError(f"disturbance_kind must be 'torque' or 'acceleration', got {self.disturbance_kind!r}")
         if self.torque_limit_nm is not None:
             self.torque_limit_nm = np.asarray(self.torque_limit_nm, dtype=float)
+        j = self.inertia
+        #: omega_dot = gyro_coef * (q r, r p, p q) + (F + d) / J is eq. (1) for a diagonal J
+        self._gyro_coef = vec3((j[1] - j[2]) / j[0], (j[2] - j[0]) / j[1], (j[0] - j[1]) / j[2])
+        self._inv_inertia = 1.0 / j
 
     def disturbance_torque(self, t_s: float, like: np.ndarray) -> np.ndarray:
-        """d(t) [N m], broadcast like ``like``. The last value is kept: RK4's d(t + h) is the next step's d(t)."""
+        """d(t) [N m], broadcast like ``like``."""
+        d = column(np.asarray(self.disturbance(t_s), dtype=float), like)
+        return d if self.disturbance_kind == "torque" else column(self.inertia, like) * d
+
+    def disturbance_accel(self, t_s: float, like: np.ndarray) -> np.ndarray:
+        """d(t) / J [rad/s^2], broadcast like ``like``; the last value is kept: RK4's d(t + h) is the next step's
+        d(t). An acceleration disturbance is used as given (no J a / J round trip)."""
         cached = self.__dict__.get("_last_disturbance")
         if cached is not None and abs(cached[0] - t_s) < 1e-12 and cached[1].ndim == like.ndim:
             return cached[1]
-        d = column(np.asarray(self.disturbance(t_s), dtype=float), like)
-        d = d if self.disturbance_kind == "torque" else column(self.inertia, like) * d
-        self._last_disturbance = (t_s, d)
-        return d
+        a = column(np.asarray(self.disturbance(t_s), dtype=float), like)
+        a = a if self.disturbance_kind == "acceleration" else a * column(self._inv_inertia, like)
+        self._last_disturbance = (t_s, a)
+        return a
 
     def applied_torque(self, command: Command) -> np.ndarray:
         """F after the plant's own saturation [N m]."""
@@ -75,28 +106,26 @@ class RigidBody:
 
     def body_accel(self, body_rates: np.ndarray, torque_nm: np.ndarray, dist_nm: np.ndarray) -> np.ndarray:
         """omega_dot = J^-1 (-omega x J omega + F + d) [rad/s^2] (eq. 1), J diagonal."""
-        j = column(self.inertia, body_rates)
-        p, q, r = body_rates[0], body_rates[1], body_rates[2]
-        gyro = vec3((j[2] - j[1]) * q * r, (j[0] - j[2]) * p * r, (j[1] - j[0]) * p * q)  # omega x J omega
-        return (torque_nm + dist_nm - gyro) / j
+        inv_j = column(self._inv_inertia, body_rates)
+        w = body_rates
+        return column(self._gyro_coef, w) * w[_NEXT] * w[_AFTER] + (torque_nm + dist_nm) * inv_j
 
     def step(self, state: VehicleState, command: Command, t_s: float, dt_s: float) -> VehicleState:
-        """Advance by ``dt_s`` [s] with F held over the step (RK4)."""
-        torque = self.applied_torque(command)
+        """Advance by ``dt_s`` [s] with F held over the step (RK4 on x = [Theta; omega])."""
+        like = state.body_rates_rad_s
+        force = self.applied_torque(command) * column(self._inv_inertia, like)  # F / J [rad/s^2]
+        gyro = column(self._gyro_coef, like)
         h = dt_s
-        e0, w0 = state.euler_rad, state.body_rates_rad_s
-        d0 = self.disturbance_torque(t_s, w0)
-        dm = self.disturbance_torque(t_s + 0.5 * h, w0)
-        d1 = self.disturbance_torque(t_s + h, w0)
-        k1e, k1w = body_to_euler_rates(e0, w0), self.body_accel(w0, torque, d0)
-        e, w = e0 + 0.5 * h * k1e, w0 + 0.5 * h * k1w
-        k2e, k2w = body_to_euler_rates(e, w), self.body_accel(w, torque, dm)
-        e, w = e0 + 0.5 * h * k2e, w0 + 0.5 * h * k2w
-        k3e, k3w = body_to_euler_rates(e, w), self.body_accel(w, torque, dm)
-        e, w = e0 + h * k3e, w0 + h * k3w
-        k4e, k4w = body_to_euler_rates(e, w), self.body_accel(w, torque, d1)
-        s = h / 6.0
-        return VehicleState(e0 + s * (k1e + 2.0 * (k2e + k3e) + k4e), w0 + s * (k1w + 2.0 * (k2w + k3w) + k4w))
+        x0 = np.concatenate((state.euler_rad, like))
+        b0 = force + self.disturbance_accel(t_s, like)
+        bm = force + self.disturbance_accel(t_s + 0.5 * h, like)
+        b1 = force + self.disturbance_accel(t_s + h, like)
+        k1 = _derivative(x0, b0, gyro)
+        k2 = _derivative(x0 + (0.5 * h) * k1, bm, gyro)
+        k3 = _derivative(x0 + (0.5 * h) * k2, bm, gyro)
+        k4 = _derivative(x0 + h * k3, b1, gyro)
+        x1 = x0 + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+        return VehicleState(x1[:3], x1[3:])
 
     def lumped_disturbance(self, state: VehicleState, command: Command, t_s: float) -> np.ndarray:
         """The true Delta of eq. (3): d/dt(Gamma omega) - u, with u = Gamma J_Theta^-1 F [rad/s^2]."""
