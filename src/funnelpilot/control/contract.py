@@ -67,9 +67,9 @@ def command_from_torque(euler_rad, torque_nm, inertia, limit_nm, pitch_limit_rad
 
 
 def command_from_accel(euler_rad, u_rad_s2, inertia, limit_nm, pitch_limit_rad: float, trig=None) -> Command:
-    """F = J_Theta Gamma^-1 u [N m]; where F exceeds +-limit it is clipped and u recomputed from the applied F.
-    ``trig``: ``euler_trig(euler_rad, pitch_limit_rad)`` if the caller already has it."""
+    """F = J_Theta Gamma^-1 u [N m]; where F exceeds +-limit it is clipped and u recomputed from the applied F
+    (``limit_nm`` None: no limit). ``trig``: ``euler_trig(euler_rad, pitch_limit_rad)`` if the caller has it."""
     torque = inertia * euler_to_body_rates(euler_rad, u_rad_s2, pitch_limit_rad, trig)
-    if (np.abs(torque) > limit_nm).any():
+    if limit_nm is not None and (np.abs(torque) > limit_nm).any():
         return command_from_torque(euler_rad, torque, inertia, limit_nm, pitch_limit_rad, trig)
     return Command(torque, u_rad_s2)

@@ -52,9 +52,14 @@ class Funnel:
         The paper requires |e(0)| < alpha + gamma; where it does not hold, alpha is widened so that
         |e| = RESTART_TARGET_RATIO * theta_b(t0) instead of dividing by zero.
         """
-        self.t0_s = np.full(np.shape(error_rad), float(t_s))
-        self.alpha_eff = np.broadcast_to(_col(self.alpha_rad, error_rad), np.shape(error_rad)).copy()
-        self._l, self._gamma = _col(self.l_per_s, error_rad), _col(self.gamma_rad, error_rad)
+        shape = np.shape(error_rad)
+        self.t0_s = np.full(shape, float(t_s))
+        self.alpha_eff = np.broadcast_to(_col(self.alpha_rad, error_rad), shape).copy()
+        # full-size (not (3, 1)) for the same reason as contract.per_axis: broadcasting arithmetic is slower
+        self._l, self._gamma = (
+            np.broadcast_to(_col(v, error_rad), shape).copy() for v in (self.l_per_s, self.gamma_rad)
+        )
+        self._neg_l, self._l2 = -self._l, self._l * self._l
         return self.restart(t_s, error_rad, np.abs(error_rad) >= RESTART_RATIO * self.bound(t_s)[0])
 
     def restart(self, t_s: float, error_rad: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -69,31 +74,29 @@ class Funnel:
 
     def bound(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """theta_b, theta_b_dot, theta_b_ddot at ``t_s`` (17) [rad, rad/s, rad/s^2]."""
-        l_ = self._l
-        decay = self.alpha_eff * np.exp(-l_ * np.maximum(t_s - self.t0_s, 0.0))
-        return decay + self._gamma, -l_ * decay, l_ * l_ * decay
+        decay = self.alpha_eff * np.exp(self._neg_l * np.maximum(t_s - self.t0_s, 0.0))
+        return decay + self._gamma, self._neg_l * decay, self._l2 * decay
 
 
 def virtual_control(e, e_dot, theta_b, theta_b_dot, theta_b_ddot, k_theta):
     """g = tau - r_dot of (21) and its time derivative g_dot [rad/s, rad/s^2].
 
-    g = e (theta_b_dot - 2 k_theta D) / M with D = theta_b - |e|, M = 2 theta_b - |e| = theta_b + D;
-    g_dot = dg/de e_dot + dg/dtheta_b theta_b_dot + (e / M) theta_b_ddot, where
-    dg/de = ((theta_b_dot - 2 k theta_b + 4 k |e|) M + |e| (theta_b_dot - 2 k D)) / M^2
-          = (2 theta_b (theta_b_dot - 2 k D) + 2 k |e| M) / M^2 and
-    dg/dtheta_b = -2 e (k |e| + theta_b_dot) / M^2 (docs/derivation.md).
+    g = e I / M with D = theta_b - |e|, M = 2 theta_b - |e| = theta_b + D and I = theta_b_dot - 2 k_theta D.
+    Differentiating with d|e|/dt = sign(e) e_dot, and using sign(e) g = |e| I / M (docs/derivation.md):
+
+        g_dot = (e_dot (I + 2 k |e| + |e| I / M) + e (theta_b_ddot - 2 k theta_b_dot) - 2 theta_b_dot g) / M,
+
+    which is dg/de e_dot + dg/dtheta_b theta_b_dot + (e / M) theta_b_ddot, grouped to take fewer operations.
     """
     a = abs(e)
     d = theta_b - a
     m_inv = 1.0 / (theta_b + d)
     k2 = k_theta + k_theta
     inner = theta_b_dot - k2 * d
-    k2a = k2 * a
-    m_inv2 = m_inv * m_inv
-    dg_de = ((theta_b + theta_b) * inner + k2a * (theta_b + d)) * m_inv2
-    dg_dtheta = -e * (k2a + theta_b_dot + theta_b_dot) * m_inv2
-    e_m = e * m_inv
-    return e_m * inner, dg_de * e_dot + dg_dtheta * theta_b_dot + e_m * theta_b_ddot
+    g = e * inner * m_inv
+    rate_part = e_dot * (inner + k2 * a + a * inner * m_inv)
+    funnel_part = e * (theta_b_ddot - k2 * theta_b_dot) - (theta_b_dot + theta_b_dot) * g
+    return g, (rate_part + funnel_part) * m_inv
 
 
 def funnel_variable(e, theta_b):

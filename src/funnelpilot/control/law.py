@@ -69,7 +69,8 @@ class UsdeFunnelLaw:
         self._k_theta = per_axis(self.k_theta, like)
         self._k_omega = per_axis(self.k_omega, like)
         self._j = per_axis(self.inertia_nominal, like)
-        self._limit = per_axis(self.torque_limit_nm, like)
+        limit = per_axis(self.torque_limit_nm, like)
+        self._limit = limit if np.isfinite(limit).any() else None  # None: no saturation to check
         omega2 = body_to_euler_rates(state.euler_rad, state.body_rates_rad_s, self.pitch_limit_rad)
         self.usde.reset(t_s, omega2)
         self.widened_at_start = self.funnel.start(t_s, wrap_pi(state.euler_rad - reference.euler_rad))
@@ -94,10 +95,9 @@ class UsdeFunnelLaw:
             self.restarts = self.restarts + self.funnel.restart(t_s, e, leaving)
             theta_b, theta_b_dot, theta_b_ddot = self.funnel.bound(t_s)
         g, g_dot = virtual_control(e, e_dot, theta_b, theta_b_dot, theta_b_ddot, self._k_theta)
-        tau = reference.euler_rates_rad_s + g  # (21)
+        z = e_dot - g  # (22): z = Omega2 - tau with tau = r_dot + g (21)
         tau_dot = reference.euler_accel_rad_s2 + g_dot
-        z = omega2 - tau  # (22)
-        u = -self._k_omega * z + tau_dot - delta_hat  # (24), corrected
+        u = tau_dot - self._k_omega * z - delta_hat  # (24), corrected
         if self.cross_weight_rad_s2 > 0.0:
             zeta, chi = funnel_variable(e, theta_b)  # (18), (20) corrected
             u = u - self.cross_weight_rad_s2 * chi * zeta
@@ -108,7 +108,7 @@ class UsdeFunnelLaw:
             "e": e,
             "theta_b": theta_b,
             "z": z,
-            "tau": tau,
+            "omega2": omega2,
             "delta_hat": delta_hat,
             "u": self._last.euler_accel_rad_s2,
         }
@@ -118,6 +118,7 @@ class UsdeFunnelLaw:
         """e, theta_b, zeta, chi, margin = 1 - |e|/theta_b, z, tau, delta_hat, u after the last step (SI units)."""
         s = dict(self._status)
         if s:
+            s["tau"] = s.pop("omega2") - s["z"]  # (22)
             s["zeta"], s["chi"] = funnel_variable(s["e"], s["theta_b"])
             s["margin"] = 1.0 - np.abs(s["e"]) / s["theta_b"]
         s["restarts"] = self.restarts

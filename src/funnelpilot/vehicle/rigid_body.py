@@ -50,6 +50,13 @@ def _derivative(x: np.ndarray, accel_in: np.ndarray, gyro_coef: np.ndarray) -> n
     return out
 
 
+def _ahead(x0: np.ndarray, h: float, slope: np.ndarray) -> np.ndarray:
+    """x0 + h slope, in one new array."""
+    x = slope * h
+    x += x0
+    return x
+
+
 @dataclass
 class RigidBody:
     """J omega_dot = -omega x J omega + F + d, Theta_dot = Gamma(Theta) omega (eq. 1).
@@ -121,10 +128,14 @@ class RigidBody:
         bm = force + self.disturbance_accel(t_s + 0.5 * h, like)
         b1 = force + self.disturbance_accel(t_s + h, like)
         k1 = _derivative(x0, b0, gyro)
-        k2 = _derivative(x0 + (0.5 * h) * k1, bm, gyro)
-        k3 = _derivative(x0 + (0.5 * h) * k2, bm, gyro)
-        k4 = _derivative(x0 + h * k3, b1, gyro)
-        x1 = x0 + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+        k2 = _derivative(_ahead(x0, 0.5 * h, k1), bm, gyro)
+        k3 = _derivative(_ahead(x0, 0.5 * h, k2), bm, gyro)
+        k4 = _derivative(_ahead(x0, h, k3), b1, gyro)
+        k2 += k3
+        k2 *= 2.0
+        k2 += k1
+        k2 += k4
+        x1 = _ahead(x0, h / 6.0, k2)  # x0 + h/6 (k1 + 2 k2 + 2 k3 + k4)
         return VehicleState(x1[:3], x1[3:])
 
     def lumped_disturbance(self, state: VehicleState, command: Command, t_s: float) -> np.ndarray:
