@@ -60,11 +60,19 @@ class LinkFaults:
 
     def __init__(self, settings: FaultSettings) -> None:
         self.settings = settings
-        seqs = np.random.SeedSequence([int(settings.seed), 0xFA17]).spawn(3)
-        self._delay, self._reorder, self._dup = (np.random.default_rng(s) for s in seqs)
+        self._rngs: tuple[np.random.Generator, ...] | None = None  #: (delay, reorder, duplicate), lazily
         self._queue: list[tuple[float, int, Any, Any]] = []  #: (release time, order, data, destination)
         self._order = itertools.count()
         self.counts = FaultCounts()
+
+    def _rng(self, index: int) -> np.random.Generator:
+        """The seeded generator of the jitter (0), reordering (1) or duplicates (2), each its own stream of
+        ``seed``. Made at the first draw: a run without these faults does not import numpy.random (6-8 ms of
+        start-up)."""
+        if self._rngs is None:
+            seqs = np.random.SeedSequence([int(self.settings.seed), 0xFA17]).spawn(3)
+            self._rngs = tuple(np.random.default_rng(seq) for seq in seqs)
+        return self._rngs[index]
 
     # ------------------------------------------------------------------ windows on sim time
 
@@ -86,12 +94,12 @@ class LinkFaults:
         s = self.settings
         delay = s.link_delay_s
         if s.jitter_s > 0.0:
-            delay += float(self._delay.random()) * s.jitter_s
-        if s.reorder_ratio > 0.0 and self._reorder.random() < s.reorder_ratio:
+            delay += float(self._rng(0).random()) * s.jitter_s
+        if s.reorder_ratio > 0.0 and self._rng(1).random() < s.reorder_ratio:
             delay += REORDER_DELAY_S
             self.counts.reordered += 1
         out = [(now_s + delay, data, dest)]
-        if s.duplicate_ratio > 0.0 and self._dup.random() < s.duplicate_ratio:
+        if s.duplicate_ratio > 0.0 and self._rng(2).random() < s.duplicate_ratio:
             out.append((now_s + delay + DUPLICATE_DELAY_S, data, dest))
             self.counts.duplicated += 1
         if delay > 0.0:

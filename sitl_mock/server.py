@@ -212,6 +212,9 @@ class MockServer:
             signing.timestamp = int((time.time() - SIGNING_EPOCH_S) * 100_000)
         self.faults = LinkFaults(vehicle.settings.faults)
         self._delays = vehicle.settings.faults.delays
+        fault_settings = vehicle.settings.faults
+        #: an outage or a reboot is configured (otherwise ``_silent`` is always False)
+        self._may_fall_silent = fault_settings.outage_start_s is not None or fault_settings.reboot_at_s is not None
         any_peer = options.accept_any_peer
         self.accept_any_peer = vehicle.settings.accept_any_peer if any_peer is None else bool(any_peer)
         self.owner: tuple[int, int] | None = None  #: (sysid, compid) of the client obeyed
@@ -461,6 +464,8 @@ class MockServer:
 
     def _silent(self) -> bool:
         """True while nothing goes out or comes in: the telemetry outage, the boot after a reboot (sim time)."""
+        if not self._may_fall_silent:  # asked several times per step: skip the clock when it can never be
+            return False
         t = self.vehicle.t_s
         if self._reboot_t is not None and t < self._reboot_t + self.faults.settings.reboot_boot_s - 1e-9:
             return True
@@ -485,8 +490,10 @@ class MockServer:
         return True
 
     def _raw_send(self, data: bytes, dest: Address) -> None:
-        with contextlib.suppress(OSError):  # nobody listening (yet): UDP telemetry is best effort
+        try:  # noqa: SIM105 - contextlib.suppress costs about a microsecond, and this runs every step
             self.sock.sendto(data, dest)
+        except OSError:  # nobody listening (yet): UDP telemetry is best effort
+            pass
 
     def _release(self) -> None:
         """Send the held-back datagrams now due."""

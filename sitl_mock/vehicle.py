@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -136,6 +136,12 @@ ATTITUDE_P = {PX4: (6.5, 6.5, 2.8), ARDUPILOT: (4.5, 4.5, 4.5)}
 #: Hard ceiling of the body-rate setpoint [deg/s] (PX4's MC_ROLLRATE_MAX maximum): a rate-limit parameter of 0
 #: ("no limit") or above means this.
 HARD_RATE_LIMIT_DEG_S = 1800.0
+
+#: The rate-limit parameters of each flavour (roll, pitch, yaw) [deg/s].
+RATE_LIMIT_PARAMS = {
+    PX4: ("MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX"),
+    ARDUPILOT: ("ATC_RATE_R_MAX", "ATC_RATE_P_MAX", "ATC_RATE_Y_MAX"),
+}
 
 #: Accepted range of each parameter (PARAM_SET outside it is refused); units as the parameter's.
 PARAM_RANGES: dict[str, tuple[float, float]] = {
@@ -267,9 +273,10 @@ class DisturbanceSignal:
 # ------------------------------------------------------------------------------------------------------ values
 
 
-@dataclass(frozen=True)
-class Target:
-    """An accepted SET_ATTITUDE_TARGET: body rates [rad/s], thrust [-1..1], attitude (w, x, y, z) or None."""
+class Target(NamedTuple):
+    """An accepted SET_ATTITUDE_TARGET: body rates [rad/s], thrust [-1..1], attitude (w, x, y, z) or None.
+
+    (A NamedTuple rather than a frozen dataclass: one is built per setpoint, at a fifth of the cost.)"""
 
     rates_rad_s: np.ndarray
     thrust: float
@@ -278,9 +285,10 @@ class Target:
     climb_rate_m_s: float | None = None  #: ArduPilot, thrust read as a climb rate
 
 
-@dataclass(frozen=True)
-class StepRecord:
-    """What one physics step flew: state at ``t_s`` [s] and the inputs held over [t_s, t_s + dt]."""
+class StepRecord(NamedTuple):
+    """What one physics step flew: state at ``t_s`` [s] and the inputs held over [t_s, t_s + dt].
+
+    (A NamedTuple rather than a frozen dataclass: one is built per step, at a fifth of the cost.)"""
 
     t_s: float
     euler_rad: np.ndarray
@@ -341,10 +349,7 @@ class MockVehicle:
         for msg_id, interval_s in DEFAULT_INTERVALS_S[self.flavor].items():
             self.intervals_steps[msg_id] = self._steps(interval_s)
         self._heartbeat_steps = self._steps(1.0)
-        noise_seq, out_seq, in_seq = np.random.SeedSequence(int(settings.seed)).spawn(3)
-        self._noise_rng = np.random.default_rng(noise_seq)
-        self._loss_out_rng = np.random.default_rng(out_seq)
-        self._loss_in_rng = np.random.default_rng(in_seq)
+        self._rngs: tuple[np.random.Generator, ...] | None = None  #: (noise, outgoing loss, incoming loss), lazily
         latency_steps = max(0, round(settings.latency_s / self.dt_s))
         self._history: deque[VehicleState] = deque([self.state] * (latency_steps + 1), maxlen=latency_steps + 1)
         self._rate_limit: tuple[tuple[float, ...], np.ndarray, np.ndarray] | None = None
@@ -389,7 +394,7 @@ class MockVehicle:
     def in_offboard(self) -> bool:
         """True in the mode that flies SET_ATTITUDE_TARGET (PX4 OFFBOARD, ArduPilot GUIDED / GUIDED_NOGPS)."""
         if self.flavor == PX4:
-            return px4_mode_of(self.custom_mode)[0] == PX4_OFFBOARD
+            return (int(self.custom_mode) >> 16) & 0xFF == PX4_OFFBOARD  # px4_mode_of's main mode, inlined
         return self.custom_mode in AP_GUIDED_MODES
 
     @property
@@ -425,10 +430,9 @@ class MockVehicle:
 
     def _rate_limits(self) -> tuple[tuple[float, ...], np.ndarray, np.ndarray]:
         """(the three parameter values, +limit, -limit) [rad/s], recomputed only when a parameter changed."""
-        names = ("MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX")
-        if self.flavor == ARDUPILOT:
-            names = ("ATC_RATE_R_MAX", "ATC_RATE_P_MAX", "ATC_RATE_Y_MAX")
-        values = tuple(self.params[n][0] for n in names)
+        roll, pitch, yaw = RATE_LIMIT_PARAMS[self.flavor]
+        params = self.params
+        values = (params[roll][0], params[pitch][0], params[yaw][0])
         cached = self._rate_limit
         if cached is None or cached[0] != values:
             deg = np.array(values)
@@ -454,7 +458,9 @@ class MockVehicle:
             if not all(map(math.isfinite, (*q, *rates_rad_s, thrust))):
                 self.setpoints_rejected += 1
                 return False
-            q, rates = np.array(q, dtype=float), np.array(rates_rad_s, dtype=float)
+            rates = np.array(rates_rad_s, dtype=float)
+            if not type_mask & MASK_ATTITUDE_IGNORE:  # the quaternion as an array only when it is flown
+                q = np.array(q, dtype=float)
         else:
             q = np.asarray(q, dtype=float)
             rates = np.array(rates_rad_s, dtype=float)  # a copy: the target keeps it
@@ -481,12 +487,14 @@ class MockVehicle:
             rates = np.where(ignored, 0.0, rates)
         keep = self.target.thrust if self.target is not None else self.param("MPC_THR_HOVER")
         thrust = keep if type_mask & MASK_THROTTLE_IGNORE else min(max(float(thrust), 0.0), 1.0)
-        self.target = Target(rates, thrust, attitude, self.t_s)
-        self.last_setpoint_t = self.t_s
-        if self.in_offboard:
+        t = self.t_s
+        self.target = Target(rates, thrust, attitude, t)
+        self.last_setpoint_t = t
+        flown = self.in_offboard
+        if flown:
             self.setpoints_obeyed += 1
             self.obeyed_since_boot += 1
-        return self.in_offboard
+        return flown
 
     def _ardupilot_setpoint(self, type_mask, attitude, rates, ignored, thrust) -> bool:
         if not self.in_offboard or type_mask & MASK_THROTTLE_IGNORE:
@@ -595,20 +603,29 @@ class MockVehicle:
 
     # ------------------------------------------------------------------ impairments
 
+    def _rng(self, index: int) -> np.random.Generator:
+        """The seeded generator of the noise (0), outgoing loss (1) or incoming loss (2), each its own stream of
+        ``seed``. Made at the first draw: a run without noise or loss does not import numpy.random (6-8 ms of
+        start-up)."""
+        if self._rngs is None:
+            seqs = np.random.SeedSequence(int(self.settings.seed)).spawn(3)
+            self._rngs = tuple(np.random.default_rng(seq) for seq in seqs)
+        return self._rngs[index]
+
     def drop_outgoing(self) -> bool:
         """Whether the next telemetry message is lost (seeded; no draw when loss_ratio is 0)."""
-        return self.settings.loss_ratio > 0.0 and bool(self._loss_out_rng.random() < self.settings.loss_ratio)
+        return self.settings.loss_ratio > 0.0 and bool(self._rng(1).random() < self.settings.loss_ratio)
 
     def drop_incoming(self) -> bool:
         """Whether the next incoming setpoint is lost (seeded; no draw when loss_ratio is 0)."""
-        return self.settings.loss_ratio > 0.0 and bool(self._loss_in_rng.random() < self.settings.loss_ratio)
+        return self.settings.loss_ratio > 0.0 and bool(self._rng(2).random() < self.settings.loss_ratio)
 
     def _measure(self) -> VehicleState:
         """The reported state: delayed by latency_s, noise on the angles, angles in canonical ranges."""
         old = self._history[0]
         euler = old.euler_rad
         if self.settings.noise_deg > 0.0:
-            euler = euler + self._noise_rng.normal(0.0, np.deg2rad(self.settings.noise_deg), 3)
+            euler = euler + self._rng(0).normal(0.0, np.deg2rad(self.settings.noise_deg), 3)
         roll, pitch, yaw = euler.tolist()
         if -HALF_PI <= pitch <= HALF_PI:  # roll and yaw are 2 pi periodic: wrap them (what the quaternion gives)
             if not (-math.pi <= roll <= math.pi and -math.pi <= yaw <= math.pi):
@@ -659,8 +676,9 @@ class MockVehicle:
         zero = np.zeros(3)
         if self.armed:
             unit = self.rate_loop.update(rate_sp, state.body_rates_rad_s, self.dt_s)
-            torque = self.plant.applied_torque(Command(unit * self.torque_per_unit_nm, zero))
-            self.state = self.plant.step(state, Command(torque, zero), t, self.dt_s)
+            command = Command(unit * self.torque_per_unit_nm, zero)
+            torque = self.plant.applied_torque(command)
+            self.state = self.plant.step(state, command, t, self.dt_s)  # the plant saturates it as above
         else:
             torque = zero
             self.state = VehicleState(state.euler_rad, np.zeros(3))  # on the ground: nothing moves
@@ -668,16 +686,9 @@ class MockVehicle:
         self.step_index += 1
         self._history.append(self.state)
         self.measured = self._measure()
+        # t_s, euler_rad, body_rates_rad_s, rate_sp_rad_s, torque_nm, disturbance_nm, delta_rad_s2, armed, custom_mode
         record = StepRecord(
-            t_s=t,
-            euler_rad=state.euler_rad,
-            body_rates_rad_s=state.body_rates_rad_s,
-            rate_sp_rad_s=rate_sp,
-            torque_nm=torque,
-            disturbance_nm=None,
-            delta_rad_s2=None,
-            armed=self.armed,
-            custom_mode=self.custom_mode,
+            t, state.euler_rad, state.body_rates_rad_s, rate_sp, torque, None, None, self.armed, self.custom_mode
         )
         return self.with_truth(record) if truth else record
 
@@ -720,4 +731,7 @@ class MockVehicle:
     @property
     def lockstep_message(self) -> int | None:
         """The message the lockstep waits on: ATTITUDE if streamed, else ATTITUDE_QUATERNION if streamed, else None."""
-        return next((m for m in ATTITUDE_MESSAGES if m in self.intervals_steps), None)
+        for msg_id in ATTITUDE_MESSAGES:
+            if msg_id in self.intervals_steps:
+                return msg_id
+        return None

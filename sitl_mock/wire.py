@@ -70,8 +70,15 @@ _SETPOINT_SIZE = _SETPOINT.unpacker.size  # 39
 _SETPOINT_CRC_EXTRA = bytes((_SETPOINT.crc_extra,))
 
 
+#: pymavlink's CRC-16/MCRF4XX function (fastcrc's) when it has one; None: its pure-Python x25crc.
+_MCRF4XX = getattr(mavlink, "mcrf4xx", None)
+
+
 def _crc(body: bytes, crc_extra: bytes) -> int:
-    """MAVLink's checksum of header-without-magic + payload + crc_extra (pymavlink's x25crc)."""
+    """MAVLink's checksum of header-without-magic + payload + crc_extra (pymavlink's x25crc; fastcrc's function
+    directly when there is one: the x25crc object around it costs three times the CRC)."""
+    if _MCRF4XX is not None:
+        return _MCRF4XX(body + crc_extra, 0xFFFF)
     return mavlink.x25crc(body + crc_extra).crc
 
 

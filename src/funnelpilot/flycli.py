@@ -236,17 +236,12 @@ def cmd_demo(args: argparse.Namespace) -> int:
     with sigterm_ends_flight(), tempfile.TemporaryDirectory(prefix="funnelpilot-demo-") as tmp:
         mock_csv = Path(tmp) / "mock.csv"
         client = OffboardClient("udpin:127.0.0.1:0", cfg).open()
-        wall0 = time.perf_counter()
+        law, reference = build_law(cfg), ReferenceSignal(cfg["scenario"]["reference_deg"])  # ready before the link
+        wall0 = time.perf_counter()  # the demo's wall time: from starting the mock to its exit
         try:
             mock = _start_mock(args.flavor, client.local_address()[1], args.config, mock_csv)
             try:
-                result = client.fly(
-                    build_law(cfg),
-                    ReferenceSignal(cfg["scenario"]["reference_deg"]),
-                    duration,
-                    arm=True,
-                    log_path=args.log,
-                )
+                result = client.fly(law, reference, duration, arm=True, log_path=args.log)
             finally:
                 mock_line = mock_process.stop(mock)
         finally:

@@ -45,10 +45,12 @@ Pure and array-generic: (3,) for one vehicle, (3, N) for a batch.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from funnelpilot.control.contract import per_axis
-from funnelpilot.vehicle.kinematics import PITCH_LIMIT_RAD, body_to_euler_rates, euler_to_body_rates
+from funnelpilot.vehicle.kinematics import PITCH_LIMIT_RAD, body_to_euler_rates, euler_to_body_rates, euler_trig
 
 #: Smallest cos(phi) cos(theta) used by the tilt compensation (at most 2 x hover thrust).
 TILT_COS_FLOOR = 0.5
@@ -73,15 +75,16 @@ def body_rate_setpoint(
     u = np.asarray(u_rad_s2, dtype=float)
     t_r = per_axis(time_constant_s, u)
     limit = per_axis(rate_limit_rad_s, u)
-    if np.any(~(t_r > 0)):
-        raise ValueError(f"rate-loop time constant must be > 0 s on every axis, got {time_constant_s!r}")
-    if np.any(~(limit > 0)):
+    if not ((t_r > 0) & (limit > 0)).all():  # one check of both on the hot path (NaN fails it too)
+        if not (t_r > 0).all():
+            raise ValueError(f"rate-loop time constant must be > 0 s on every axis, got {time_constant_s!r}")
         raise ValueError(f"rate limit must be > 0 on every axis, got {rate_limit_rad_s!r}")
-    omega_sp = omega + t_r * euler_to_body_rates(euler, u, pitch_limit_rad)  # (M1)
-    clipped = np.clip(omega_sp, -limit, limit)
-    if np.array_equal(clipped, omega_sp):
+    trig = euler_trig(euler, pitch_limit_rad)  # Gamma^-1 of (M1) and Gamma of (M2) at the same attitude
+    omega_sp = omega + t_r * euler_to_body_rates(euler, u, trig=trig)  # (M1)
+    clipped = np.minimum(np.maximum(omega_sp, -limit), limit)  # np.clip, without its overhead on small arrays
+    if (clipped == omega_sp).all():  # nothing clipped (a NaN compares unequal: it takes the (M2) path, as before)
         return omega_sp, u
-    u_applied = body_to_euler_rates(euler, (clipped - omega) / t_r, pitch_limit_rad)  # (M2)
+    u_applied = body_to_euler_rates(euler, (clipped - omega) / t_r, trig=trig)  # (M2)
     return clipped, u_applied
 
 
@@ -91,11 +94,12 @@ def thrust_setpoint(euler_rad: np.ndarray, hover_thrust: float, tilt_compensatio
     The cosine product is floored at ``TILT_COS_FLOOR``; the result is clipped to [0, 1]. A float for (3,) input,
     an array (N,) for (3, N).
     """
-    if not (np.isfinite(hover_thrust) and 0.0 <= hover_thrust <= 1.0):
+    if not (math.isfinite(hover_thrust) and 0.0 <= hover_thrust <= 1.0):
         raise ValueError(f"hover thrust must lie in [0, 1], got {hover_thrust!r}")
     euler = np.asarray(euler_rad, dtype=float)
-    thrust = np.asarray(hover_thrust, dtype=float)
+    thrust = float(hover_thrust)
     if tilt_compensation:
-        thrust = thrust / np.maximum(np.cos(euler[0]) * np.cos(euler[1]), TILT_COS_FLOOR)
-    thrust = np.clip(thrust, 0.0, 1.0)
-    return float(thrust) if thrust.ndim == 0 else thrust
+        cos = np.cos(euler[:2])  # (cos phi, cos theta)
+        thrust = thrust / np.maximum(cos[0] * cos[1], TILT_COS_FLOOR)
+    thrust = np.minimum(np.maximum(thrust, 0.0), 1.0)  # np.clip, without its overhead on small arrays
+    return float(thrust) if np.ndim(thrust) == 0 else thrust

@@ -817,14 +817,15 @@ class OffboardClient:
         return None
 
     def _serve_until(self, done: Callable[[], bool], timeout_s: float, quiet: bool) -> bool:
-        """``_pump_until``, or with ``quiet`` the hand-back's ``_pump_quietly`` in 10 ms slices."""
+        """``_pump_until``, or with ``quiet`` the hand-back's ``_pump_quietly`` in 10 ms slices (each ends early once
+        ``done()``: the hand-back does not wait out a slice after its COMMAND_ACK came)."""
         if not quiet:
             return self._pump_until(done, timeout_s)
         deadline = time.monotonic() + timeout_s
         while not done():
             if time.monotonic() >= deadline:
                 return False
-            self._pump_quietly(0.01)
+            self._pump_quietly(0.01, done)
         return True
 
     def _read_param(self, name: str) -> float | None:
@@ -1038,7 +1039,7 @@ class OffboardClient:
                 self._out_of_order += 1
                 self._reject("attitude-out-of-order")
                 return
-            if t_s - self._attitude_t > 3.0 / self.settings.attitude_rate_hz:
+            if t_s - self._attitude_t > self._gap_s:
                 self._gaps += 1
         self._unwrap(msg.time_boot_ms)
         if self._attitude_first_t is None:
@@ -1195,13 +1196,26 @@ class OffboardClient:
                 target_system=self.target_system,
                 target_component=self.target_component,
             )
-            mav.file.write(frame)
+            self._write(frame)
             mav.seq = (mav.seq + 1) % 256
             mav.total_packets_sent += 1
             mav.total_bytes_sent += len(frame)
             if self._tlog is not None:
                 self._tlog.write(frame)
         self._commands_out += 1
+
+    def _write(self, frame: bytes) -> None:
+        """``mav.file.write(frame)``; on a ``udpin:`` link with a single peer, the one ``sendto`` that
+        ``mavudp.write`` makes then (send errors ignored as there), without its per-frame bookkeeping."""
+        conn = self._conn
+        if self._udp and conn.udp_server and len(conn.clients) == 1:
+            for address in conn.clients:
+                try:  # noqa: SIM105 - contextlib.suppress costs about a microsecond, and this runs every step
+                    conn.port.sendto(frame, address)
+                except OSError:
+                    pass
+            return
+        conn.write(frame)
 
     def _send_neutral(self, time_boot_ms: int, state: VehicleState | None) -> None:
         s = self.settings
@@ -1269,11 +1283,14 @@ class OffboardClient:
         self._handback = "hold failed (" + "; ".join(tried) + "); the autopilot's offboard-loss failsafe applies"
         self._warn(self._handback)
 
-    def _pump_quietly(self, timeout_s: float) -> None:
-        """Serve the link during hand-back, ignoring stale telemetry (the link may be gone)."""
+    def _pump_quietly(self, timeout_s: float, done: Callable[[], bool] | None = None) -> None:
+        """Serve the link during hand-back for ``timeout_s`` [s], ignoring stale telemetry (the link may be gone);
+        return early once ``done()``, if given."""
         deadline = time.monotonic() + timeout_s
         while True:
             self._drain_quietly()
+            if done is not None and done():
+                return
             now = time.monotonic()
             self._heartbeat_if_due(now)
             if now >= deadline:
@@ -1292,6 +1309,7 @@ class OffboardClient:
         self._time_constant = np.asarray(s.rate_loop_time_constant_s, dtype=float)
         self._rate_limit = np.asarray(s.rate_limit_rad_s, dtype=float)
         self._guard_limit = tuple(float(v) for v in s.rate_limit_rad_s)  #: the send guard's rate limit [rad/s]
+        self._gap_s = 3.0 / s.attitude_rate_hz  #: a longer step between two ATTITUDE is a gap [s]
         self._pitch_limit = getattr(law, "pitch_limit_rad", PITCH_LIMIT_RAD)
         self._spin_s, self._command_sent_at = 0.0, -math.inf
         self._ref_ahead: tuple[float, Reference] | None = None  #: (t since engagement [s], reference) looked ahead

@@ -346,8 +346,15 @@ _SET_ATTITUDE_TARGET_ID = mavlink2.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET  # 82
 _SET_ATTITUDE_TARGET_CRC_EXTRA = bytes((_SET_ATTITUDE_TARGET.crc_extra,))
 
 
+#: pymavlink's CRC-16/MCRF4XX function (fastcrc's) when it has one; None: its pure-Python x25crc.
+_MCRF4XX = getattr(mavlink2, "mcrf4xx", None)
+
+
 def _crc(body: bytes, crc_extra: bytes) -> int:
-    """MAVLink's checksum (CRC-16/MCRF4XX of header-without-magic + payload + crc_extra), pymavlink's x25crc."""
+    """MAVLink's checksum (CRC-16/MCRF4XX of header-without-magic + payload + crc_extra), pymavlink's x25crc
+    (called directly when fastcrc is there: the x25crc object around it costs three times the CRC)."""
+    if _MCRF4XX is not None:
+        return _MCRF4XX(body + crc_extra, 0xFFFF)
     return mavlink2.x25crc(body + crc_extra).crc
 
 

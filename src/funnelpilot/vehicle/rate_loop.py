@@ -38,6 +38,11 @@ PX4_RATE_D = (0.003, 0.003, 0.0)
 PX4_RATE_FF = (0.0, 0.0, 0.0)
 PX4_RATE_INT_LIM = (0.3, 0.3, 0.3)
 
+#: The constants of ``RateLoop.update`` as 0-d arrays: numpy turns a Python float operand into an array at every
+#: operation, which on (3,) arrays costs about as much as the operation itself.
+_ZERO, _ONE, _MINUS_ONE, _INF, _MINUS_INF = (np.array(v) for v in (0.0, 1.0, -1.0, np.inf, -np.inf))
+_I_FACTOR_RATE = np.array(I_FACTOR_RATE_RAD_S)
+
 
 def _axis(values, like: np.ndarray) -> np.ndarray:
     """A per-axis value (scalar, (3,) or (3, N)) shaped to broadcast against ``like`` of shape (3,) or (3, N)."""
@@ -75,24 +80,28 @@ class RateLoop:
         self.angular_accel: np.ndarray | None = None  #: the last measured dw/dt used by the D term [rad/s^2]
         self.output: np.ndarray | None = None  #: the last (clipped) normalized torque
         self._rate_prev: np.ndarray | None = None
-        self._sat_pos: np.ndarray | None = None
-        self._sat_neg: np.ndarray | None = None
+        #: bounds of the rate error fed to the integral: 0 above (below) while the last output was saturated at +1
+        #: (-1), unbounded otherwise (the anti-windup)
+        self._error_max: np.ndarray | None = None
+        self._error_min: np.ndarray | None = None
 
     def _start(self, like: np.ndarray) -> None:
         k = _axis(self.k, like)
         self._p, self._i, self._d = k * _axis(self.p, like), k * _axis(self.i, like), k * _axis(self.d, like)
         self._ff = _axis(self.ff, like)
         self._lim = _axis(self.int_limit, like)
+        self._neg_lim = -self._lim
         self.integral = np.zeros_like(like, dtype=float)
         self.angular_accel = np.zeros_like(like, dtype=float)
-        self._sat_pos = np.zeros(like.shape, dtype=bool)
-        self._sat_neg = np.zeros(like.shape, dtype=bool)
+        self._error_max = np.full(like.shape, np.inf)
+        self._error_min = np.full(like.shape, -np.inf)
 
     def update(self, rate_sp_rad_s: np.ndarray, rate_rad_s: np.ndarray, dt_s: float) -> np.ndarray:
         """One sample: body-rate setpoint and measurement [rad/s], time since the previous sample [s].
 
         Returns the normalized torque (3,) or (3, N) clipped to [-1, 1]. With ``dt_s <= 0`` (a duplicate sample) the
         integral, the derivative and the stored rate sample are left unchanged; the output is recomputed from them.
+        (``np.minimum(np.maximum(...))`` is ``np.clip`` without its overhead on small arrays: this runs every step.)
         """
         rate_sp = np.asarray(rate_sp_rad_s, dtype=float)
         rate = np.asarray(rate_rad_s, dtype=float)
@@ -104,15 +113,15 @@ class RateLoop:
         error = rate_sp - rate
         raw = self._p * error + self.integral - self._d * self.angular_accel + self._ff * rate_sp
         if advance:
-            e_i = np.where(self._sat_pos, np.minimum(error, 0.0), error)
-            e_i = np.where(self._sat_neg, np.maximum(e_i, 0.0), e_i)
-            i_factor = np.maximum(0.0, 1.0 - (e_i / I_FACTOR_RATE_RAD_S) ** 2)
+            e_i = np.maximum(np.minimum(error, self._error_max), self._error_min)  # anti-windup
+            i_factor = np.maximum(_ZERO, _ONE - np.square(e_i / _I_FACTOR_RATE))
             candidate = self.integral + i_factor * self._i * e_i * dt_s
-            self.integral = np.where(np.isfinite(candidate), np.clip(candidate, -self._lim, self._lim), self.integral)
+            clipped = np.minimum(np.maximum(candidate, self._neg_lim), self._lim)
+            self.integral = np.where(np.isfinite(candidate), clipped, self.integral)
             self._rate_prev = rate.copy()
         if self._rate_prev is None:
             self._rate_prev = rate.copy()
-        self.output = np.clip(raw, -1.0, 1.0)
-        self._sat_pos = raw >= 1.0
-        self._sat_neg = raw <= -1.0
+        self.output = np.minimum(np.maximum(raw, _MINUS_ONE), _ONE)
+        self._error_max = np.where(raw >= _ONE, _ZERO, _INF)
+        self._error_min = np.where(raw <= _MINUS_ONE, _ZERO, _MINUS_INF)
         return self.output
