@@ -285,6 +285,10 @@ def initial_error_deg(cfg: dict[str, Any]) -> list[float]:
     return [((a - r + 180.0) % 360.0) - 180.0 for a, r in zip(sc["initial_attitude_deg"], refs)]
 
 
+#: libyaml's safe loader when PyYAML was built with it (about 10x faster), else the pure-Python one; both safe.
+_SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
 def load_config(path: str | Path | None = None) -> dict[str, Any]:
     """Read and validate a YAML config; ``None`` or a bundled name ("demo", "paper") loads the packaged one."""
     if path is None or str(path) in BUNDLED:
@@ -301,7 +305,7 @@ def load_config(path: str | Path | None = None) -> dict[str, Any]:
             raise ConfigError(f"{path}: not a text file (byte {exc.start})") from None
         name, source = p.stem, str(path)
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=_SAFE_LOADER)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
