@@ -247,10 +247,9 @@ def test_signed_replay_of_an_old_frame_is_rejected():
             old = [f for f in list(fake.sent_frames) if f[0] == 0xFD and f[7] == 30 and f[2] & 1][:20]
             time.sleep(0.01)
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        for frame in old * 5:
+        for frame in old * 5:  # one burst: paced sends could outlast the flight on a loaded machine
             sock.sendto(frame, client.local_address())
             replayed.append(frame)
-            time.sleep(0.002)
         sock.close()
 
     result, _ = _fly(2.5, signing_key=KEY, fake_key=KEY, during=replay)
