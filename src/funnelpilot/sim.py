@@ -67,10 +67,10 @@ def _progress(total: int, enabled: bool, desc: str):
 class _OnGrid:
     """A signal of t [s] evaluated once, vectorised, at t = i * step_s (i < n): the same expressions, looked up.
     Times off the grid, and a signal that is not finite on it (so that its error is raised where it occurs), are
-    evaluated as asked. ``shape`` turns one grid value into what the signal's caller expects."""
+    evaluated as asked. ``row(values, i)`` is sample i of the signal evaluated on the grid, as the signal gives it."""
 
-    def __init__(self, signal: Callable[[Any], Any], step_s: float, n: int, shape: Callable[[Any], Any]) -> None:
-        self._signal, self._step, self._shape = signal, step_s, shape
+    def __init__(self, signal: Callable[[Any], Any], step_s: float, n: int, row: Callable[[Any, int], Any]) -> None:
+        self._signal, self._step = signal, step_s
         with np.errstate(all="ignore"):  # a domain error shows as nan here, and is raised where it occurs
             values = signal(np.arange(n) * step_s)
         parts = (
@@ -79,25 +79,23 @@ class _OnGrid:
             else (values,)
         )
         finite = all(np.isfinite(np.asarray(v, dtype=float)).all() for v in parts)
-        self._table = [shape(values, i) for i in range(n)] if finite else []
+        self._table = [row(values, i) for i in range(n)] if finite else []
 
     def __call__(self, t_s: float):
         i = round(t_s / self._step)
         if 0 <= i < len(self._table) and abs(i * self._step - t_s) <= 1e-9:
             return self._table[i]
-        return self._shape(self._signal(t_s), None)
+        return self._signal(t_s)
 
 
-def _reference_row(r: Reference, i: int | None) -> Reference:
-    """Sample ``i`` of a Reference evaluated on a grid (None: r itself)."""
-    if i is None:
-        return r
+def _reference_row(r: Reference, i: int) -> Reference:
+    """Sample ``i`` of a Reference evaluated on a grid."""
     return Reference(r.euler_rad[:, i], r.euler_rates_rad_s[:, i], r.euler_accel_rad_s2[:, i])
 
 
-def _signal_row(values: np.ndarray, i: int | None) -> np.ndarray:
-    """Sample ``i`` (3,) of a signal evaluated on a grid (None: values itself)."""
-    return np.asarray(values, dtype=float) if i is None else np.ascontiguousarray(values[:, i])
+def _signal_row(values: np.ndarray, i: int) -> np.ndarray:
+    """Sample ``i`` (3,) of a signal evaluated on a grid."""
+    return np.ascontiguousarray(values[:, i])
 
 
 def scenario_signals(cfg: dict[str, Any]) -> tuple[_OnGrid, _OnGrid]:
