@@ -6,7 +6,7 @@ control steps, hand-back) with its real-time factor (sim seconds / wall seconds;
 the client's loop latency, and the whole command's wall time (Python start-up, imports, the offline simulation
 and the summary included). Then the median over the runs.
 
-Run: ``.venv/bin/python benchmarks/demo_speed.py [--runs 3] [--flavor px4]``.
+Run: ``.venv/bin/python benchmarks/demo_speed.py [--runs 5] [--flavor px4]``.
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ def run_demo(flavor: str) -> tuple[dict, float]:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--runs", type=int, default=3)
+    p.add_argument("--runs", type=int, default=5)  # this VM stalls for 2-65 ms now and then: a median of 3 moves
     p.add_argument("--flavor", default="px4", choices=("px4", "ardupilot"))
     args = p.parse_args()
     walls, factors = [], []
@@ -56,7 +56,10 @@ def main() -> None:
             f"p99 {link['latency_ms_p99'] * 1e3:.0f} us; {flight['stop_reason']}, funnel held "
             f"{flight['funnel_held']}; whole command {total:.2f} s"
         )
-    print(f"  median: wall {statistics.median(walls):.3f} s, {statistics.median(factors):.1f}x real time")
+    print(
+        f"  median: wall {statistics.median(walls):.3f} s, {statistics.median(factors):.1f}x real time; "
+        f"best {min(walls):.3f} s, {max(factors):.1f}x"
+    )
 
 
 if __name__ == "__main__":
