@@ -24,13 +24,8 @@ import pytest
 from pymavlink import mavutil
 
 from funnelpilot.mavlink import codec
-from funnelpilot.mavlink.client import (
-    AutopilotNotFoundError,
-    OffboardClient,
-    OffboardSettings,
-    StopReason,
-    fly,
-)
+from funnelpilot.mavlink.client import OffboardClient, fly
+from funnelpilot.mavlink.flight import AutopilotNotFoundError, OffboardSettings, StopReason
 from funnelpilot.types import Reference
 from funnelpilot.vehicle.kinematics import body_to_euler_rates
 

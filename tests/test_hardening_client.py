@@ -21,7 +21,8 @@ import pytest
 from pymavlink import mavutil
 
 from funnelpilot.mavlink import codec, fuzz
-from funnelpilot.mavlink.client import OffboardClient, StopReason
+from funnelpilot.mavlink.client import OffboardClient
+from funnelpilot.mavlink.flight import StopReason
 
 from .conftest import cli_argv, mock_argv
 from .test_client import (
@@ -260,7 +261,7 @@ def test_signed_replay_of_an_old_frame_is_rejected():
 
 
 def test_signing_key_must_be_32_bytes():
-    from funnelpilot.mavlink.client import ClientError
+    from funnelpilot.mavlink.flight import ClientError
 
     with pytest.raises(ClientError, match="32 bytes"):
         OffboardClient("udpin:127.0.0.1:0", None, signing_key=b"short")

@@ -20,7 +20,8 @@ import numpy as np
 import pytest
 
 from funnelpilot.config import load_config
-from funnelpilot.mavlink.client import OffboardClient, OffboardSettings, StopReason
+from funnelpilot.mavlink.client import OffboardClient
+from funnelpilot.mavlink.flight import OffboardSettings, StopReason
 from funnelpilot.scenario import ReferenceSignal, build_law
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -20,7 +20,8 @@ import numpy as np
 from funnelpilot import metrics
 from funnelpilot.config import load_config
 from funnelpilot.mavlink import ClientError, FlightResult, OffboardClient, OffboardSettings, StopReason
-from funnelpilot.mavlink.client import LinkError, Terminated, read_signing_key
+from funnelpilot.mavlink.flight import LinkError, Terminated
+from funnelpilot.mavlink.signing import read_signing_key
 from funnelpilot.scenario import DEG, FunnelSpec, ReferenceSignal, build_law
 from funnelpilot.vehicle.kinematics import body_to_euler_rates
 from sitl_mock import process as mock_process

@@ -22,7 +22,8 @@ from typing import Any
 import numpy as np
 
 from funnelpilot.mavlink import codec
-from funnelpilot.mavlink.client import OffboardClient, OffboardSettings, _LawError, _Phase, _Reboot, _Stop
+from funnelpilot.mavlink.client import OffboardClient, _LawError, _Phase, _Reboot, _Stop
+from funnelpilot.mavlink.flight import OffboardSettings
 from funnelpilot.types import Reference
 
 mavlink = codec.MAVLINK

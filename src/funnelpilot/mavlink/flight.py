@@ -1,0 +1,258 @@
+"""What a flight is set up with and what it leaves: ``OffboardSettings``, ``StopReason`` and the errors,
+``FlightResult``, the per-step ``FlightTrack`` behind it, and the ``.tlog`` writer with the CSV's columns.
+
+Values only: no socket and no clock here but the wall-clock stamps of the ``.tlog`` (MAVProxy's format).
+"""
+
+from __future__ import annotations
+
+import struct
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from enum import Enum
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from funnelpilot.mavlink import codec
+
+AXES = ("roll", "pitch", "yaw")
+
+
+class StopReason(str, Enum):
+    """Why the client stopped commanding."""
+
+    DURATION = "duration"
+    STALE_TELEMETRY = "stale-telemetry"
+    MODE_LEFT = "mode-left"
+    INTERRUPTED = "interrupted"
+    AUTOPILOT_REFUSED = "autopilot-refused"
+    UNSAFE_CONFIG = "unsafe-config"
+    LAW_ERROR = "law-error"
+    AUTOPILOT_REBOOT = "autopilot-reboot"
+    STREAM_RATE = "stream-rate"
+
+    def __str__(self) -> str:
+        return self.value
+
+
+class ClientError(RuntimeError):
+    """The client could not start a flight (no link, no autopilot, bad settings)."""
+
+
+class AutopilotNotFoundError(ClientError):
+    """No autopilot HEARTBEAT within ``heartbeat_timeout_s``."""
+
+
+class LinkError(ClientError):
+    """The link could not be opened (bad URL, port in use, connection refused, missing device, bad signing key)."""
+
+
+class Terminated(KeyboardInterrupt):  # noqa: N818 - a KeyboardInterrupt like Ctrl-C, raised by a SIGTERM handler
+    """Raised by the CLI's SIGTERM handler: the flight ends like Ctrl-C (hand back, summary)."""
+
+
+@dataclass(frozen=True)
+class OffboardSettings:
+    """How the client flies. Units in the names; per-axis values are (roll, pitch, yaw) body axes."""
+
+    rate_loop_time_constant_s: tuple[float, float, float] = (0.07, 0.07, 0.3)
+    rate_limit_rad_s: tuple[float, float, float] = tuple(float(np.deg2rad(v)) for v in (220.0, 220.0, 200.0))
+    hover_thrust: float = 0.5
+    tilt_compensation: bool = True
+    attitude_rate_hz: float = 250.0
+    stale_timeout_s: float = 0.5
+    on_exit: str = "hold"  #: "hold" | "zero-rates"
+    source_system: int = 245
+    source_component: int = codec.MAV_COMP_ID_ONBOARD_COMPUTER
+    target_system: int | None = None  #: None: the first autopilot heard
+    heartbeat_timeout_s: float = 10.0
+    first_attitude_timeout_s: float = 3.0
+    command_timeout_s: float = 1.0  #: wait for one COMMAND_ACK / PARAM_VALUE [s]
+    command_retries: int = 3  #: re-sends of a command that got no answer
+    mode_retries: int = 5  #: re-sends after TEMPORARILY_REJECTED
+    mode_retry_delay_s: float = 0.5
+    prestream_s: float = 0.5  #: setpoint streaming before the mode request [s]
+    engage_timeout_s: float = 5.0  #: from the mode request to the HEARTBEAT showing it [s]
+    ardupilot_mode: str = "GUIDED_NOGPS"  #: "GUIDED_NOGPS" | "GUIDED"
+    allow_climb_rate_thrust: bool = False  #: fly ArduPilot even when GUID_OPTIONS bit 3 is clear (warns)
+    force_arm: bool = False  #: arm with the autopilot's force magic (PX4 21196, ArduPilot 2989)
+    relative_yaw: bool = True  #: reference yaw is relative to the heading at engagement
+    telemetry_rate_hz: float = 5.0  #: NAMED_VALUE_FLOAT rate [Hz]
+    exit_setpoints: int = 10  #: zero-rate setpoints sent on exit with on_exit "zero-rates"
+    #: after stale telemetry, wait this long [s wall], silent, for the autopilot to come back with a restarted clock
+    #: (a reboot) and engage again; 0: stale telemetry ends the flight at once
+    reboot_wait_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("rate_loop_time_constant_s", "rate_limit_rad_s"):
+            value = np.broadcast_to(np.asarray(getattr(self, name), dtype=float), (3,))
+            if not np.all(np.isfinite(value) & (value > 0)):
+                raise ClientError(f"offboard.{name} must be > 0 on every axis, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, tuple(float(v) for v in value))
+        if not 0.0 <= self.hover_thrust <= 1.0:
+            raise ClientError(f"offboard.hover_thrust must lie in [0, 1], got {self.hover_thrust!r}")
+        for name in ("attitude_rate_hz", "stale_timeout_s", "heartbeat_timeout_s", "command_timeout_s"):
+            if not getattr(self, name) > 0:
+                raise ClientError(f"offboard.{name} must be > 0, got {getattr(self, name)!r}")
+        if self.on_exit not in ("hold", "zero-rates"):
+            raise ClientError(f"offboard.on_exit must be 'hold' or 'zero-rates', got {self.on_exit!r}")
+        if self.ardupilot_mode not in ("GUIDED_NOGPS", "GUIDED"):
+            raise ClientError(f"ardupilot_mode must be 'GUIDED_NOGPS' or 'GUIDED', got {self.ardupilot_mode!r}")
+
+    @classmethod
+    def from_config(cls, config: Mapping[str, Any], **overrides: Any) -> OffboardSettings:
+        """Settings from a config dict (the whole config or its ``offboard`` section) plus keyword overrides.
+
+        Reads rate_loop_time_constant_s, rate_limit_deg_s, hover_thrust, tilt_compensation, attitude_rate_hz,
+        stale_timeout_s, on_exit and, when present, any other field of this class by its name.
+        """
+        section = config.get("offboard", config)
+        known = {f.name for f in fields(cls)}
+        values: dict[str, Any] = {k: v for k, v in section.items() if k in known}
+        if "rate_limit_deg_s" in section:
+            values["rate_limit_rad_s"] = tuple(np.deg2rad(np.broadcast_to(section["rate_limit_deg_s"], (3,))))
+        for key, value in list(values.items()):
+            if isinstance(value, list):
+                values[key] = tuple(value)
+        values.update(overrides)
+        return cls(**values)
+
+
+@dataclass
+class FlightResult:
+    """What a flight did. Arrays are time-first, one row per engaged control step; ``t`` [s] since engagement."""
+
+    autopilot: str
+    stop_reason: StopReason
+    message: str
+    t: np.ndarray
+    euler: np.ndarray  #: measured Theta (T, 3) [rad]
+    reference: np.ndarray  #: r (T, 3) [rad]
+    e: np.ndarray  #: wrapped Theta - r (T, 3) [rad]
+    theta_b: np.ndarray  #: funnel bound (T, 3) [rad]
+    u: np.ndarray  #: applied Euler-angle acceleration (T, 3) [rad/s^2]
+    delta_hat: np.ndarray  #: USDE estimate (T, 3) [rad/s^2]
+    omega_sp: np.ndarray  #: body-rate setpoint sent (T, 3) [rad/s]
+    thrust: np.ndarray  #: thrust sent (T,) [0..1]
+    engaged: bool
+    t0_s: float  #: autopilot time at engagement [s] (nan if never engaged)
+    widened: np.ndarray  #: (3,) bool: axes whose funnel alpha was widened at engagement
+    restarts: np.ndarray  #: (3,) funnel restarts during the flight
+    attitude_in: int  #: valid ATTITUDE messages received
+    commands_out: int  #: SET_ATTITUDE_TARGET sent (neutral ones included)
+    rejected: int  #: inputs refused (the sum of ``rejected_by``)
+    out_of_order: int  #: ATTITUDE with a time at or before the previous one (skipped)
+    gaps: int  #: gaps in time_boot_ms longer than 3 periods of the requested attitude_rate_hz
+    attitude_rate_hz: float  #: measured ATTITUDE rate, autopilot clock [Hz]
+    latency_ms_median: float  #: ATTITUDE arrival -> its command sent, engaged steps [ms]
+    latency_ms_p99: float
+    handback: str  #: what was done on exit
+    warnings: list[str] = field(default_factory=list)
+    rejected_by: dict[str, int] = field(default_factory=dict)  #: refused inputs by category
+    ignored_peers: int = 0  #: messages from another system/component than the engaged autopilot (ignored)
+    ignored_by: dict[str, int] = field(default_factory=dict)  #: ignored messages by "sys/comp"
+    guarded_commands: int = 0  #: setpoints replaced by a safe one at the send point (non-finite / out of limit)
+    reengaged: int = 0  #: re-engagements after an autopilot reboot
+    engaged_rows: list[int] = field(default_factory=list)  #: first row of each engagement (one per re-engagement)
+    signed: bool = False  #: MAVLink 2 signing was on
+
+    @property
+    def widened_axes(self) -> list[str]:
+        """Names of the axes whose alpha was widened at engagement."""
+        return [a for a, w in zip(AXES, np.asarray(self.widened, dtype=bool), strict=True) if w]
+
+    @property
+    def funnel_ratio_max(self) -> np.ndarray:
+        """max over time of |e| / theta_b per axis (3,); < 1 means the funnel held (nan if no step)."""
+        if self.t.size == 0:
+            return np.full(3, np.nan)
+        return np.max(np.abs(self.e) / self.theta_b, axis=0)
+
+    def summary(self) -> str:
+        """A few lines for a terminal."""
+        lines = [
+            f"autopilot {self.autopilot}: stopped ({self.stop_reason}) {self.message}",
+            f"engaged {self.engaged}, {self.t.size} steps, {self.t[-1] if self.t.size else 0.0:.2f} s; "
+            f"handback: {self.handback}",
+            f"link: {self.attitude_in} ATTITUDE in, {self.commands_out} commands out, {self.rejected} rejected, "
+            f"{self.out_of_order} out of order, {self.gaps} gaps, {self.attitude_rate_hz:.0f} Hz; "
+            f"latency median {self.latency_ms_median:.2f} ms, p99 {self.latency_ms_p99:.2f} ms",
+        ]
+        if self.rejected or self.ignored_peers or self.guarded_commands or self.reengaged or self.signed:
+            by = ", ".join(f"{k} {v}" for k, v in sorted(self.rejected_by.items())) or "none"
+            lines.append(
+                f"safety: rejected by {by}; {self.ignored_peers} from other peers ignored; "
+                f"{self.guarded_commands} commands guarded; {self.reengaged} re-engaged; "
+                f"signing {'on' if self.signed else 'off'}"
+            )
+        if self.t.size:
+            ratio = ", ".join(f"{a} {r:.2f}" for a, r in zip(AXES, self.funnel_ratio_max, strict=True))
+            lines.append(f"max |e|/theta_b: {ratio}; widened at start: {self.widened_axes or 'none'}")
+        lines += [f"warning: {w}" for w in self.warnings]
+        return "\n".join(lines)
+
+
+class TlogWriter:
+    """A .tlog as MAVProxy writes it: each raw frame preceded by an 8-byte big-endian time [us since epoch]."""
+
+    def __init__(self, path: str | Path) -> None:
+        self._file = open(path, "wb")  # noqa: SIM115 - closed by close()
+
+    def write(self, frame: bytes, wall_time_s: float | None = None) -> None:
+        """Append one frame stamped with ``wall_time_s`` (default now)."""
+        usec = int((time.time() if wall_time_s is None else wall_time_s) * 1e6)
+        self._file.write(struct.pack(">Q", usec) + bytes(frame))
+
+    def flush(self) -> None:
+        """Hand what was written to the OS (survives a SIGKILL of this process)."""
+        self._file.flush()
+
+    def close(self) -> None:
+        self._file.close()
+
+
+CSV_COLUMNS = ["t"] + [
+    f"{name}_{axis}" for name in ("e", "theta_b", "zeta", "z", "delta_hat", "u", "omega_sp") for axis in AXES
+]
+
+
+class FlightTrack:
+    """The engaged steps' values as one growing float array, one row per step (a list of per-step tuples and dicts
+    costs milliseconds to stack at the end of a flight, and its garbage collections pause the loop)."""
+
+    #: (FlightResult field, width), in column order
+    LAYOUT = (
+        ("t", 1),
+        ("euler", 3),
+        ("reference", 3),
+        ("e", 3),
+        ("theta_b", 3),
+        ("u", 3),
+        ("delta_hat", 3),
+        ("omega_sp", 3),
+        ("thrust", 1),
+    )
+    WIDTH = sum(w for _, w in LAYOUT)
+
+    def __init__(self, capacity: int = 1024) -> None:
+        self.n = 0
+        self._data = np.empty((max(capacity, 16), self.WIDTH))
+
+    def append(self, values: list[float]) -> None:
+        """One step's values in ``LAYOUT`` order, flattened (``WIDTH`` floats)."""
+        if self.n == len(self._data):
+            self._data = np.concatenate([self._data, np.empty_like(self._data)])
+        self._data[self.n] = values
+        self.n += 1
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """Each field's array: (n,) for width 1, (n, width) otherwise."""
+        out, col = {}, 0
+        for name, width in self.LAYOUT:
+            block = self._data[: self.n, col : col + width]
+            out[name] = block[:, 0].copy() if width == 1 else block.copy()
+            col += width
+        return out
