@@ -46,8 +46,14 @@ def _derivative(x: np.ndarray, accel_in: np.ndarray, gyro_coef: np.ndarray) -> n
     out[0] = p + s[1] * sec_theta * a
     out[1] = cphi * q - sphi * r
     out[2] = a * sec_theta
-    out[3:] = gyro_coef * w[_NEXT] * w[_AFTER] + accel_in
+    out[3:] = _omega_dot(w, accel_in, gyro_coef)
     return out
+
+
+def _omega_dot(w: np.ndarray, accel_in: np.ndarray, gyro_coef: np.ndarray) -> np.ndarray:
+    """omega_dot = gyro_coef * (q r, r p, p q) + accel_in [rad/s^2]: eq. (1) for a diagonal J, with gyro_coef =
+    ((J_y - J_z)/J_x, (J_z - J_x)/J_y, (J_x - J_y)/J_z) and accel_in = (F + d) / J."""
+    return gyro_coef * w[_NEXT] * w[_AFTER] + accel_in
 
 
 def _ahead(x0: np.ndarray, h: float, slope: np.ndarray) -> np.ndarray:
@@ -114,8 +120,7 @@ class RigidBody:
     def body_accel(self, body_rates: np.ndarray, torque_nm: np.ndarray, dist_nm: np.ndarray) -> np.ndarray:
         """omega_dot = J^-1 (-omega x J omega + F + d) [rad/s^2] (eq. 1), J diagonal."""
         inv_j = column(self._inv_inertia, body_rates)
-        w = body_rates
-        return column(self._gyro_coef, w) * w[_NEXT] * w[_AFTER] + (torque_nm + dist_nm) * inv_j
+        return _omega_dot(body_rates, (torque_nm + dist_nm) * inv_j, column(self._gyro_coef, body_rates))
 
     def step(self, state: VehicleState, command: Command, t_s: float, dt_s: float) -> VehicleState:
         """Advance by ``dt_s`` [s] with F held over the step (RK4 on x = [Theta; omega])."""
