@@ -405,6 +405,7 @@ def test_ardupilot_obeys_setpoints_only_in_guided(mock):
 def test_sigterm_and_duration_exit_cleanly(mock, tmp_path):
     m = mock(PX4)
     m.proc.send_signal(signal.SIGTERM)
+    m.proc.wait(timeout=5)  # one signal only: close() would send a second one to a mock still shutting down
     out = m.close()
     assert m.proc.returncode == 0 and "stopped (SIGTERM)" in out
     log = tmp_path / "flown.csv"
