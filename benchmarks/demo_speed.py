@@ -2,9 +2,11 @@
 
 Runs ``python -m funnelpilot.cli demo --json`` (PX4 flavour, the bundled scenario, no plots) ``--runs`` times
 and prints, per run, the demo's own wall time (from starting the mock to its exit: start-up, handshake, 5000
-control steps, hand-back) with its real-time factor (sim seconds / wall seconds; target >= 20), the steps flown,
-the client's loop latency, and the whole command's wall time (Python start-up, imports, the offline simulation
-and the summary included). Then the median over the runs.
+control steps, hand-back) with its real-time factor (sim seconds / wall seconds; target >= 20); the real-time
+factor while engaged (first to last engaged command: the flying itself, as Gazebo's or PX4 SITL's real-time
+factor counts it, without the mock's process start-up); the steps flown, the client's loop latency, and the
+whole command's wall time (Python start-up, imports, the offline simulation and the summary included). Then the
+medians over the runs.
 
 Run: ``.venv/bin/python benchmarks/demo_speed.py [--runs 5] [--flavor px4]``.
 """
@@ -42,7 +44,7 @@ def main() -> None:
     p.add_argument("--runs", type=int, default=5)  # this VM stalls for 2-65 ms now and then: a median of 3 moves
     p.add_argument("--flavor", default="px4", choices=("px4", "ardupilot"))
     args = p.parse_args()
-    walls, factors = [], []
+    walls, factors, engaged = [], [], []
     print(f"funnelpilot demo --flavor {args.flavor} (20 s scenario, lockstep), {args.runs} runs:")
     for i in range(args.runs):
         flight, total = run_demo(args.flavor)
@@ -50,15 +52,18 @@ def main() -> None:
         link = flight["link"]
         walls.append(wall)
         factors.append(factor)
+        engaged.append(flight["engaged_speedup_vs_realtime"])
         print(
             f"  run {i + 1}: {flight['steps']} steps, wall {wall:.3f} s, {factor:5.1f}x real time "
-            f"(target >= 20x); loop latency median {link['latency_ms_median'] * 1e3:.0f} us, "
+            f"(target >= 20x), {engaged[-1]:5.1f}x while engaged ({flight['engaged_wall_s']:.3f} s); "
+            f"loop latency median {link['latency_ms_median'] * 1e3:.0f} us, "
             f"p99 {link['latency_ms_p99'] * 1e3:.0f} us; {flight['stop_reason']}, funnel held "
             f"{flight['funnel_held']}; whole command {total:.2f} s"
         )
     print(
-        f"  median: wall {statistics.median(walls):.3f} s, {statistics.median(factors):.1f}x real time; "
-        f"best {min(walls):.3f} s, {max(factors):.1f}x"
+        f"  median: wall {statistics.median(walls):.3f} s, {statistics.median(factors):.1f}x real time, "
+        f"{statistics.median(engaged):.1f}x while engaged; best {min(walls):.3f} s, {max(factors):.1f}x, "
+        f"{max(engaged):.1f}x while engaged"
     )
 
 

@@ -2,17 +2,18 @@
 
 1. Loop latency, measured at the autopilot's side: the mock (``python -m sitl_mock --lockstep --latency-log``)
    stamps each ATTITUDE just before it sends it and takes the kernel's receive time (SO_TIMESTAMPNS) of the
-   SET_ATTITUDE_TARGET carrying the same time_boot_ms. Two clients answer, one after the other, over the same
-   loopback sockets:
+   SET_ATTITUDE_TARGET carrying the same time_boot_ms. Two clients answer over the same loopback sockets, in
+   alternating rounds (``--rounds``, each a fresh mock), so that a slow spell of this shared VM falls on both:
    - the bare echo: a minimal pymavlink process (``mavutil`` udpin, MAVLink 2, ``recv_match(type="ATTITUDE",
      blocking=True)`` then ``set_attitude_target_send``), run as ``python benchmarks/loop_latency.py --echo PORT``;
    - the real client: ``OffboardClient`` flying the demo scenario with the law (``build_law``), engaged steps only.
-   Prints median and p99 of both and the ratios client / echo (target <= 1.5 for both).
+   Prints median and p99 of both over all rounds pooled, the ratios client / echo (target <= 1.5 for both), and
+   the ratios of each round.
 2. 1 kHz: the mock in ``--realtime`` with ``scenario.dt_s = 0.001`` and the client asking for ATTITUDE at 1000 Hz;
    prints ATTITUDE in vs commands out, gaps, the rate, the latency (client's own and the mock's), the median
    latency in the first and the last second (no growth = no backlog) and how many answers took longer than a period.
 
-Run: ``.venv/bin/python benchmarks/loop_latency.py [--seconds 20] [--khz-seconds 10]``.
+Run: ``.venv/bin/python benchmarks/loop_latency.py [--seconds 20] [--rounds 4] [--khz-seconds 10]``.
 """
 
 from __future__ import annotations
@@ -130,22 +131,32 @@ def run_client(seconds: float, tmp: Path, cfg: dict, *mock_args: str):
     return rows, result, line
 
 
-def latency_section(seconds: float, tmp: Path) -> None:
+def latency_section(seconds: float, tmp: Path, rounds: int) -> None:
     from funnelpilot.config import load_config
 
     cfg = load_config(None)
-    echo_us = run_echo(seconds, tmp, "--lockstep")
-    rows, result, line = run_client(seconds, tmp, cfg, "--lockstep")
-    client_us = rows[:, 1]
+    echo_parts, client_parts, per_round = [], [], []
+    for _ in range(rounds):
+        echo_parts.append(run_echo(seconds / rounds, tmp, "--lockstep"))
+        rows, result, line = run_client(seconds / rounds, tmp, cfg, "--lockstep")
+        client_parts.append(rows[:, 1])
+        (e_med, e_p99), (c_med, c_p99) = stats(echo_parts[-1]), stats(client_parts[-1])
+        per_round.append(f"{c_med / e_med:.2f}/{c_p99 / e_p99:.2f}")
+    echo_us, client_us = np.concatenate(echo_parts), np.concatenate(client_parts)
     e_med, e_p99 = stats(echo_us)
     c_med, c_p99 = stats(client_us)
-    print(f"loop latency at the mock (ATTITUDE sent -> SET_ATTITUDE_TARGET received), lockstep, {seconds:g} s:")
+    print(
+        f"loop latency at the mock (ATTITUDE sent -> SET_ATTITUDE_TARGET received), lockstep, {seconds:g} s each "
+        f"in {rounds} alternating rounds:"
+    )
     print(f"  bare pymavlink echo:  n={echo_us.size:5d}  median {e_med:7.1f} us  p99 {e_p99:7.1f} us")
     print(f"  OffboardClient + law: n={client_us.size:5d}  median {c_med:7.1f} us  p99 {c_p99:7.1f} us")
     print(f"  ratio client/echo:    median {c_med / e_med:5.2f}           p99 {c_p99 / e_p99:5.2f}   (target <= 1.5)")
+    print(f"  per round (median/p99): {', '.join(per_round)}")
     print(
-        f"  the client's own measure (ATTITUDE read -> command sent): median {result.latency_ms_median * 1e3:.1f} us, "
-        f"p99 {result.latency_ms_p99 * 1e3:.1f} us; {result.stop_reason}, {result.t.size} steps"
+        f"  the client's own measure in the last round (ATTITUDE read -> command sent): median "
+        f"{result.latency_ms_median * 1e3:.1f} us, p99 {result.latency_ms_p99 * 1e3:.1f} us; {result.stop_reason}, "
+        f"{result.t.size} steps"
     )
 
 
@@ -193,6 +204,7 @@ def khz_section(seconds: float, tmp: Path) -> None:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seconds", type=float, default=20.0, help="sim time of each latency run [s]")
+    p.add_argument("--rounds", type=int, default=4, help="alternating echo/client rounds of the latency run")
     p.add_argument("--khz-seconds", type=float, default=10.0, help="flight time of the 1 kHz run [s] (0: skip)")
     p.add_argument("--echo", nargs=3, type=int, metavar=("PORT", "N", "INTERVAL_US"), help=argparse.SUPPRESS)
     args = p.parse_args()
@@ -200,7 +212,7 @@ def main() -> None:
         echo(*args.echo)
         return
     with tempfile.TemporaryDirectory(prefix="loop-latency-") as tmp:
-        latency_section(args.seconds, Path(tmp))
+        latency_section(args.seconds, Path(tmp), max(args.rounds, 1))
         if args.khz_seconds > 0:
             print()
             khz_section(args.khz_seconds, Path(tmp))

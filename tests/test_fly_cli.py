@@ -37,6 +37,8 @@ def test_demo_json(flavor, tmp_path):
     link = flight["link"]
     assert link["rejected"] == 0 and link["gaps"] == 0 and link["commands_out"] >= 700
     assert link["latency_ms_median"] > 0 and link["latency_ms_p99"] >= link["latency_ms_median"]
+    assert 0 < flight["engaged_wall_s"] < flight["wall_s"]  # the flying itself, inside the demo's wall time
+    assert flight["engaged_speedup_vs_realtime"] > flight["speedup_vs_realtime"] > 0
     assert offline["controllers"]["usde-funnel"]["funnel_held"] is True
     assert max(flight["delta_estimation_rms_deg_s2"]) < 10.0  # Delta is up to ~100 deg/s^2 in this scenario
     names = {p.name for p in (tmp_path / "figs").glob("*.png")}

@@ -7,6 +7,7 @@ import contextlib
 import csv
 import json
 import logging
+import math
 import signal
 import subprocess
 import sys
@@ -229,6 +230,10 @@ def side_by_side(flight: dict[str, Any], offline: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _factor(value: float | None) -> str:
+    return "-" if value is None else f"{value:.0f}x"
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from funnelpilot import sim
 
@@ -255,6 +260,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
     flight = flight_summary(result, cfg)
     sim_s = float(result.t[-1]) if result.t.size else 0.0
     flight["wall_s"], flight["speedup_vs_realtime"] = wall, (sim_s / wall if wall > 0 else None)
+    # the real-time factor of the flying itself: without the mock's start-up, the handshake and the hand-back
+    engaged_sim_s = float(result.t[-1] - result.t[0]) if result.t.size > 1 else 0.0
+    engaged_wall = result.engaged_wall_s
+    flight["engaged_wall_s"] = engaged_wall if math.isfinite(engaged_wall) else None
+    flight["engaged_speedup_vs_realtime"] = engaged_sim_s / engaged_wall if engaged_wall > 0 else None
     if delta is not None:
         tail = result.t > 1.0
         err = delta[tail] - result.delta_hat[tail]
@@ -266,8 +276,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
         print(f"funnelpilot demo: the USDE-funnel law flew the {args.flavor} mock over loopback UDP (lockstep)")
         print(result.summary())
         print(
-            f"{sim_s:.1f} s flown in {wall:.1f} s wall ({flight['speedup_vs_realtime']:.0f}x real time); mock: "
-            f"{mock_line}"
+            f"{sim_s:.1f} s flown in {wall:.2f} s wall, the mock's start-up included "
+            f"({flight['speedup_vs_realtime']:.0f}x real time; {_factor(flight['engaged_speedup_vs_realtime'])} "
+            f"while engaged); mock: {mock_line}"
         )
         print(side_by_side(flight, offline["controllers"]["usde-funnel"]))
         if "delta_estimation_rms_deg_s2" in flight:

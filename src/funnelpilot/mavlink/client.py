@@ -780,8 +780,10 @@ class OffboardClient:
                 return
             ref, omega_sp, u_applied, thrust = self._control(t_s, state)
             self._send_rates(msg.time_boot_ms, omega_sp, thrust)
-            self._command_sent_at = sent = time.perf_counter()
+            self._command_sent_at = self._last_command_wall = sent = time.perf_counter()
             self._latency.append(sent - arrival)
+            if len(self._latency) == 1:
+                self._first_command_wall = sent
             self._record(t_s, state, ref, omega_sp, u_applied, thrust)  # after the command: off the hot path
         elif phase in (_Phase.SETUP, _Phase.ENGAGING, _Phase.HANDBACK):
             self._send_neutral(msg.time_boot_ms, state)
@@ -1057,6 +1059,7 @@ class OffboardClient:
         self._rate_low = 0  #: low-rate windows in a row
         self._commands_out = self._neutral_sent = 0
         self._latency: list[float] = []
+        self._first_command_wall = self._last_command_wall = math.nan  #: perf_counter of engaged commands [s]
         capacity = min(int(duration_s * self.settings.attitude_rate_hz) + 64, 1 << 16)
         self._track = FlightTrack(capacity)  # grows if need be
         self._t0 = math.nan
@@ -1161,6 +1164,7 @@ class OffboardClient:
             attitude_rate_hz=self._measured_rate(),
             latency_ms_median=_median(latency_ms),
             latency_ms_p99=_percentile(latency_ms, 99.0),
+            engaged_wall_s=self._last_command_wall - self._first_command_wall if n > 1 else math.nan,
             handback=self._handback,
             warnings=list(self._warnings),
             rejected_by=dict(self._rejected_by),

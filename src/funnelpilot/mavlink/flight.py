@@ -149,6 +149,9 @@ class FlightResult:
     attitude_rate_hz: float  #: measured ATTITUDE rate, autopilot clock [Hz]
     latency_ms_median: float  #: ATTITUDE arrival -> its command sent, engaged steps [ms]
     latency_ms_p99: float
+    #: wall time from the first engaged command to the last [s] (the real-time factor of the flying itself is
+    #: (t[-1] - t[0]) / engaged_wall_s; nan below two steps). Measured by the shell, never seen by the law.
+    engaged_wall_s: float
     handback: str  #: what was done on exit
     warnings: list[str] = field(default_factory=list)
     rejected_by: dict[str, int] = field(default_factory=dict)  #: refused inputs by category
