@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import csv
+import gc
 import json
 import logging
 import math
@@ -119,6 +120,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
     except (ClientError, ValueError, TypeError) as exc:
         print(f"funnelpilot fly: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    gc.freeze()  # what set-up built lives until the end: keep the collector's full passes off it in flight
     try:
         with sigterm_ends_flight():
             result = client.fly(law, ref, duration, autopilot=args.autopilot, arm=args.arm, log_path=args.log)
@@ -243,6 +245,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         mock_csv = Path(tmp) / "mock.csv"
         client = OffboardClient("udpin:127.0.0.1:0", cfg).open()
         law, reference = build_law(cfg), ReferenceSignal(cfg["scenario"]["reference_deg"])  # ready before the link
+        gc.freeze()  # as in cmd_fly: a full collection in flight stalled the loop for 15 ms once a demo
         wall0 = time.perf_counter()  # the demo's wall time: from starting the mock to its exit
         try:
             mock = _start_mock(args.flavor, client.local_address()[1], args.config, mock_csv)
