@@ -8,9 +8,7 @@ import gc
 import signal
 import sys
 
-import yaml
-
-from funnelpilot.config import ConfigError, load_config, validate
+from funnelpilot.config import ConfigError, load_config, parse_yaml, validate
 from sitl_mock.server import MockServer, ServerOptions, parse_address, read_signing_key
 from sitl_mock.settings import ARDUPILOT, FLAVORS, PX4, settings_from_config
 from sitl_mock.vehicle import MockVehicle
@@ -88,8 +86,8 @@ def parse_mock_overrides(items: list[str]) -> dict[str, object]:
         if not sep or not key.strip():
             raise ValueError(f"--mock expects KEY=VALUE, got {item!r}")
         try:
-            out[key.strip()] = yaml.safe_load(value)
-        except yaml.YAMLError:
+            out[key.strip()] = parse_yaml(value, f"--mock {key.strip()}")
+        except ConfigError:
             raise ValueError(f"--mock {key.strip()}: cannot read the value {value!r}") from None
     return out
 

@@ -34,7 +34,7 @@ import time
 from dataclasses import dataclass
 from typing import IO, Any
 
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
+from pymavlink.dialects.v20 import common as mavlink  # the constants; wire.Codec speaks the flavour's dialect
 
 from sitl_mock.faults import LinkFaults
 from sitl_mock.vehicle import (
@@ -201,7 +201,7 @@ class MockServer:
         self.vehicle = vehicle
         self.options = options
         self.err = err if err is not None else sys.stderr
-        self.codec = Codec(options.sysid)
+        self.codec = Codec(options.sysid, vehicle.flavor)
         if options.signing_key is not None:
             if len(options.signing_key) != SIGNING_KEY_BYTES:
                 raise ValueError(f"the signing key must be {SIGNING_KEY_BYTES} bytes")

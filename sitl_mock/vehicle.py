@@ -27,7 +27,7 @@ from collections import deque
 from typing import NamedTuple
 
 import numpy as np
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
+from pymavlink.dialects.v20 import common as mavlink  # the constants; wire.Codec speaks the flavour's dialect
 
 from funnelpilot.types import Command, VehicleState
 from funnelpilot.vehicle.kinematics import euler_to_quaternion, quaternion_to_euler

@@ -1,5 +1,7 @@
-"""MAVLink 2 encode/decode helpers of the mock autopilot (pymavlink's ``ardupilotmega`` dialect, a superset of
-``common``, imported directly so that the wire version does not depend on the ``MAVLINK20`` variable).
+"""MAVLink 2 encode/decode helpers of the mock autopilot, in the dialect of its flavour (``DIALECTS``: PX4 speaks
+``common``, ArduPilot ``ardupilotmega``, a superset of it), imported directly so that the wire version does not
+depend on the ``MAVLINK20`` variable. Every message the mock sends or obeys is in ``common``, so the constants and
+the fast frames below come from it.
 
 Every outgoing message is built from a ``MockVehicle``'s state as the flavour fills it; times are sim time
 (time_boot_ms [ms]), angles [rad], rates [rad/s]. No sockets here.
@@ -11,14 +13,15 @@ and parser (which handle everything else: other messages, signed frames, several
 
 from __future__ import annotations
 
+import importlib
 import struct
 from typing import Any, NamedTuple
 
 import numpy as np
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
+from pymavlink.dialects.v20 import common as mavlink
 
 from funnelpilot.vehicle.kinematics import euler_to_quaternion
-from sitl_mock.settings import PX4
+from sitl_mock.settings import ARDUPILOT, PX4
 from sitl_mock.vehicle import (
     MASK_ATTITUDE_IGNORE,
     MSG_ATTITUDE,
@@ -98,11 +101,18 @@ class Setpoint(NamedTuple):
     thrust: float
 
 
-class Codec:
-    """One MAVLink 2 endpoint (system ``sysid``, component 1): ``decode`` datagrams, ``pack`` messages."""
+#: pymavlink's MAVLink 2 dialect per flavour. ``common`` alone imports in about half the time of ``ardupilotmega``
+#: (10-25 ms less at every start of the mock).
+DIALECTS = {PX4: "pymavlink.dialects.v20.common", ARDUPILOT: "pymavlink.dialects.v20.ardupilotmega"}
 
-    def __init__(self, sysid: int = 1) -> None:
-        self.mav = mavlink.MAVLink(None, srcSystem=int(sysid), srcComponent=MAV_COMP_ID_AUTOPILOT1)
+
+class Codec:
+    """One MAVLink 2 endpoint (system ``sysid``, component 1) speaking ``flavor``'s dialect: ``decode`` datagrams,
+    ``pack`` messages."""
+
+    def __init__(self, sysid: int = 1, flavor: str = PX4) -> None:
+        self.dialect = importlib.import_module(DIALECTS[flavor])
+        self.mav = self.dialect.MAVLink(None, srcSystem=int(sysid), srcComponent=MAV_COMP_ID_AUTOPILOT1)
         self.mav.robust_parsing = True
         self._pymavlink_check_signature = self.mav.check_signature
         self.mav.check_signature = self._check_signature
@@ -120,7 +130,7 @@ class Codec:
         """The messages in one datagram (bad bytes are skipped)."""
         try:
             return [m for m in (self.mav.parse_buffer(data) or []) if m.get_type() != "BAD_DATA"]
-        except mavlink.MAVError:
+        except self.dialect.MAVError:
             return []
 
     def _check_signature(self, msgbuf: bytearray, src_system: int, src_component: int) -> bool:
@@ -143,7 +153,7 @@ class Codec:
         key or a replayed timestamp, with signing on). Bad bytes are skipped."""
         try:
             parsed = self.mav.parse_buffer(data) or []
-        except mavlink.MAVError:
+        except self.dialect.MAVError:
             return [], 0
         good = [m for m in parsed if m.get_type() != "BAD_DATA"]
         bad_sig = sum(1 for m in parsed if m.get_type() == "BAD_DATA" and "signature" in str(m.reason))

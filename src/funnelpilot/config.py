@@ -8,13 +8,12 @@ a nested dict with the same keys as the file. Degrees appear only in keys that s
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Any
-
-import yaml
 
 from funnelpilot.expressions import ExpressionError, parse_expression
 
@@ -285,12 +284,33 @@ def initial_error_deg(cfg: dict[str, Any]) -> list[float]:
     return [((a - r + 180.0) % 360.0) - 180.0 for a, r in zip(sc["initial_attitude_deg"], refs)]
 
 
-#: libyaml's safe loader when PyYAML was built with it (about 10x faster), else the pure-Python one; both safe.
-_SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+def parse_yaml(text: str, source: str) -> Any:
+    """The YAML document in ``text``; ConfigError naming ``source``, the line and the column if it is malformed.
+    PyYAML is imported here, not at start-up (about 10 ms a process), and its libyaml safe loader is used when
+    PyYAML was built with it (about 10x faster), else the pure-Python one; both safe."""
+    import yaml
+
+    try:
+        return yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = " ".join(str(getattr(exc, "problem", None) or exc).split())
+        raise ConfigError(f"{source}: malformed YAML{where}: {problem}") from None
+
+
+def parse_json(text: str, source: str) -> Any:
+    """The JSON document in ``text`` (JSON is YAML's flow style: the same settings); ConfigError naming ``source``,
+    the line and the column if it is malformed."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"{source}: malformed JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}") from None
 
 
 def load_config(path: str | Path | None = None) -> dict[str, Any]:
-    """Read and validate a YAML config; ``None`` or a bundled name ("demo", "paper") loads the packaged one."""
+    """Read and validate a YAML config (a ``.json`` file is read as JSON); ``None`` or a bundled name ("demo",
+    "paper") loads the packaged one."""
     if path is None or str(path) in BUNDLED:
         name = "demo" if path is None else str(path)
         text = resources.files("funnelpilot").joinpath("data", BUNDLED[name]).read_text()
@@ -304,13 +324,8 @@ def load_config(path: str | Path | None = None) -> dict[str, Any]:
         except UnicodeDecodeError as exc:
             raise ConfigError(f"{path}: not a text file (byte {exc.start})") from None
         name, source = p.stem, str(path)
-    try:
-        data = yaml.load(text, Loader=_SAFE_LOADER)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = " ".join(str(getattr(exc, "problem", None) or exc).split())
-        raise ConfigError(f"{source}: malformed YAML{where}: {problem}") from None
+    is_json = path is not None and str(path) not in BUNDLED and Path(path).suffix.lower() == ".json"
+    data = parse_json(text, source) if is_json else parse_yaml(text, source)
     try:
         return validate(data, name)
     except ConfigError as exc:

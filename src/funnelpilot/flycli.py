@@ -146,8 +146,12 @@ def cmd_fly(args: argparse.Namespace) -> int:
     return 0 if result.stop_reason in CLEAN_STOPS else EXIT_FAILED
 
 
-def _start_mock(flavor: str, port: int, config: str | None, log_path: Path) -> subprocess.Popen:
-    extra = ["--log", str(log_path)] + (["--config", str(config)] if config is not None else [])
+def _start_mock(flavor: str, port: int, cfg: dict[str, Any], tmp: Path) -> subprocess.Popen:
+    """The mock flying ``cfg``, handed over as JSON (the config the client validated, read without PyYAML), its
+    CSV log at ``tmp``/mock.csv."""
+    scenario = tmp / "scenario.json"
+    scenario.write_text(json.dumps(cfg))
+    extra = ["--log", str(tmp / "mock.csv"), "--config", str(scenario)]
     try:
         return mock_process.start(flavor, port, *extra)
     except RuntimeError as exc:
@@ -248,7 +252,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         gc.freeze()  # as in cmd_fly: a full collection in flight stalled the loop for 15 ms once a demo
         wall0 = time.perf_counter()  # the demo's wall time: from starting the mock to its exit
         try:
-            mock = _start_mock(args.flavor, client.local_address()[1], args.config, mock_csv)
+            mock = _start_mock(args.flavor, client.local_address()[1], cfg, Path(tmp))
             try:
                 result = client.fly(law, reference, duration, arm=True, log_path=args.log)
             finally:

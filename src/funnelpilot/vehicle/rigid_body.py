@@ -7,6 +7,7 @@ hold, as a digital controller applies it) and a classical fourth-order Runge-Kut
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -29,38 +30,76 @@ def column(values: np.ndarray, like: np.ndarray) -> np.ndarray:
     return values if values.ndim == like.ndim else values.reshape((3,) + (1,) * (like.ndim - 1))
 
 
-#: Row orders (q, r, p) and (r, p, q): (omega[_NEXT] * omega[_AFTER]) is (q r, r p, p q).
-_NEXT, _AFTER = np.array([1, 2, 0]), np.array([2, 0, 1])
+class _Floats:
+    """One vehicle: a state is a list of Python floats (math's sin and cos; about half the cost of numpy on (6,))."""
+
+    rows = staticmethod(np.ndarray.tolist)
+    pack = staticmethod(list)
+
+    @staticmethod
+    def trig(x) -> tuple:
+        return math.sin(x[0]), math.cos(x[0]), math.sin(x[1]), math.cos(x[1])
+
+    @staticmethod
+    def ahead(x0, h: float, slope):
+        """x0 + h slope."""
+        return [a + h * b for a, b in zip(x0, slope)]
+
+    @staticmethod
+    def rk4_slope(k1, k2, k3, k4):
+        """k1 + 2 (k2 + k3) + k4."""
+        return [a + 2.0 * (b + c) + d for a, b, c, d in zip(k1, k2, k3, k4)]
 
 
-def _derivative(x: np.ndarray, accel_in: np.ndarray, gyro_coef: np.ndarray) -> np.ndarray:
-    """dx/dt of x = [Theta; omega] (6,) or (6, N): Theta_dot = Gamma(Theta) omega and omega_dot = gyro_coef *
-    (q r, r p, p q) + accel_in, eq. (1) with J diagonal and accel_in = (F + d) / J [rad/s^2]. Gamma's entries are
-    those of ``kinematics.body_to_euler_rates``, written out here because this is the integrator's inner loop."""
-    s, c = np.sin(x[:2]), np.cos(x[:2])
-    sphi, cphi, sec_theta = s[0], c[0], 1.0 / c[1]
-    p, q, r = x[3], x[4], x[5]
+class _Rows:
+    """A batch: a state is a (6, N) array whose rows are the components (one numpy call serves all N vehicles)."""
+
+    rows = staticmethod(np.asarray)
+    pack = staticmethod(np.array)
+
+    @staticmethod
+    def trig(x) -> tuple:
+        s, c = np.sin(x[:2]), np.cos(x[:2])
+        return s[0], c[0], s[1], c[1]
+
+    @staticmethod
+    def ahead(x0, h: float, slope):
+        """x0 + h slope, in one new array."""
+        x = slope * h
+        x += x0
+        return x
+
+    @staticmethod
+    def rk4_slope(k1, k2, k3, k4):
+        """k1 + 2 (k2 + k3) + k4, in k2's array."""
+        k2 += k3
+        k2 *= 2.0
+        k2 += k1
+        k2 += k4
+        return k2
+
+
+def _derivative(x, accel_in, gyro_coef, kind=_Rows):
+    """dx/dt of x = (phi, theta, psi, p, q, r): Theta_dot = Gamma(Theta) omega and omega_dot = gyro_coef * (q r, r p,
+    p q) + accel_in, eq. (1) with J diagonal and accel_in = (F + d) / J [rad/s^2]. ``kind`` says what a component is:
+    a float (``_Floats``) or a row of N vehicles (``_Rows``). Gamma's entries are those of
+    ``kinematics.body_to_euler_rates``, written out here because this is the integrator's inner loop."""
+    sphi, cphi, stheta, ctheta = kind.trig(x)
+    _, _, _, p, q, r = x
+    sec_theta = 1.0 / ctheta
     a = sphi * q + cphi * r
-    w = x[3:]
-    out = np.empty_like(x)
-    out[0] = p + s[1] * sec_theta * a
-    out[1] = cphi * q - sphi * r
-    out[2] = a * sec_theta
-    out[3:] = _omega_dot(w, accel_in, gyro_coef)
-    return out
+    return kind.pack(
+        (p + stheta * sec_theta * a, cphi * q - sphi * r, a * sec_theta, *_omega_dot((p, q, r), accel_in, gyro_coef))
+    )
 
 
-def _omega_dot(w: np.ndarray, accel_in: np.ndarray, gyro_coef: np.ndarray) -> np.ndarray:
-    """omega_dot = gyro_coef * (q r, r p, p q) + accel_in [rad/s^2]: eq. (1) for a diagonal J, with gyro_coef =
-    ((J_y - J_z)/J_x, (J_z - J_x)/J_y, (J_x - J_y)/J_z) and accel_in = (F + d) / J."""
-    return gyro_coef * w[_NEXT] * w[_AFTER] + accel_in
-
-
-def _ahead(x0: np.ndarray, h: float, slope: np.ndarray) -> np.ndarray:
-    """x0 + h slope, in one new array."""
-    x = slope * h
-    x += x0
-    return x
+def _omega_dot(w, accel_in, gyro_coef) -> tuple:
+    """omega_dot = gyro_coef * (q r, r p, p q) + accel_in [rad/s^2], per component: eq. (1) for a diagonal J, with
+    gyro_coef = ((J_y - J_z)/J_x, (J_z - J_x)/J_y, (J_x - J_y)/J_z) and accel_in = (F + d) / J."""
+    p, q, r = w
+    c0, c1, c2 = gyro_coef
+    a0, a1, a2 = accel_in
+    return c0 * q * r + a0, c1 * r * p + a1, c2 * p * q + a2
 
 
 @dataclass
@@ -115,33 +154,32 @@ class RigidBody:
         if self.torque_limit_nm is None:
             return command.torque_nm
         lim = column(self.torque_limit_nm, command.torque_nm)
-        return np.clip(command.torque_nm, -lim, lim)
+        return np.minimum(np.maximum(command.torque_nm, -lim), lim)  # np.clip, without its overhead on small arrays
 
     def body_accel(self, body_rates: np.ndarray, torque_nm: np.ndarray, dist_nm: np.ndarray) -> np.ndarray:
         """omega_dot = J^-1 (-omega x J omega + F + d) [rad/s^2] (eq. 1), J diagonal."""
         inv_j = column(self._inv_inertia, body_rates)
-        return _omega_dot(body_rates, (torque_nm + dist_nm) * inv_j, column(self._gyro_coef, body_rates))
+        return np.array(_omega_dot(body_rates, (torque_nm + dist_nm) * inv_j, column(self._gyro_coef, body_rates)))
 
     def step(self, state: VehicleState, command: Command, t_s: float, dt_s: float) -> VehicleState:
-        """Advance by ``dt_s`` [s] with F held over the step (RK4 on x = [Theta; omega])."""
+        """Advance by ``dt_s`` [s] with F held over the step (RK4 on x = [Theta; omega]): on floats for one vehicle,
+        on (6, N) rows for a batch (the same ``_derivative``, the same arithmetic in the same order)."""
         like = state.body_rates_rad_s
+        kind = _Floats if like.ndim == 1 else _Rows
+        rows = kind.rows
         force = self.applied_torque(command) * column(self._inv_inertia, like)  # F / J [rad/s^2]
-        gyro = column(self._gyro_coef, like)
+        gyro = rows(column(self._gyro_coef, like))
         h = dt_s
-        x0 = np.concatenate((state.euler_rad, like))
-        b0 = force + self.disturbance_accel(t_s, like)
-        bm = force + self.disturbance_accel(t_s + 0.5 * h, like)
-        b1 = force + self.disturbance_accel(t_s + h, like)
-        k1 = _derivative(x0, b0, gyro)
-        k2 = _derivative(_ahead(x0, 0.5 * h, k1), bm, gyro)
-        k3 = _derivative(_ahead(x0, 0.5 * h, k2), bm, gyro)
-        k4 = _derivative(_ahead(x0, h, k3), b1, gyro)
-        k2 += k3
-        k2 *= 2.0
-        k2 += k1
-        k2 += k4
-        x1 = _ahead(x0, h / 6.0, k2)  # x0 + h/6 (k1 + 2 k2 + 2 k3 + k4)
-        return VehicleState(x1[:3], x1[3:])
+        x0 = rows(np.concatenate((state.euler_rad, like)))
+        b0 = rows(force + self.disturbance_accel(t_s, like))
+        bm = rows(force + self.disturbance_accel(t_s + 0.5 * h, like))
+        b1 = rows(force + self.disturbance_accel(t_s + h, like))
+        k1 = _derivative(x0, b0, gyro, kind)
+        k2 = _derivative(kind.ahead(x0, 0.5 * h, k1), bm, gyro, kind)
+        k3 = _derivative(kind.ahead(x0, 0.5 * h, k2), bm, gyro, kind)
+        k4 = _derivative(kind.ahead(x0, h, k3), b1, gyro, kind)
+        x1 = kind.ahead(x0, h / 6.0, kind.rk4_slope(k1, k2, k3, k4))  # x0 + h/6 (k1 + 2 k2 + 2 k3 + k4)
+        return VehicleState(np.array(x1[:3]), np.array(x1[3:]))
 
     def lumped_disturbance(self, state: VehicleState, command: Command, t_s: float) -> np.ndarray:
         """The true Delta of eq. (3): d/dt(Gamma omega) - u, with u = Gamma J_Theta^-1 F [rad/s^2]."""
