@@ -675,7 +675,7 @@ class MockVehicle:
         rate_sp, thrust = self.flown_setpoint()
         zero = np.zeros(3)
         if self.armed:
-            unit = self.rate_loop.update(rate_sp, state.body_rates_rad_s, self.dt_s)
+            unit = self.rate_loop.torque(rate_sp, state.body_rates_rad_s, self.dt_s)  # settled in prepare_step
             command = Command(unit * self.torque_per_unit_nm, zero)
             torque = self.plant.applied_torque(command)
             self.state = self.plant.step(state, command, t, self.dt_s)  # the plant saturates it as above
@@ -709,8 +709,9 @@ class MockVehicle:
         return StepRecord(r.t_s, r.euler_rad, w, r.rate_sp_rad_s, r.torque_nm, dist, delta, r.armed, r.custom_mode)
 
     def prepare_step(self) -> None:
-        """Work of the next ``step`` that does not depend on the client (the disturbance within the step); call it
-        while waiting for a setpoint. Optional: ``step`` gives the same result without it."""
+        """Work of the next ``step`` that does not depend on the client (the rate loop's integral, the disturbance
+        within the step); call it while waiting for a setpoint. Optional: ``step`` gives the same result without it."""
+        self.rate_loop.settle()  # the integral after the last step's torque
         if isinstance(self._disturbance, DisturbanceSignal):
             self._disturbance.prepare(self.t_s, self.dt_s)
 

@@ -12,6 +12,7 @@ Arrays are component-first, shape (3,) for one vehicle or (3, N) for a batch; th
 
 from __future__ import annotations
 
+import math
 from typing import Protocol
 
 import numpy as np
@@ -51,8 +52,22 @@ def require_positive(**values) -> None:
 
 
 def finite(state: VehicleState) -> bool:
-    """True when every value of the state is finite (a sum is NaN or inf as soon as one term is)."""
-    return bool(np.isfinite(state.euler_rad.sum() + state.body_rates_rad_s.sum()))
+    """True when every value of the state is finite (a sum is NaN or inf as soon as one term is). One vehicle's
+    six values are summed as floats: numpy's reductions cost about 1 us each on (3,), the list 0.1 us."""
+    euler, rates = state.euler_rad, state.body_rates_rad_s
+    if euler.ndim == 1:
+        return math.isfinite(sum(euler.tolist()) + sum(rates.tolist()))
+    return bool(np.isfinite(euler.sum() + rates.sum()))
+
+
+def any_set(mask: np.ndarray) -> bool:
+    """``mask.any()`` of a boolean (3,) or (3, N) array; on (3,) as a list (0.1 us instead of 0.7)."""
+    return True in mask.tolist() if mask.ndim == 1 else bool(mask.any())
+
+
+def all_set(mask: np.ndarray) -> bool:
+    """``mask.all()`` of a boolean (3,) or (3, N) array; on (3,) as a list (0.1 us instead of 0.7)."""
+    return False not in mask.tolist() if mask.ndim == 1 else bool(mask.all())
 
 
 def zero_command(like: np.ndarray) -> Command:
@@ -70,6 +85,6 @@ def command_from_accel(euler_rad, u_rad_s2, inertia, limit_nm, pitch_limit_rad: 
     """F = J_Theta Gamma^-1 u [N m]; where F exceeds +-limit it is clipped and u recomputed from the applied F
     (``limit_nm`` None: no limit). ``trig``: ``euler_trig(euler_rad, pitch_limit_rad)`` if the caller has it."""
     torque = inertia * euler_to_body_rates(euler_rad, u_rad_s2, pitch_limit_rad, trig)
-    if limit_nm is not None and (np.abs(torque) > limit_nm).any():
+    if limit_nm is not None and any_set(np.abs(torque) > limit_nm):
         return command_from_torque(euler_rad, torque, inertia, limit_nm, pitch_limit_rad, trig)
     return Command(torque, u_rad_s2)

@@ -25,7 +25,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from funnelpilot.control.contract import command_from_accel, finite, per_axis, require_positive, zero_command
+from funnelpilot.control.contract import (
+    any_set,
+    command_from_accel,
+    finite,
+    per_axis,
+    require_positive,
+    zero_command,
+)
 from funnelpilot.control.funnel import RESTART_RATIO, Funnel, funnel_variable, virtual_control
 from funnelpilot.control.usde import USDE
 from funnelpilot.types import Command, Reference, VehicleState
@@ -91,7 +98,7 @@ class UsdeFunnelLaw:
         e_dot = omega2 - reference.euler_rates_rad_s
         theta_b, theta_b_dot, theta_b_ddot = self.funnel.bound(t_s)  # (17)
         leaving = np.abs(e) >= RESTART_RATIO * theta_b
-        if leaving.any():
+        if any_set(leaving):
             self.restarts = self.restarts + self.funnel.restart(t_s, e, leaving)
             theta_b, theta_b_dot, theta_b_ddot = self.funnel.bound(t_s)
         g, g_dot = virtual_control(e, e_dot, theta_b, theta_b_dot, theta_b_ddot, self._k_theta)

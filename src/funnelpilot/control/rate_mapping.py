@@ -49,7 +49,7 @@ import math
 
 import numpy as np
 
-from funnelpilot.control.contract import per_axis
+from funnelpilot.control.contract import all_set, per_axis
 from funnelpilot.vehicle.kinematics import PITCH_LIMIT_RAD, body_to_euler_rates, euler_to_body_rates, euler_trig
 
 #: Smallest cos(phi) cos(theta) used by the tilt compensation (at most 2 x hover thrust).
@@ -75,14 +75,14 @@ def body_rate_setpoint(
     u = np.asarray(u_rad_s2, dtype=float)
     t_r = per_axis(time_constant_s, u)
     limit = per_axis(rate_limit_rad_s, u)
-    if not ((t_r > 0) & (limit > 0)).all():  # one check of both on the hot path (NaN fails it too)
+    if not all_set((t_r > 0) & (limit > 0)):  # one check of both on the hot path (NaN fails it too)
         if not (t_r > 0).all():
             raise ValueError(f"rate-loop time constant must be > 0 s on every axis, got {time_constant_s!r}")
         raise ValueError(f"rate limit must be > 0 on every axis, got {rate_limit_rad_s!r}")
     trig = euler_trig(euler, pitch_limit_rad)  # Gamma^-1 of (M1) and Gamma of (M2) at the same attitude
     omega_sp = omega + t_r * euler_to_body_rates(euler, u, trig=trig)  # (M1)
     clipped = np.minimum(np.maximum(omega_sp, -limit), limit)  # np.clip, without its overhead on small arrays
-    if (clipped == omega_sp).all():  # nothing clipped (a NaN compares unequal: it takes the (M2) path, as before)
+    if all_set(clipped == omega_sp):  # nothing clipped (a NaN compares unequal: it takes the (M2) path, as before)
         return omega_sp, u
     u_applied = body_to_euler_rates(euler, (clipped - omega) / t_r, trig=trig)  # (M2)
     return clipped, u_applied

@@ -84,6 +84,8 @@ class RateLoop:
         #: (-1), unbounded otherwise (the anti-windup)
         self._error_max: np.ndarray | None = None
         self._error_min: np.ndarray | None = None
+        #: (rate error, unclipped torque, rate sample or None, dt) of a ``torque`` not yet settled
+        self._pending: tuple | None = None
 
     def _start(self, like: np.ndarray) -> None:
         k = _axis(self.k, like)
@@ -101,8 +103,20 @@ class RateLoop:
 
         Returns the normalized torque (3,) or (3, N) clipped to [-1, 1]. With ``dt_s <= 0`` (a duplicate sample) the
         integral, the derivative and the stored rate sample are left unchanged; the output is recomputed from them.
+        ``torque`` then ``settle``: a caller that waits for its next sample can call the two apart.
+        """
+        output = self.torque(rate_sp_rad_s, rate_rad_s, dt_s)
+        self.settle()
+        return output
+
+    def torque(self, rate_sp_rad_s: np.ndarray, rate_rad_s: np.ndarray, dt_s: float) -> np.ndarray:
+        """The torque of ``update`` for this sample, leaving the integral and the anti-windup bounds to ``settle``
+        (which the next sample runs first if the caller has not). The torque uses the integral from before this
+        sample, as PX4 does, so ``settle`` may run later, e.g. while the mock autopilot waits for its client.
         (``np.minimum(np.maximum(...))`` is ``np.clip`` without its overhead on small arrays: this runs every step.)
         """
+        if self._pending is not None:
+            self.settle()
         rate_sp = np.asarray(rate_sp_rad_s, dtype=float)
         rate = np.asarray(rate_rad_s, dtype=float)
         if self.integral is None:
@@ -112,16 +126,25 @@ class RateLoop:
             self.angular_accel = (rate - self._rate_prev) / dt_s
         error = rate_sp - rate
         raw = self._p * error + self.integral - self._d * self.angular_accel + self._ff * rate_sp
-        if advance:
+        self.output = np.minimum(np.maximum(raw, _MINUS_ONE), _ONE)
+        keep = rate.copy() if advance or self._rate_prev is None else None  #: the rate sample the next D term uses
+        self._pending = (error, raw, keep, dt_s)
+        return self.output
+
+    def settle(self) -> None:
+        """Advance the integral with the last ``torque``'s sample (anti-windup, i_factor, the +-int_limit clip), keep
+        its rate sample for the next derivative and its saturation for the next anti-windup; nothing to do twice."""
+        pending, self._pending = self._pending, None
+        if pending is None:
+            return
+        error, raw, rate, dt_s = pending
+        if dt_s > 0.0:
             e_i = np.maximum(np.minimum(error, self._error_max), self._error_min)  # anti-windup
             i_factor = np.maximum(_ZERO, _ONE - np.square(e_i / _I_FACTOR_RATE))
             candidate = self.integral + i_factor * self._i * e_i * dt_s
             clipped = np.minimum(np.maximum(candidate, self._neg_lim), self._lim)
             self.integral = np.where(np.isfinite(candidate), clipped, self.integral)
-            self._rate_prev = rate.copy()
-        if self._rate_prev is None:
-            self._rate_prev = rate.copy()
-        self.output = np.minimum(np.maximum(raw, _MINUS_ONE), _ONE)
+        if rate is not None:
+            self._rate_prev = rate
         self._error_max = np.where(raw >= _ONE, _ZERO, _INF)
         self._error_min = np.where(raw <= _MINUS_ONE, _ZERO, _MINUS_INF)
-        return self.output
