@@ -170,7 +170,7 @@ def test_error_at_and_beyond_the_funnel_restarts_and_stays_finite():
     law = make_law(torque_limit_nm=2.0)
     s = VehicleState(np.zeros(3), np.zeros(3))
     law.reset(0.0, s, ZERO_REF)
-    theta_b = law.funnel.bound(1.0)[0]
+    theta_b = law.bound(1.0)[0]
     for ratio in (RESTART_RATIO, 1.0, 1.5, 50.0):
         far = VehicleState(ratio * theta_b * np.array([1.0, -1.0, 1.0]), np.array([3.0, -2.0, 1.0]))
         cmd = law.step(1.0 + ratio, far, ZERO_REF)
@@ -185,7 +185,7 @@ def test_initial_error_outside_funnel_widens_alpha():
     s = VehicleState(DEG * np.array([30.0, 0.0, 0.0]), np.zeros(3))
     law.reset(0.0, s, ZERO_REF)
     assert list(law.widened_at_start) == [True, False, False]
-    theta_b = law.funnel.bound(0.0)[0]
+    theta_b = law.bound(0.0)[0]
     assert theta_b[0] > 30 * DEG and theta_b[1] == pytest.approx(5.3 * DEG)
 
 
@@ -218,7 +218,7 @@ def test_saturated_torque_feeds_the_usde_the_applied_input():
     cmd = law.step(0.0, s, paper_ref(0.0))
     assert np.all(np.abs(cmd.torque_nm) <= 0.01 + 1e-15)
     np.testing.assert_allclose(body_to_euler_rates(s.euler_rad, cmd.torque_nm / J), cmd.euler_accel_rad_s2)
-    np.testing.assert_allclose(law.usde._u, cmd.euler_accel_rad_s2)
+    np.testing.assert_allclose(law.held_input, cmd.euler_accel_rad_s2)
 
 
 def test_batch_equals_single_runs():

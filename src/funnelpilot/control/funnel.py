@@ -18,10 +18,13 @@ and chi, g stays bounded as |e| -> theta_b (it tends to e theta_b_dot / theta_b)
 g_dot, computed here analytically from e, e_dot and the funnel's own derivatives (no numerical differentiation).
 
 Outside the funnel the formulas lose their meaning; the law restarts the funnel before that (``restart``).
-All functions are array-generic: scalars, (3,) or (3, N).
+All functions are array-generic: (3,) or (3, N) arrays, or one axis's Python floats (then with ``math``'s exp and
+sqrt: numpy costs about a microsecond per call on a scalar, ``math`` 0.05).
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -52,18 +55,27 @@ class Funnel:
         The paper requires |e(0)| < alpha + gamma; where it does not hold, alpha is widened so that
         |e| = RESTART_TARGET_RATIO * theta_b(t0) instead of dividing by zero.
         """
-        shape = np.shape(error_rad)
-        self.t0_s = np.full(shape, float(t_s))
-        self.alpha_eff = np.broadcast_to(_col(self.alpha_rad, error_rad), shape).copy()
-        # full-size (not (3, 1)) for the same reason as contract.per_axis: broadcasting arithmetic is slower
-        self._l, self._gamma = (
-            np.broadcast_to(_col(v, error_rad), shape).copy() for v in (self.l_per_s, self.gamma_rad)
-        )
+        if isinstance(error_rad, float):  # one axis: its parameters as floats
+            self.t0_s = float(t_s)
+            self.alpha_eff, self._l, self._gamma = (float(v) for v in (self.alpha_rad, self.l_per_s, self.gamma_rad))
+        else:
+            shape = np.shape(error_rad)
+            self.t0_s = np.full(shape, float(t_s))
+            self.alpha_eff = np.broadcast_to(_col(self.alpha_rad, error_rad), shape).copy()
+            # full-size (not (3, 1)) for the same reason as contract.per_axis: broadcasting arithmetic is slower
+            self._l, self._gamma = (
+                np.broadcast_to(_col(v, error_rad), shape).copy() for v in (self.l_per_s, self.gamma_rad)
+            )
         self._neg_l, self._l2 = -self._l, self._l * self._l
-        return self.restart(t_s, error_rad, np.abs(error_rad) >= RESTART_RATIO * self.bound(t_s)[0])
+        return self.restart(t_s, error_rad, abs(error_rad) >= RESTART_RATIO * self.bound(t_s)[0])
 
-    def restart(self, t_s: float, error_rad: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    def restart(self, t_s: float, error_rad: np.ndarray | float, mask: np.ndarray | bool) -> np.ndarray | bool:
         """Restart the axes in ``mask`` at ``t_s``: t0 = t_s and alpha widened if |e| needs it. Returns ``mask``."""
+        if isinstance(mask, bool):  # one axis
+            if mask:
+                self.alpha_eff = max(float(self.alpha_rad), abs(error_rad) / RESTART_TARGET_RATIO - self._gamma)
+                self.t0_s = float(t_s)
+            return mask
         if np.any(mask):
             gamma = np.broadcast_to(_col(self.gamma_rad, error_rad), np.shape(error_rad))
             alpha = np.broadcast_to(_col(self.alpha_rad, error_rad), np.shape(error_rad))
@@ -74,7 +86,9 @@ class Funnel:
 
     def bound(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """theta_b, theta_b_dot, theta_b_ddot at ``t_s`` (17) [rad, rad/s, rad/s^2]."""
-        decay = self.alpha_eff * np.exp(self._neg_l * np.maximum(t_s - self.t0_s, 0.0))
+        since = t_s - self.t0_s
+        exp, maximum = (math.exp, max) if isinstance(since, float) else (np.exp, np.maximum)
+        decay = self.alpha_eff * exp(self._neg_l * maximum(since, 0.0))
         return decay + self._gamma, self._neg_l * decay, self._l2 * decay
 
 
@@ -101,9 +115,10 @@ def virtual_control(e, e_dot, theta_b, theta_b_dot, theta_b_ddot, k_theta):
 
 def funnel_variable(e, theta_b):
     """zeta (18) and chi = dzeta/de of the corrected (20); D is floored at D_FLOOR_RAD so both stay finite."""
-    a = np.abs(e)
-    d = np.maximum(theta_b - a, D_FLOOR_RAD)
-    sqrt_d = np.sqrt(d)
+    a = abs(e)
+    sqrt, maximum = (math.sqrt, max) if isinstance(a, float) else (np.sqrt, np.maximum)
+    d = maximum(theta_b - a, D_FLOOR_RAD)
+    sqrt_d = sqrt(d)
     return e / sqrt_d, (2.0 * theta_b - a) / (2.0 * d * sqrt_d)
 
 

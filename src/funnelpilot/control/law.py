@@ -71,7 +71,11 @@ class UsdeFunnelLaw:
         self._status: dict[str, np.ndarray] = {}
 
     def reset(self, t_s: float, state: VehicleState, reference: Reference) -> None:
-        """Start the USDE and the funnel at ``t_s``; axes whose |e| lies outside alpha + gamma get a wider alpha."""
+        """Start the USDE and the funnel at ``t_s``; axes whose |e| lies outside alpha + gamma get a wider alpha.
+
+        One vehicle, (3,), gets an estimator and a funnel per axis on Python floats (``step`` then runs axis by
+        axis: numpy costs about 0.3 us per operation on (3,), a float operation 0.05); a batch, (3, N), runs every
+        axis of every vehicle at once on arrays. The same equations serve both (``_axis_law``)."""
         like = state.euler_rad
         self._k_theta = per_axis(self.k_theta, like)
         self._k_omega = per_axis(self.k_omega, like)
@@ -79,8 +83,20 @@ class UsdeFunnelLaw:
         limit = per_axis(self.torque_limit_nm, like)
         self._limit = limit if np.isfinite(limit).any() else None  # None: no saturation to check
         omega2 = body_to_euler_rates(state.euler_rad, state.body_rates_rad_s, self.pitch_limit_rad)
-        self.usde.reset(t_s, omega2)
-        self.widened_at_start = self.funnel.start(t_s, wrap_pi(state.euler_rad - reference.euler_rad))
+        error = wrap_pi(state.euler_rad - reference.euler_rad)
+        if like.ndim == 1:
+            self._k_theta, self._k_omega = self._k_theta.tolist(), self._k_omega.tolist()
+            alpha, l_, gamma = (
+                per_axis(v, like).tolist() for v in (self.funnel.alpha_rad, self.funnel.l_per_s, self.funnel.gamma_rad)
+            )
+            self._axes = [(USDE(self.usde.k_s), Funnel(*p)) for p in zip(alpha, l_, gamma)]
+            for (usde, _), w in zip(self._axes, omega2.tolist()):
+                usde.reset(t_s, w)
+            self.widened_at_start = np.array([f.start(t_s, x) for (_, f), x in zip(self._axes, error.tolist())])
+        else:
+            self._axes = None
+            self.usde.reset(t_s, omega2)
+            self.widened_at_start = self.funnel.start(t_s, error)
         self.restarts = np.asarray(self.widened_at_start, dtype=int) * 0
         self.rejected = 0
         self._last = zero_command(like)
@@ -93,24 +109,32 @@ class UsdeFunnelLaw:
         euler = state.euler_rad
         trig = euler_trig(euler, self.pitch_limit_rad)  # Gamma and Gamma^-1 below are at the same attitude
         omega2 = body_to_euler_rates(euler, state.body_rates_rad_s, trig=trig)  # Omega2 = Gamma omega (3)
-        delta_hat = self.usde.update(t_s, omega2)  # (6)
-        e = wrap_pi(euler - reference.euler_rad)  # e = Omega1 - r
-        e_dot = omega2 - reference.euler_rates_rad_s
-        theta_b, theta_b_dot, theta_b_ddot = self.funnel.bound(t_s)  # (17)
-        leaving = np.abs(e) >= RESTART_RATIO * theta_b
-        if any_set(leaving):
-            self.restarts = self.restarts + self.funnel.restart(t_s, e, leaving)
-            theta_b, theta_b_dot, theta_b_ddot = self.funnel.bound(t_s)
-        g, g_dot = virtual_control(e, e_dot, theta_b, theta_b_dot, theta_b_ddot, self._k_theta)
-        z = e_dot - g  # (22): z = Omega2 - tau with tau = r_dot + g (21)
-        tau_dot = reference.euler_accel_rad_s2 + g_dot
-        u = tau_dot - self._k_omega * z - delta_hat  # (24), corrected
-        if self.cross_weight_rad_s2 > 0.0:
-            zeta, chi = funnel_variable(e, theta_b)  # (18), (20) corrected
-            u = u - self.cross_weight_rad_s2 * chi * zeta
+        ref = (reference.euler_rad, reference.euler_rates_rad_s, reference.euler_accel_rad_s2)
+        if self._axes is None:  # a batch: every axis of every vehicle at once
+            u, e, theta_b, z, delta_hat, restarted = self._axis_law(
+                t_s, self.usde, self.funnel, euler, omega2, *ref, self._k_theta, self._k_omega
+            )
+            if any_set(restarted):
+                self.restarts = self.restarts + restarted
+        else:  # one vehicle: axis by axis, on floats
+            per_axis_out = [
+                self._axis_law(t_s, usde, funnel, *values)
+                for (usde, funnel), *values in zip(
+                    self._axes,
+                    euler.tolist(),
+                    omega2.tolist(),
+                    *(np.ravel(x).tolist() for x in ref),
+                    self._k_theta,
+                    self._k_omega,
+                )
+            ]
+            u, e, theta_b, z, delta_hat, restarted = zip(*per_axis_out)  # status() makes arrays of them
+            if True in restarted:
+                self.restarts = self.restarts + np.array(restarted)
+            u = np.array(u)
         # F = J_Theta Gamma^-1 u, saturated; the USDE is fed the u that was applied
         self._last = command_from_accel(euler, u, self._j, self._limit, self.pitch_limit_rad, trig)
-        self.usde.hold_input(self._last.euler_accel_rad_s2)
+        self.hold_input(self._last.euler_accel_rad_s2)
         self._status = {
             "e": e,
             "theta_b": theta_b,
@@ -121,9 +145,54 @@ class UsdeFunnelLaw:
         }
         return self._last
 
+    def _axis_law(self, t_s, usde, funnel, angle, omega2, r, r_dot, r_ddot, k_theta, k_omega) -> tuple:
+        """Eqs. (6), (17)-(24) on one axis (floats) or on all axes of all vehicles (arrays): the Euler angle Omega1
+        [rad] and rate Omega2 [rad/s], the reference r, r_dot, r_ddot; returns (u [rad/s^2], e [rad], theta_b
+        [rad], z [rad/s], Delta_hat [rad/s^2], restarted). The funnel restarts where |e| reaches RESTART_RATIO *
+        theta_b (and widens if it must)."""
+        delta_hat = usde.update(t_s, omega2)  # (6)
+        e = wrap_pi(angle - r)  # e = Omega1 - r
+        e_dot = omega2 - r_dot
+        theta_b, theta_b_dot, theta_b_ddot = funnel.bound(t_s)  # (17)
+        leaving = abs(e) >= RESTART_RATIO * theta_b
+        if leaving if isinstance(leaving, bool) else any_set(leaving):
+            funnel.restart(t_s, e, leaving)
+            theta_b, theta_b_dot, theta_b_ddot = funnel.bound(t_s)
+        g, g_dot = virtual_control(e, e_dot, theta_b, theta_b_dot, theta_b_ddot, k_theta)
+        z = e_dot - g  # (22): z = Omega2 - tau with tau = r_dot + g (21)
+        tau_dot = r_ddot + g_dot
+        u = tau_dot - k_omega * z - delta_hat  # (24), corrected
+        if self.cross_weight_rad_s2 > 0.0:
+            zeta, chi = funnel_variable(e, theta_b)  # (18), (20) corrected
+            u = u - self.cross_weight_rad_s2 * chi * zeta
+        return u, e, theta_b, z, delta_hat, leaving
+
+    def hold_input(self, u_rad_s2: np.ndarray) -> None:
+        """Feed the USDE the Euler-angle acceleration u [rad/s^2] applied from now until the next step (the
+        controller's own command does this; a caller whose actuator applied less, e.g. a clipped rate setpoint,
+        feeds what was applied)."""
+        if self._axes is None:
+            self.usde.hold_input(u_rad_s2)
+            return
+        for (usde, _), u in zip(self._axes, np.asarray(u_rad_s2, dtype=float).reshape(3).tolist()):
+            usde.hold_input(u)
+
+    @property
+    def held_input(self) -> np.ndarray:
+        """The u [rad/s^2] the USDE holds until the next step."""
+        if self._axes is None:
+            return self.usde._u
+        return np.array([usde._u for usde, _ in self._axes])
+
+    def bound(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """theta_b, theta_b_dot, theta_b_ddot (17) of the running funnel at ``t_s`` [rad, rad/s, rad/s^2]."""
+        if self._axes is None:
+            return self.funnel.bound(t_s)
+        return tuple(np.array(v) for v in zip(*(funnel.bound(t_s) for _, funnel in self._axes)))
+
     def status(self) -> dict[str, np.ndarray]:
         """e, theta_b, zeta, chi, margin = 1 - |e|/theta_b, z, tau, delta_hat, u after the last step (SI units)."""
-        s = dict(self._status)
+        s = {k: np.asarray(v) for k, v in self._status.items()}
         if s:
             s["tau"] = s.pop("omega2") - s["z"]  # (22)
             s["zeta"], s["chi"] = funnel_variable(s["e"], s["theta_b"])

@@ -31,7 +31,7 @@ acceleration that the clipped setpoint realises under the same model is
 
     u_applied = Gamma(Theta) T_r^-1 (omega_sp,clipped - omega),                                   (M2)
 
-which equals u when nothing was clipped. The caller feeds u_applied to the USDE (``law.usde.hold_input``) so that
+which equals u when nothing was clipped. The caller feeds u_applied to the USDE (``law.hold_input``) so that
 the estimate does not wind up while a rate limit is active (the same reason the law feeds it the torque-saturated
 u in simulation). Gamma is evaluated with the pitch clipped to +-``pitch_limit_rad`` as the law does, so (M1) and
 (M2) are consistent with the Omega2 the law computes; Gamma^-1 is finite everywhere.

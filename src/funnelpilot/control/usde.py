@@ -19,7 +19,8 @@ import numpy as np
 
 
 class USDE:
-    """Estimate Delta of eq. (3) from Euler-angle rates and the applied u (eqs. 4-6)."""
+    """Estimate Delta of eq. (3) from Euler-angle rates and the applied u (eqs. 4-6), on arrays or on one axis's
+    floats (the same arithmetic: ``update`` uses operators only)."""
 
     def __init__(self, k_s: float) -> None:
         if not (k_s > 0 and math.isfinite(k_s)):
@@ -27,16 +28,21 @@ class USDE:
         self.k_s = float(k_s)
         self.estimate: np.ndarray | None = None  #: Delta_hat after the last update [rad/s^2]
 
-    def reset(self, t_s: float, euler_rates_rad_s: np.ndarray) -> None:
-        """Start at ``t_s`` with Omega2f = Omega2 and uf = 0, so that Delta_hat = 0 (no start-up spike)."""
+    def reset(self, t_s: float, euler_rates_rad_s: np.ndarray | float) -> None:
+        """Start at ``t_s`` with Omega2f = Omega2 and uf = 0, so that Delta_hat = 0 (no start-up spike). Omega2 is
+        an array, (3,) or (3, N), or one axis's float: the filters then run on floats (the law's one vehicle)."""
         self._t = float(t_s)
+        if isinstance(euler_rates_rad_s, float):
+            self._omega2 = euler_rates_rad_s
+            self._lag = self._u = self._u_f = self.estimate = 0.0
+            return
         self._omega2 = np.array(euler_rates_rad_s, dtype=float)
         self._lag = np.zeros_like(self._omega2)  #: Omega2f - Omega2 [rad/s]
         self._u = np.zeros_like(self._omega2)
         self._u_f = np.zeros_like(self._omega2)
         self.estimate = np.zeros_like(self._omega2)
 
-    def update(self, t_s: float, euler_rates_rad_s: np.ndarray) -> np.ndarray:
+    def update(self, t_s: float, euler_rates_rad_s: np.ndarray | float) -> np.ndarray | float:
         """Advance the filters (4) to ``t_s`` with the new sample Omega2(t_s) and return Delta_hat (6) [rad/s^2].
 
         A sample at or before the previous time (a duplicate or time running backwards) leaves the filters as
@@ -60,6 +66,6 @@ class USDE:
         self.estimate = (-1.0 / k) * self._lag - self._u_f
         return self.estimate
 
-    def hold_input(self, u_rad_s2: np.ndarray) -> None:
+    def hold_input(self, u_rad_s2: np.ndarray | float) -> None:
         """Record u [rad/s^2], the Euler-angle acceleration applied from now until the next update."""
         self._u = u_rad_s2

@@ -840,9 +840,9 @@ class OffboardClient:
     ) -> None:
         """After the command went out: feed the USDE the applied u, log the step, send the telemetry when due."""
         s = self.settings
-        usde = getattr(self._law, "usde", None)
-        if usde is not None:
-            usde.hold_input(u_applied)  # the USDE must see the u the clipped setpoint realises
+        hold_input = getattr(self._law, "hold_input", None)  # the law's USDE (baselines have none)
+        if hold_input is not None:
+            hold_input(u_applied)  # the USDE must see the u the clipped setpoint realises
         status = self._law.status()
         nan3 = np.full(3, np.nan)
         row = {k: np.asarray(status.get(k, nan3), dtype=float) for k in ("e", "theta_b", "zeta", "z", "delta_hat")}

@@ -390,7 +390,7 @@ def estimate(record: LogRecord, settings: Settings, what_if_law: Any = None) -> 
 def run_what_if(record: LogRecord, est: Estimate, law: Any, reference: tuple, u_logged: np.ndarray) -> None:
     """The whole law over the logged states: what it would have commanded (``law_u`` [rad/s^2]) and its own margin.
 
-    The law's USDE is fed the logged input after each step (``usde.hold_input``), not the law's command: the vehicle
+    The law's USDE is fed the logged input after each step (``law.hold_input``), not the law's command: the vehicle
     received the logged one, so Delta_hat stays an estimate of what the vehicle met.
     """
     r, r_dot, r_ddot = reference
@@ -405,7 +405,7 @@ def run_what_if(record: LogRecord, est: Estimate, law: Any, reference: tuple, u_
             if i == start:
                 law.reset(t[i], state, ref)
             law_u[i] = law.step(t[i], state, ref).euler_accel_rad_s2
-            law.usde.hold_input(u_logged[i])
+            law.hold_input(u_logged[i])
             law_margin[i] = law.status().get("margin", np.nan)
         restarts += np.asarray(law.status()["restarts"], dtype=int)
     est.law_u, est.law_margin = law_u, law_margin

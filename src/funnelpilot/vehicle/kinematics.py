@@ -7,6 +7,8 @@ Arrays are component-first, shape (3,) or (3, N).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 #: Pitch beyond which Gamma is evaluated at this bound instead [rad] (Gamma has sec(theta); see docs/derivation.md).
@@ -15,14 +17,28 @@ PITCH_LIMIT_RAD = np.deg2rad(85.0)
 
 def vec3(a, b, c) -> np.ndarray:
     """Stack three components into shape (3,) or (3, N) (cheaper than np.stack for small arrays)."""
+    if isinstance(a, float) and isinstance(b, float) and isinstance(c, float):
+        return np.array((a, b, c))  # one vehicle's floats: a quarter of the cost of the assignments below
     out = np.empty((3,) + np.shape(a))
     out[0], out[1], out[2] = a, b, c
     return out
 
 
+def components(values: np.ndarray) -> list | tuple:
+    """The three components of (3,) as Python floats (their arithmetic costs a third of numpy scalars'), of (3, N)
+    as rows."""
+    return values.tolist() if values.ndim == 1 else (values[0], values[1], values[2])
+
+
 def euler_trig(euler_rad: np.ndarray, pitch_limit_rad: float | None = None) -> tuple:
     """(sin phi, cos phi, sin theta, cos theta), pitch clipped to +-``pitch_limit_rad``: pass it as ``trig`` to the
-    functions below to evaluate Gamma and Gamma^-1 at the same attitude without recomputing it."""
+    functions below to evaluate Gamma and Gamma^-1 at the same attitude without recomputing it. For one vehicle,
+    (3,), four Python floats from ``math`` (a quarter of numpy's cost on (2,); the same values)."""
+    if euler_rad.ndim == 1:
+        phi, pitch = euler_rad.tolist()[:2]
+        if pitch_limit_rad is not None:
+            pitch = min(max(pitch, -pitch_limit_rad), pitch_limit_rad)
+        return math.sin(phi), math.cos(phi), math.sin(pitch), math.cos(pitch)
     angles = euler_rad[:2]
     pitch = euler_rad[1]
     if pitch_limit_rad is not None and (
@@ -43,7 +59,7 @@ def body_to_euler_rates(
     bounded near theta = +-90 deg.
     """
     sphi, cphi, sth, cth = euler_trig(euler_rad, pitch_limit_rad) if trig is None else trig
-    p, q, r = body_rates_rad_s[0], body_rates_rad_s[1], body_rates_rad_s[2]
+    p, q, r = components(body_rates_rad_s)
     a = sphi * q + cphi * r
     return vec3(p + sth / cth * a, cphi * q - sphi * r, a / cth)
 
@@ -57,7 +73,7 @@ def euler_to_body_rates(
     finite everywhere (it only loses rank at theta = +-90 deg).
     """
     sphi, cphi, sth, cth = euler_trig(euler_rad, pitch_limit_rad) if trig is None else trig
-    dphi, dth, dpsi = euler_rates_rad_s[0], euler_rates_rad_s[1], euler_rates_rad_s[2]
+    dphi, dth, dpsi = components(euler_rates_rad_s)
     return vec3(dphi - sth * dpsi, cphi * dth + sphi * cth * dpsi, -sphi * dth + cphi * cth * dpsi)
 
 
@@ -80,10 +96,10 @@ def euler_accel(euler_rad: np.ndarray, body_rates_rad_s: np.ndarray, body_accel_
     )
 
 
-def wrap_pi(angle_rad: np.ndarray) -> np.ndarray:
-    """Wrap angles to [-pi, pi) [rad]."""
-    a = np.asarray(angle_rad)
-    return a - _TWO_PI * np.floor((a + np.pi) * _INV_TWO_PI)
+def wrap_pi(angle_rad: np.ndarray | float) -> np.ndarray | float:
+    """Wrap angles to [-pi, pi) [rad]: an array, or a float (with ``math.floor``, 20x cheaper than numpy's)."""
+    a, floor = (angle_rad, math.floor) if isinstance(angle_rad, float) else (np.asarray(angle_rad), np.floor)
+    return a - _TWO_PI * floor((a + np.pi) * _INV_TWO_PI)
 
 
 _TWO_PI = 2.0 * np.pi
