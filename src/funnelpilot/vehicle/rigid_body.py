@@ -33,8 +33,9 @@ def column(values: np.ndarray, like: np.ndarray) -> np.ndarray:
 class _Floats:
     """One vehicle: a state is a list of Python floats (math's sin and cos; about half the cost of numpy on (6,))."""
 
-    rows = staticmethod(np.ndarray.tolist)
+    state = rows = staticmethod(np.ndarray.tolist)
     pack = staticmethod(list)
+    array = staticmethod(np.array)
 
     @staticmethod
     def trig(x) -> tuple:
@@ -52,9 +53,11 @@ class _Floats:
 
 
 class _Rows:
-    """A batch: a state is a (6, N) array whose rows are the components (one numpy call serves all N vehicles)."""
+    """A batch: a state is a (6, N) array whose rows are the components (one numpy call serves all N vehicles);
+    per-axis inputs are lists of their rows (unpacked once a step, not in every stage)."""
 
-    rows = staticmethod(np.asarray)
+    state = array = staticmethod(np.asarray)
+    rows = staticmethod(list)
     pack = staticmethod(np.array)
 
     @staticmethod
@@ -85,7 +88,7 @@ def _derivative(x, accel_in, gyro_coef, kind=_Rows):
     a float (``_Floats``) or a row of N vehicles (``_Rows``). Gamma's entries are those of
     ``kinematics.body_to_euler_rates``, written out here because this is the integrator's inner loop."""
     sphi, cphi, stheta, ctheta = kind.trig(x)
-    _, _, _, p, q, r = x
+    p, q, r = x[3], x[4], x[5]
     sec_theta = 1.0 / ctheta
     a = sphi * q + cphi * r
     return kind.pack(
@@ -170,7 +173,7 @@ class RigidBody:
         force = self.applied_torque(command) * column(self._inv_inertia, like)  # F / J [rad/s^2]
         gyro = rows(column(self._gyro_coef, like))
         h = dt_s
-        x0 = rows(np.concatenate((state.euler_rad, like)))
+        x0 = kind.state(np.concatenate((state.euler_rad, like)))
         b0 = rows(force + self.disturbance_accel(t_s, like))
         bm = rows(force + self.disturbance_accel(t_s + 0.5 * h, like))
         b1 = rows(force + self.disturbance_accel(t_s + h, like))
@@ -179,7 +182,7 @@ class RigidBody:
         k3 = _derivative(kind.ahead(x0, 0.5 * h, k2), bm, gyro, kind)
         k4 = _derivative(kind.ahead(x0, h, k3), b1, gyro, kind)
         x1 = kind.ahead(x0, h / 6.0, kind.rk4_slope(k1, k2, k3, k4))  # x0 + h/6 (k1 + 2 k2 + 2 k3 + k4)
-        return VehicleState(np.array(x1[:3]), np.array(x1[3:]))
+        return VehicleState(kind.array(x1[:3]), kind.array(x1[3:]))
 
     def lumped_disturbance(self, state: VehicleState, command: Command, t_s: float) -> np.ndarray:
         """The true Delta of eq. (3): d/dt(Gamma omega) - u, with u = Gamma J_Theta^-1 F [rad/s^2]."""
