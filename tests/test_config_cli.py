@@ -72,6 +72,20 @@ def test_malformed_yaml_is_one_clear_line(tmp_path, capsys, text):
     assert err.count("\n") == 0 and "config error" in err and str(path) in err
 
 
+def test_a_json_config_is_the_same_settings_and_malformed_json_names_line_and_column(tmp_path, capsys):
+    """JSON is YAML's flow style: a .json file holds the same settings (the demo hands the mock its config so);
+    a malformed one is refused with the file, the line and the column named, exit status 2."""
+    good = tmp_path / "paper.json"
+    good.write_text(json.dumps(_paper_dict(), indent=1))
+    assert load_config(good) == load_config("paper")
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"scenario": {"duration_s": 1.0,\n  "dt_s": }}')
+    with pytest.raises(ConfigError, match=r"bad.json: malformed JSON at line 2, column 11: Expecting value"):
+        load_config(bad)
+    assert main(["sim", "--config", str(bad)]) == 2
+    assert "malformed JSON" in capsys.readouterr().err
+
+
 def test_missing_file_and_missing_key():
     with pytest.raises(ConfigError, match="cannot read"):
         load_config("/nonexistent/x.yaml")

@@ -66,3 +66,67 @@ def test_the_rate_mapping_on_a_nan_command_and_the_thrust_clip():
     assert thrust_setpoint(np.array([0.0, 0.0, 0.0]), 0.5) == 0.5
     assert thrust_setpoint(np.array([1.4, 0.0, 0.0]), 0.9) == 1.0  # floored cosine, then clipped
     assert type(thrust_setpoint(np.zeros(3), 0.5)) is float
+
+
+def test_rate_loop_torque_then_settle_later_equals_update():
+    """The mock settles the integral while it waits for its client: the same torques, bit for bit, as ``update``
+    on a sequence with saturation (anti-windup), a duplicate sample (dt 0) and a reset."""
+    rng = np.random.default_rng(11)
+    a, b = RateLoop(ff=0.05), RateLoop(ff=0.05)
+    for k in range(400):
+        sp, rate = rng.normal(0.0, 3.0, 3), rng.normal(0.0, 1.0, 3)
+        dt = 0.0 if k % 37 == 5 else 0.004
+        if k == 200:
+            a.reset()
+            b.reset()
+        out_a = a.update(sp, rate, dt)
+        out_b = b.torque(sp, rate, dt).copy()
+        if k % 3:  # settle now (while "waiting") or leave it to the next torque
+            b.settle()
+        np.testing.assert_array_equal(out_a, out_b)
+    b.settle()
+    np.testing.assert_array_equal(a.integral, b.integral)
+
+
+def test_one_vehicles_kinematics_on_floats_equal_the_batch_columns():
+    """(3,) states take math's sin and cos and float arithmetic; (3, N) batches numpy's: the same values."""
+    from funnelpilot.vehicle.kinematics import body_to_euler_rates, euler_to_body_rates, euler_trig
+
+    rng = np.random.default_rng(4)
+    euler, vec = rng.uniform(-3.0, 3.0, (3, 8)), rng.normal(size=(3, 8))
+    euler[1, :2] = (1.55, -1.6)  # beyond the pitch limit: clipped alike
+    for fn in (body_to_euler_rates, euler_to_body_rates):
+        batch = fn(euler, vec, 1.48)
+        for i in range(8):
+            one = fn(euler[:, i].copy(), vec[:, i].copy(), 1.48)
+            assert one.shape == (3,)
+            np.testing.assert_array_equal(one, batch[:, i])
+    trig = euler_trig(euler, 1.48)
+    for i in range(8):
+        assert euler_trig(euler[:, i].copy(), 1.48) == tuple(float(t[i]) for t in trig)
+    assert all(math.isnan(x) for x in euler_trig(np.array([np.nan, np.nan, 0.0]), 1.48))
+
+
+def test_the_px4_mock_imports_neither_yaml_nor_ardupilots_dialect(tmp_path):
+    """The demo hands the mock its config as JSON and PX4 speaks pymavlink's common dialect: the mock's start-up
+    imports neither PyYAML nor ardupilotmega (10-25 ms each); the ArduPilot flavour speaks ardupilotmega."""
+    import json
+    import subprocess
+    import sys
+
+    cfg_path = tmp_path / "demo.json"
+    cfg_path.write_text(json.dumps(load_config(None)))
+    probe = (
+        "import sys; from sitl_mock.__main__ import load_mock_config; from sitl_mock.server import MockServer, "
+        "ServerOptions; from sitl_mock.settings import settings_from_config; from sitl_mock.vehicle import "
+        f"MockVehicle; cfg = load_mock_config({str(cfg_path)!r}, {{}}); "
+        "v = MockVehicle(settings_from_config(cfg, sys.argv[1])); "
+        "s = MockServer(v, ServerOptions(bind=('127.0.0.1', 0), target=None)); s.sock.close(); "
+        "print(s.codec.dialect.__name__, 'yaml' in sys.modules, 'pymavlink.dialects.v20.ardupilotmega' in sys.modules)"
+    )
+    out = {
+        f: subprocess.run([sys.executable, "-c", probe, f], capture_output=True, text=True, check=True).stdout.split()
+        for f in ("px4", "ardupilot")
+    }
+    assert out["px4"] == ["pymavlink.dialects.v20.common", "False", "False"]
+    assert out["ardupilot"] == ["pymavlink.dialects.v20.ardupilotmega", "False", "True"]

@@ -257,6 +257,30 @@ def test_batch_equals_single_runs():
         np.testing.assert_allclose(sb.euler_rad[:, i], states[i].euler_rad, rtol=1e-10, atol=1e-13)
 
 
+def test_one_vehicle_on_floats_restarts_and_widens_as_the_batch_does():
+    """One vehicle runs axis by axis on floats, a batch on arrays: the same widened start, the same restarts and
+    the same commands when errors leave the funnel on some axes of some vehicles."""
+    start = DEG * np.array([[30.0, 0.5, -2.0], [-1.0, 40.0, 0.2], [0.3, -0.4, 55.0]])  # (3 axes, 3 vehicles)
+    jumps = DEG * np.array([[0.0, 9.0, -12.0], [6.0, 0.0, 0.0], [0.0, -7.0, 0.0]])
+    batch = make_law(torque_limit_nm=2.0)
+    singles = [make_law(torque_limit_nm=2.0) for _ in range(3)]
+    batch.reset(0.0, VehicleState(start.copy(), np.zeros((3, 3))), ZERO_REF)
+    for i, law in enumerate(singles):
+        law.reset(0.0, VehicleState(start[:, i].copy(), np.zeros(3)), ZERO_REF)
+        np.testing.assert_array_equal(law.widened_at_start, batch.widened_at_start[:, i])
+    for k, t in enumerate(np.arange(1, 40) * 0.01):
+        euler = start * np.exp(-t) + (jumps if k == 20 else 0.0)
+        rates = np.full((3, 3), 0.1 * k)
+        cb = batch.step(t, VehicleState(euler, rates), ZERO_REF)
+        for i, law in enumerate(singles):
+            c = law.step(t, VehicleState(euler[:, i].copy(), rates[:, i].copy()), ZERO_REF)
+            np.testing.assert_allclose(c.torque_nm, cb.torque_nm[:, i], rtol=1e-12, atol=1e-15)
+    assert batch.restarts.sum() > 0
+    for i, law in enumerate(singles):
+        np.testing.assert_array_equal(law.restarts, batch.restarts[:, i])
+        np.testing.assert_allclose(law.bound(0.5)[0], batch.bound(0.5)[0][:, i], rtol=1e-12)
+
+
 def test_funnel_refuses_bad_parameters():
     with pytest.raises(ValueError, match="alpha"):
         Funnel(0.1, 0.6, 0.2)

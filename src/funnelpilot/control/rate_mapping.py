@@ -99,7 +99,9 @@ def thrust_setpoint(euler_rad: np.ndarray, hover_thrust: float, tilt_compensatio
     euler = np.asarray(euler_rad, dtype=float)
     thrust = float(hover_thrust)
     if tilt_compensation:
-        cos = np.cos(euler[:2])  # (cos phi, cos theta)
-        thrust = thrust / np.maximum(cos[0] * cos[1], TILT_COS_FLOOR)
-    thrust = np.minimum(np.maximum(thrust, 0.0), 1.0)  # np.clip, without its overhead on small arrays
-    return float(thrust) if np.ndim(thrust) == 0 else thrust
+        _, cos_phi, _, cos_theta = euler_trig(euler)  # floats for one vehicle, rows for a batch
+        tilt = cos_phi * cos_theta
+        thrust = thrust / (max(tilt, TILT_COS_FLOOR) if isinstance(tilt, float) else np.maximum(tilt, TILT_COS_FLOOR))
+    if isinstance(thrust, float):
+        return min(max(thrust, 0.0), 1.0)
+    return np.minimum(np.maximum(thrust, 0.0), 1.0)  # np.clip, without its overhead on small arrays
