@@ -419,6 +419,12 @@ def test_misuse_unreadable_config(tmp_path):
 # --------------------------------------------------------------------------------------- 4. no data lost (CLI)
 
 
+def _default_sigint() -> None:
+    """In the client before it starts: Ctrl-C as a terminal delivers it. A shell's background job (``cmd &``)
+    inherits SIGINT ignored, and Python then installs no KeyboardInterrupt handler: the test would hang."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start_flight(tmp_path: Path, *extra: str) -> tuple[subprocess.Popen, subprocess.Popen, Path]:
     """``funnelpilot fly --duration 600 --log`` on a free port, then the mock streaming to it."""
     port = _free_port()
@@ -429,6 +435,7 @@ def _start_flight(tmp_path: Path, *extra: str) -> tuple[subprocess.Popen, subpro
         stderr=subprocess.PIPE,
         text=True,
         cwd=tmp_path,
+        preexec_fn=_default_sigint,  # noqa: PLW1509 - no threads run in the test process at this point
     )
     mock = subprocess.Popen(
         mock_argv("px4", port),
