@@ -40,7 +40,9 @@ from funnelpilot.vehicle.kinematics import PITCH_LIMIT_RAD, body_to_euler_rates,
 
 
 class UsdeFunnelLaw:
-    """The law. Gains per axis; ``inertia_nominal`` is J_Theta [kg m^2]."""
+    """The law. Gains per axis; ``inertia_nominal`` is J_Theta [kg m^2]. ``usde`` and ``funnel`` hold the settings
+    and a batch's state; one vehicle's state is per axis (``reset``): read it with ``bound``, ``held_input`` and
+    ``status``, which serve both."""
 
     name = "usde-funnel"
 
