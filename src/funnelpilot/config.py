@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -312,6 +311,8 @@ def load_config(path: str | Path | None = None) -> dict[str, Any]:
     """Read and validate a YAML config (a ``.json`` file is read as JSON); ``None`` or a bundled name ("demo",
     "paper") loads the packaged one."""
     if path is None or str(path) in BUNDLED:
+        from importlib import resources  # here, not at start-up: it imports tempfile, shutil, bz2... (about 5 ms)
+
         name = "demo" if path is None else str(path)
         text = resources.files("funnelpilot").joinpath("data", BUNDLED[name]).read_text()
         source = f"bundled {name}"
