@@ -116,7 +116,7 @@ class UsdeFunnelLaw:
             u, e, theta_b, z, delta_hat, restarted = self._axis_law(
                 t_s, self.usde, self.funnel, euler, omega2, *ref, self._k_theta, self._k_omega
             )
-            if any_set(restarted):
+            if restarted is not False:
                 self.restarts = self.restarts + restarted
         else:  # one vehicle: axis by axis, on floats
             per_axis_out = [
@@ -150,14 +150,15 @@ class UsdeFunnelLaw:
     def _axis_law(self, t_s, usde, funnel, angle, omega2, r, r_dot, r_ddot, k_theta, k_omega) -> tuple:
         """Eqs. (6), (17)-(24) on one axis (floats) or on all axes of all vehicles (arrays): the Euler angle Omega1
         [rad] and rate Omega2 [rad/s], the reference r, r_dot, r_ddot; returns (u [rad/s^2], e [rad], theta_b
-        [rad], z [rad/s], Delta_hat [rad/s^2], restarted). The funnel restarts where |e| reaches RESTART_RATIO *
-        theta_b (and widens if it must)."""
+        [rad], z [rad/s], Delta_hat [rad/s^2], restarted: the axes restarted, or False for none). The funnel restarts
+        where |e| reaches RESTART_RATIO * theta_b (and widens if it must)."""
         delta_hat = usde.update(t_s, omega2)  # (6)
         e = wrap_pi(angle - r)  # e = Omega1 - r
         e_dot = omega2 - r_dot
         theta_b, theta_b_dot, theta_b_ddot = funnel.bound(t_s)  # (17)
         leaving = abs(e) >= RESTART_RATIO * theta_b
-        if leaving if isinstance(leaving, bool) else any_set(leaving):
+        restarting = leaving if isinstance(leaving, bool) else any_set(leaving)
+        if restarting:
             funnel.restart(t_s, e, leaving)
             theta_b, theta_b_dot, theta_b_ddot = funnel.bound(t_s)
         g, g_dot = virtual_control(e, e_dot, theta_b, theta_b_dot, theta_b_ddot, k_theta)
@@ -167,7 +168,7 @@ class UsdeFunnelLaw:
         if self.cross_weight_rad_s2 > 0.0:
             zeta, chi = funnel_variable(e, theta_b)  # (18), (20) corrected
             u = u - self.cross_weight_rad_s2 * chi * zeta
-        return u, e, theta_b, z, delta_hat, leaving
+        return u, e, theta_b, z, delta_hat, (leaving if restarting else False)
 
     def hold_input(self, u_rad_s2: np.ndarray) -> None:
         """Feed the USDE the Euler-angle acceleration u [rad/s^2] applied from now until the next step (the
