@@ -232,9 +232,9 @@ class FakeAutopilot(threading.Thread):
             self.mav.send(self.mav.param_value_encode(b"GUID_OPTIONS", float(self.guid_options), 6, 900, 123))
 
 
-def _client_and_fake(flavor: str, settings: OffboardSettings, **fake_kw):
+def _client_and_fake(flavor: str, settings: OffboardSettings, cls=None, **fake_kw):
     client = OffboardClient("udpin:127.0.0.1:0", settings).open()
-    fake = FakeAutopilot(flavor, client.local_address(), **fake_kw)
+    fake = (cls or FakeAutopilot)(flavor, client.local_address(), **fake_kw)
     fake.start()
     return client, fake
 
@@ -318,6 +318,52 @@ def test_fake_widened_funnel_is_reported():
     assert result.stop_reason is StopReason.DURATION
     assert result.widened_axes == ["roll"]
     assert abs(result.e[-1, 0]) < 5 * DEG  # converging towards the step
+
+
+class SlowHeartbeatAutopilot(FakeAutopilot):
+    """Accepts DO_SET_MODE into offboard, and then, as a real autopilot may, sends one HEARTBEAT that still shows
+    the old mode (it was built before the switch); the new mode shows only at the next 1 Hz HEARTBEAT, or never
+    (``switches=False``: an autopilot whose ACK said more than it did)."""
+
+    def __init__(self, *args, switches: bool = True, **kw) -> None:
+        super().__init__(*args, **kw)
+        self.switches = switches
+        self.first_offboard_heartbeat_t: float | None = None
+
+    def _handle(self, msg) -> None:
+        if msg.get_type() == "COMMAND_LONG" and msg.command == codec.MAV_CMD_DO_SET_MODE and msg.param2 == 6:
+            self.commands.append((msg.command, [msg.param1, msg.param2, msg.param3]))
+            self._ack(msg.command, codec.MAV_RESULT_ACCEPTED)
+            base, px4 = codec.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, codec.MAV_AUTOPILOT_PX4
+            self.mav.send(self.mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, px4, base, self.custom_mode, 4))
+            if self.switches:
+                self.custom_mode = codec.px4_custom_mode(int(msg.param2), int(msg.param3))
+            return
+        super()._handle(msg)
+
+    def _step(self) -> None:
+        if self.t >= self._next_heartbeat and self.offboard and self.first_offboard_heartbeat_t is None:
+            self.first_offboard_heartbeat_t = self.t
+        super()._step()
+
+
+def test_fake_control_engages_on_the_mode_ack_before_the_heartbeat_shows_it():
+    """MAVSDK's offboard start returns on the ACK; so does the client's: it engages on the next ATTITUDE, not up to
+    1 s later at the next HEARTBEAT, and lets pass the one HEARTBEAT built before the switch."""
+    result, fake = _fly_fake("px4", 3.0, cls=SlowHeartbeatAutopilot)
+    assert result.stop_reason is StopReason.DURATION, result.message
+    assert fake.first_offboard_heartbeat_t is not None
+    assert result.t0_s < fake.first_offboard_heartbeat_t - 0.2, (result.t0_s, fake.first_offboard_heartbeat_t)
+
+
+def test_fake_mode_accepted_but_never_shown_ends_the_flight():
+    """An ACK that the HEARTBEATs never confirm: the first old-mode HEARTBEAT passes (it may predate the switch),
+    the second ends the flight as mode-left, and nothing is fought for."""
+    result, fake = _fly_fake("px4", 30.0, cls=SlowHeartbeatAutopilot, switches=False)
+    assert result.stop_reason is StopReason.MODE_LEFT, result.message
+    assert "accepted, but the autopilot is in POSCTL" in result.message
+    assert result.engaged and result.t[-1] < 2.5
+    assert not fake.offboard
 
 
 def test_fake_mode_taken_away():

@@ -15,8 +15,10 @@ One thin socket loop around pure parts (``codec``, ``control.rate_mapping``, the
    asking for the mode;
 6. DO_SET_MODE: PX4 OFFBOARD / ArduPilot GUIDED_NOGPS (or GUIDED); TEMPORARILY_REJECTED is retried, other refusals
    end the flight (``autopilot-refused``, with the autopilot's STATUSTEXT); optional arming (``arm=True``);
-7. control engages on the first ATTITUDE after the HEARTBEAT shows the offboard mode: ``law.reset`` there, the
-   reference and the funnel start there;
+7. control engages on the first ATTITUDE after the mode change is accepted (its COMMAND_ACK, as MAVSDK's offboard
+   start does; or the HEARTBEAT, when the vehicle was in the mode already): ``law.reset`` there, the reference
+   and the funnel start there. A HEARTBEAT still showing the old mode after the ACK may predate the switch and is
+   let pass once; a second one ends the flight (``mode-left``);
 8. stop on: ``duration`` (autopilot clock), ``stale-telemetry`` (no valid ATTITUDE for ``stale_timeout_s``, wall
    clock), ``mode-left`` (the HEARTBEAT shows another mode: the pilot took over, nothing more is sent),
    ``interrupted`` (KeyboardInterrupt);
@@ -389,6 +391,7 @@ class OffboardClient:
         self._ref_ahead = None
         self._mode_requested = self._seen_offboard = False
         self._offboard_now = False
+        self._mode_acked, self._heartbeats_against_ack = False, 0
         self._rate_window = None
         self._rate_low = 0
 
@@ -412,6 +415,8 @@ class OffboardClient:
         self._prestream()
         if not codec.is_offboard_mode(self.autopilot, self._custom_mode):
             self._set_mode(self._offboard_mode(), "offboard")
+            # accepted: the autopilot is in the mode now (its next HEARTBEAT, up to 1 s away, will say so)
+            self._mode_acked = self._offboard_now = True
         self._mode_requested = True
         if arm:  # before engaging, so that the funnel starts when the vehicle can move
             params = codec.arm_params(self.autopilot, True, s.force_arm)
@@ -423,8 +428,9 @@ class OffboardClient:
         if not self._pump_until(lambda: self._phase is _Phase.ENGAGED, s.engage_timeout_s):
             raise _Stop(
                 StopReason.AUTOPILOT_REFUSED,
-                f"mode change accepted but the heartbeat still shows {self._mode_name()} after "
-                f"{s.engage_timeout_s:g} s" + self._statustext_suffix(),
+                f"mode change accepted but control did not engage within {s.engage_timeout_s:g} s (no ATTITUDE "
+                f"in {self._offboard_mode_name()}; the heartbeat shows {self._mode_name()})"
+                + self._statustext_suffix(),
             )
 
     def _prestream(self) -> None:
@@ -447,6 +453,9 @@ class OffboardClient:
             )
 
         self._pump_until(streamed, PRESTREAM_WALL_FACTOR * s.prestream_s)
+
+    def _offboard_mode_name(self) -> str:
+        return codec.mode_name(self.autopilot, self._offboard_mode())
 
     def _offboard_mode(self) -> int:
         if self.autopilot == "px4":
@@ -716,12 +725,25 @@ class OffboardClient:
             return
         self._custom_mode = int(msg.custom_mode)
         self._armed = bool(msg.base_mode & codec.MAV_MODE_FLAG_SAFETY_ARMED)
-        offboard = self._offboard_now = codec.is_offboard_mode(self.autopilot, self._custom_mode)
-        if offboard and self._phase in (_Phase.SETUP, _Phase.ENGAGING):
-            self._seen_offboard = True  # possibly while the DO_SET_MODE ack is still on its way
-        elif not offboard and self._seen_offboard and self._phase in (_Phase.ENGAGING, _Phase.ENGAGED):
-            self._phase = _Phase.DONE  # do not fight the pilot: nothing more is sent
-            self._pending_stop = _Stop(StopReason.MODE_LEFT, f"the autopilot switched to {self._mode_name()}")
+        offboard = codec.is_offboard_mode(self.autopilot, self._custom_mode)
+        flying = self._phase in (_Phase.SETUP, _Phase.ENGAGING, _Phase.ENGAGED)
+        if offboard:
+            self._offboard_now = True
+            self._seen_offboard = self._seen_offboard or flying  # possibly while the DO_SET_MODE ack is on its way
+        elif self._seen_offboard and self._phase in (_Phase.ENGAGING, _Phase.ENGAGED):
+            self._mode_left(f"the autopilot switched to {self._mode_name()}")
+        elif self._mode_acked and flying:
+            # the mode change was accepted, but no HEARTBEAT has shown it yet: the first one may have been sent
+            # before the switch; a second is a mode the pilot or the autopilot chose since
+            self._heartbeats_against_ack += 1
+            if self._heartbeats_against_ack > 1:
+                self._mode_left(f"the mode change was accepted, but the autopilot is in {self._mode_name()}")
+        else:
+            self._offboard_now = False
+
+    def _mode_left(self, message: str) -> None:
+        self._phase = _Phase.DONE  # do not fight the pilot: nothing more is sent
+        self._pending_stop = _Stop(StopReason.MODE_LEFT, message)
 
     def _on_attitude(self, msg: Any, arrival: float) -> None:
         # poll for the next ATTITUDE when this one answered our last command at once (lockstep)
@@ -1037,6 +1059,7 @@ class OffboardClient:
             self._phase = _Phase.WAIT_HEARTBEAT
         self._mode_requested = self._seen_offboard = False
         self._offboard_now = self.autopilot is not None and codec.is_offboard_mode(self.autopilot, self._custom_mode)
+        self._mode_acked, self._heartbeats_against_ack = False, 0  #: DO_SET_MODE accepted; HEARTBEATs since not in it
         self._pending_stop: _Stop | None = None
         self._stop_reason, self._stop_message = StopReason.INTERRUPTED, ""
         self._acks: dict[int, int] = {}
