@@ -88,8 +88,9 @@ def test_rate_loop_torque_then_settle_later_equals_update():
     np.testing.assert_array_equal(a.integral, b.integral)
 
 
-def test_one_vehicles_kinematics_on_floats_equal_the_batch_columns():
-    """(3,) states take math's sin and cos and float arithmetic; (3, N) batches numpy's: the same values."""
+def test_one_vehicles_kinematics_on_floats_agree_with_the_batch_columns():
+    """(3,) states take math's sin and cos and float arithmetic; (3, N) batches the half-angle tangent
+    (``sin_cos``): the same values within a few units in the last place, the same clipping of the pitch."""
     from funnelpilot.vehicle.kinematics import body_to_euler_rates, euler_to_body_rates, euler_trig
 
     rng = np.random.default_rng(4)
@@ -100,11 +101,27 @@ def test_one_vehicles_kinematics_on_floats_equal_the_batch_columns():
         for i in range(8):
             one = fn(euler[:, i].copy(), vec[:, i].copy(), 1.48)
             assert one.shape == (3,)
-            np.testing.assert_array_equal(one, batch[:, i])
+            np.testing.assert_allclose(one, batch[:, i], rtol=1e-14, atol=1e-14)
     trig = euler_trig(euler, 1.48)
     for i in range(8):
-        assert euler_trig(euler[:, i].copy(), 1.48) == tuple(float(t[i]) for t in trig)
+        np.testing.assert_allclose(euler_trig(euler[:, i].copy(), 1.48), [t[i] for t in trig], rtol=0, atol=5e-16)
     assert all(math.isnan(x) for x in euler_trig(np.array([np.nan, np.nan, 0.0]), 1.48))
+
+
+def test_sin_cos_from_the_half_angle_tangent_matches_numpy():
+    """The batch's sine and cosine from tan(x/2) agree with np.sin and np.cos within 4e-16 on the circle and far
+    beyond it, at 0, +-pi/2 and +-pi exactly, and give NaN where they do (NaN, +-inf)."""
+    from funnelpilot.vehicle.kinematics import sin_cos
+
+    rng = np.random.default_rng(12)
+    special = [0.0, -0.0, np.pi, -np.pi, np.pi / 2, -np.pi / 2, 1e-300, 5e-324]
+    x = np.concatenate((rng.uniform(-np.pi, np.pi, 200_000), rng.uniform(-1e6, 1e6, 20_000), special))
+    s, c = sin_cos(x.reshape(4, -1))  # any shape; the law and the plant pass (2, N)
+    assert np.abs(s.ravel() - np.sin(x)).max() <= 4e-16
+    assert np.abs(c.ravel() - np.cos(x)).max() <= 4e-16
+    with np.errstate(invalid="ignore"):  # inf warns as np.sin(inf) does
+        s, c = sin_cos(np.array([np.nan, np.inf, -np.inf]))
+    assert np.isnan(s).all() and np.isnan(c).all()
 
 
 def test_the_px4_mock_imports_neither_yaml_nor_ardupilots_dialect(tmp_path):

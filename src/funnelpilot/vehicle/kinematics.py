@@ -30,10 +30,26 @@ def components(values: np.ndarray) -> list | tuple:
     return values.tolist() if values.ndim == 1 else (values[0], values[1], values[2])
 
 
+def sin_cos(angles_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(sin x, cos x) of an array [rad] from t = tan(x/2): sin x = 2t/(1 + t^2), cos x = (1 - t^2)/(1 + t^2).
+
+    numpy's float64 tan is SIMD-vectorised on x86-64 and its sin and cos are not (numpy 2.4): on (2, 500) this
+    costs 6.5 us where np.sin and np.cos cost 9.3, and it agrees with them within 4e-16 (tests). At x = +-pi, t is
+    about 1.6e16 and the formulas still give 1.2e-16 and -1; NaN and inf give NaN, as np.sin does."""
+    t = np.tan(angles_rad * 0.5)
+    w = t * t
+    w += 1.0
+    np.divide(2.0, w, out=w)  # w = 2 / (1 + t^2)
+    s = t * w
+    w -= 1.0  # cos x = (1 - t^2) / (1 + t^2) = w - 1
+    return s, w
+
+
 def euler_trig(euler_rad: np.ndarray, pitch_limit_rad: float | None = None) -> tuple:
     """(sin phi, cos phi, sin theta, cos theta), pitch clipped to +-``pitch_limit_rad``: pass it as ``trig`` to the
     functions below to evaluate Gamma and Gamma^-1 at the same attitude without recomputing it. For one vehicle,
-    (3,), four Python floats from ``math`` (a quarter of numpy's cost on (2,); the same values)."""
+    (3,), four Python floats from ``math`` (a quarter of numpy's cost on (2,)); for a batch, rows from ``sin_cos``
+    (within 4e-16 of ``math``'s values)."""
     if euler_rad.ndim == 1:
         phi, pitch = euler_rad.tolist()[:2]
         if pitch_limit_rad is not None:
@@ -45,7 +61,7 @@ def euler_trig(euler_rad: np.ndarray, pitch_limit_rad: float | None = None) -> t
         abs(pitch) > pitch_limit_rad if pitch.ndim == 0 else np.abs(pitch).max() > pitch_limit_rad
     ):
         angles = vec3(euler_rad[0], np.clip(euler_rad[1], -pitch_limit_rad, pitch_limit_rad), 0.0)[:2]
-    s, c = np.sin(angles), np.cos(angles)
+    s, c = sin_cos(angles)
     return s[0], c[0], s[1], c[1]
 
 

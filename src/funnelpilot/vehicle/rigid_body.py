@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from funnelpilot.types import Command, VehicleState
-from funnelpilot.vehicle.kinematics import body_to_euler_rates, euler_accel, euler_to_body_rates, vec3
+from funnelpilot.vehicle.kinematics import body_to_euler_rates, euler_accel, euler_to_body_rates, sin_cos, vec3
 
 #: A disturbance as a function of time [s] returning an array broadcastable to (3,) or (3, N).
 Disturbance = Callable[[float], np.ndarray]
@@ -62,7 +62,7 @@ class _Rows:
 
     @staticmethod
     def trig(x) -> tuple:
-        s, c = np.sin(x[:2]), np.cos(x[:2])
+        s, c = sin_cos(x[:2])
         return s[0], c[0], s[1], c[1]
 
     @staticmethod
