@@ -77,7 +77,8 @@ def body_to_euler_rates(
     sphi, cphi, sth, cth = euler_trig(euler_rad, pitch_limit_rad) if trig is None else trig
     p, q, r = components(body_rates_rad_s)
     a = sphi * q + cphi * r
-    return vec3(p + sth / cth * a, cphi * q - sphi * r, a / cth)
+    psi_dot = a / cth  # and phi_dot = p + tan(theta) a = p + sin(theta) psi_dot
+    return vec3(p + sth * psi_dot, cphi * q - sphi * r, psi_dot)
 
 
 def euler_to_body_rates(

@@ -89,11 +89,9 @@ def _derivative(x, accel_in, gyro_coef, kind=_Rows):
     ``kinematics.body_to_euler_rates``, written out here because this is the integrator's inner loop."""
     sphi, cphi, stheta, ctheta = kind.trig(x)
     p, q, r = x[3], x[4], x[5]
-    sec_theta = 1.0 / ctheta
     a = sphi * q + cphi * r
-    return kind.pack(
-        (p + stheta * sec_theta * a, cphi * q - sphi * r, a * sec_theta, *_omega_dot((p, q, r), accel_in, gyro_coef))
-    )
+    psi_dot = a / ctheta
+    return kind.pack((p + stheta * psi_dot, cphi * q - sphi * r, psi_dot, *_omega_dot((p, q, r), accel_in, gyro_coef)))
 
 
 def _omega_dot(w, accel_in, gyro_coef) -> tuple:
