@@ -518,10 +518,12 @@ class MockServer:
                     self._stamp(v.time_boot_ms)
                 sent = self._sendto(data, dests)
             else:
-                msg = self.codec.telemetry(v, msg_id)
-                if msg is None or not dests:
+                if not dests:
                     continue
-                sent = self._sendto(self.codec.pack(msg), dests)
+                data = self.codec.telemetry_frame(v, msg_id)
+                if data is None:
+                    continue
+                sent = self._sendto(data, dests)
             lock_sent = lock_sent or (sent and msg_id == lock_id)
         return lock_sent
 

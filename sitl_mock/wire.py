@@ -8,7 +8,10 @@ Every outgoing message is built from a ``MockVehicle``'s state as the flavour fi
 
 The lockstep's two messages have fast frames: ``Codec.attitude_frame`` packs ATTITUDE and ``Codec.setpoint``
 decodes a datagram holding one SET_ATTITUDE_TARGET, with the same bytes and values as pymavlink's generic packer
-and parser (which handle everything else: other messages, signed frames, several frames in one datagram).
+and parser (which handle everything else: other messages, signed frames, several frames in one datagram). The
+other streams (ATTITUDE_QUATERNION, ATTITUDE_TARGET) are packed the same way by ``telemetry_frame``: through
+pymavlink they cost about 60 us each, which, sent after the ATTITUDE at PX4's 50 Hz, kept the mock busy while its
+client's answer waited.
 """
 
 from __future__ import annotations
@@ -66,7 +69,10 @@ MAVLINK2_MAGIC = 0xFD
 _V2_HEADER = struct.Struct("<BBBBBBBHB")
 _CRC = struct.Struct("<H")
 _ATTITUDE = mavlink.MAVLink_attitude_message
-_ATTITUDE_CRC_EXTRA = bytes((_ATTITUDE.crc_extra,))
+_QUATERNION = mavlink.MAVLink_attitude_quaternion_message
+_TARGET = mavlink.MAVLink_attitude_target_message
+#: message id -> (payload struct in wire order, crc_extra) of the frames ``Codec._frame`` packs
+_FRAMES = {cls.id: (cls.unpacker, bytes((cls.crc_extra,))) for cls in (_ATTITUDE, _QUATERNION, _TARGET)}
 _SETPOINT = mavlink.MAVLink_set_attitude_target_message
 _SETPOINT_ID = mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET  # 82
 _SETPOINT_SIZE = _SETPOINT.unpacker.size  # 39
@@ -83,6 +89,9 @@ def _crc(body: bytes, crc_extra: bytes) -> int:
     if _MCRF4XX is not None:
         return _MCRF4XX(body + crc_extra, 0xFFFF)
     return mavlink.x25crc(body + crc_extra).crc
+
+
+_ZERO4 = (0.0, 0.0, 0.0, 0.0)
 
 
 class Setpoint(NamedTuple):
@@ -175,15 +184,36 @@ class Codec:
         if self.mav.signing.sign_outgoing:
             return self.pack(self.attitude(v))
         e, w = v.measured.euler_rad, v.measured.body_rates_rad_s
-        payload = _ATTITUDE.unpacker.pack(v.time_boot_ms, *e.tolist(), *w.tolist())
+        return self._frame(MSG_ATTITUDE, v.time_boot_ms, *e.tolist(), *w.tolist())
+
+    def telemetry_frame(self, v: MockVehicle, msg_id: int) -> bytes | None:
+        """``pack(telemetry(v, msg_id))``, through a fast frame for the streams (ATTITUDE, ATTITUDE_QUATERNION,
+        ATTITUDE_TARGET: the same bytes and sequence numbers); None if not a message the mock can send."""
+        if msg_id not in _FRAMES or self.mav.signing.sign_outgoing:
+            msg = self.telemetry(v, msg_id)
+            return None if msg is None else self.pack(msg)
+        if msg_id == MSG_ATTITUDE:
+            return self.attitude_frame(v)
+        w = v.measured.body_rates_rad_s.tolist()
+        if msg_id == MSG_ATTITUDE_QUATERNION:  # repr_offset_q (an extension) zero: trimmed off the wire
+            return self._frame(msg_id, v.time_boot_ms, *euler_to_quaternion(v.measured.euler_rad).tolist(), *w, *_ZERO4)
+        mask, q = self._target_attitude(v)
+        r = v.rate_sp_rad_s.tolist()
+        return self._frame(msg_id, v.time_boot_ms, *q, *r, float(v.thrust), mask)  # wire order: type_mask last
+
+    def _frame(self, msg_id: int, *values: Any) -> bytes:
+        """The MAVLink 2 frame of message ``msg_id`` (one of ``_FRAMES``) with its payload fields in wire order
+        (pymavlink's ``ordered_fieldnames``, arrays flattened): pymavlink's bytes, without its message object."""
+        unpacker, crc_extra = _FRAMES[msg_id]
+        payload = unpacker.pack(*values)
         plen = len(payload)
         while plen > 1 and payload[plen - 1] == 0:  # MAVLink 2 drops trailing zero bytes
             plen -= 1
         mav = self.mav
-        header = _V2_HEADER.pack(MAVLINK2_MAGIC, plen, 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, MSG_ATTITUDE, 0)
+        header = _V2_HEADER.pack(MAVLINK2_MAGIC, plen, 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, msg_id, 0)
         body = header[1:] + payload[:plen]
         mav.seq = (mav.seq + 1) % 256
-        return header[:1] + body + _CRC.pack(_crc(body, _ATTITUDE_CRC_EXTRA))
+        return header[:1] + body + _CRC.pack(_crc(body, crc_extra))
 
     def ignorable(self, data: bytes, handled: frozenset[int]) -> bool:
         """True when ``data`` is exactly one unsigned MAVLink 2 frame of a message id not in ``handled``: nothing the
@@ -240,15 +270,19 @@ class Codec:
 
     def attitude_target(self, v: MockVehicle) -> Any:
         """The flown setpoint: body rates and thrust, type_mask ATTITUDE_IGNORE (128) unless flying an attitude."""
-        target = v.target
-        if target is not None and target.attitude_q is not None and v.in_offboard:
-            mask, q = 0, target.attitude_q
-        else:
-            mask, q = MASK_ATTITUDE_IGNORE, euler_to_quaternion(v.measured.euler_rad)
+        mask, q = self._target_attitude(v)
         r = v.rate_sp_rad_s
         return self.mav.attitude_target_encode(
-            v.time_boot_ms, mask, [float(x) for x in q], float(r[0]), float(r[1]), float(r[2]), float(v.thrust)
+            v.time_boot_ms, mask, q, float(r[0]), float(r[1]), float(r[2]), float(v.thrust)
         )
+
+    @staticmethod
+    def _target_attitude(v: MockVehicle) -> tuple[int, list[float]]:
+        """ATTITUDE_TARGET's type_mask and q: the attitude flown, or the measured one with ATTITUDE_IGNORE."""
+        target = v.target
+        if target is not None and target.attitude_q is not None and v.in_offboard:
+            return 0, [float(x) for x in target.attitude_q]
+        return MASK_ATTITUDE_IGNORE, euler_to_quaternion(v.measured.euler_rad).tolist()
 
     def telemetry(self, v: MockVehicle, msg_id: int) -> Any | None:
         """The message ``msg_id`` of the vehicle's state, or None if not one the mock can send."""

@@ -461,3 +461,26 @@ def test_mavsdk_style_commands_over_the_wire(mock):
     assert m.command(512, nan, nan, nan, nan, nan, nan, nan).result == 0  # id "0": a HEARTBEAT
     assert m.command(511, 30, nan, nan, nan, nan, nan, nan).result == 2  # DENIED, and the mock lives on
     assert m.recv("HEARTBEAT", cond=lambda h: h.base_mode & 128).autopilot == 12
+
+
+def test_fast_telemetry_frames_are_pymavlinks_bytes(demo_cfg):
+    """ATTITUDE, ATTITUDE_QUATERNION and ATTITUDE_TARGET (rates flown, and an attitude flown) packed by
+    ``Codec.telemetry_frame``: byte for byte pymavlink's frames, sequence numbers included, over random states."""
+    from sitl_mock.vehicle import MSG_ATTITUDE, MSG_ATTITUDE_QUATERNION, MSG_ATTITUDE_TARGET
+    from sitl_mock.wire import Codec
+
+    rng = np.random.default_rng(5)
+    v = make_vehicle(demo_cfg, PX4, armed_at_boot=True)
+    fast, slow = Codec(1, PX4), Codec(1, PX4)
+    fast.mav.seq = slow.mav.seq = 250  # through the wrap at 255
+    for k in range(60):
+        if k == 30:  # fly an attitude: ATTITUDE_TARGET carries its q and type_mask 0
+            v.command(176, (1, 6, 0))
+        q = rng.normal(size=4)
+        v.set_attitude_target(0 if k >= 30 else 128, q / np.linalg.norm(q), rng.normal(size=3), rng.uniform())
+        v.step()
+        v.measured = type(v.measured)(rng.uniform(-3.0, 3.0, 3), rng.normal(0.0, 2.0, 3) * (k % 7 != 0))
+        for msg_id in (MSG_ATTITUDE, MSG_ATTITUDE_QUATERNION, MSG_ATTITUDE_TARGET):
+            assert fast.telemetry_frame(v, msg_id) == slow.pack(slow.telemetry(v, msg_id)), (k, msg_id)
+    assert fast.mav.seq == slow.mav.seq
+    assert v.in_offboard and v.target.attitude_q is not None

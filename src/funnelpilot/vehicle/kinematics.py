@@ -124,10 +124,12 @@ _INV_TWO_PI = 1.0 / _TWO_PI
 
 
 def euler_to_quaternion(euler_rad: np.ndarray) -> np.ndarray:
-    """ZYX Euler angles [rad] to the unit quaternion (w, x, y, z), body to NED."""
+    """ZYX Euler angles [rad] to the unit quaternion (w, x, y, z), body to NED: shape (3,) -> (4,), (3, N) ->
+    (4, N). One attitude's trig is ``math``'s (a sixth of numpy's cost on scalars; the same values)."""
     hr, hp, hy = 0.5 * euler_rad[0], 0.5 * euler_rad[1], 0.5 * euler_rad[2]
-    cr, sr, cp, sp, cy, sy = np.cos(hr), np.sin(hr), np.cos(hp), np.sin(hp), np.cos(hy), np.sin(hy)
-    return np.stack(
+    cos, sin, stack = (math.cos, math.sin, np.array) if euler_rad.ndim == 1 else (np.cos, np.sin, np.stack)
+    cr, sr, cp, sp, cy, sy = cos(hr), sin(hr), cos(hp), sin(hp), cos(hy), sin(hy)
+    return stack(
         (
             cr * cp * cy + sr * sp * sy,
             sr * cp * cy - cr * sp * sy,
