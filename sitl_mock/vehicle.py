@@ -701,7 +701,7 @@ class MockVehicle:
         memo = dict(plant)  # the plant may memoize its last d(t) for the next step: leave that as the step left it
         try:
             dist = self.plant.disturbance_torque(record.t_s, w) + np.zeros(3)
-            delta = self.plant.lumped_disturbance(VehicleState(record.euler_rad, w), command, record.t_s)
+            delta = self.plant.lumped_disturbance(VehicleState(record.euler_rad, w), command, record.t_s, dist)
         finally:
             plant.clear()
             plant.update(memo)

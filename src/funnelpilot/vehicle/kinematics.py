@@ -95,21 +95,19 @@ def euler_to_body_rates(
 
 
 def euler_accel(euler_rad: np.ndarray, body_rates_rad_s: np.ndarray, body_accel_rad_s2: np.ndarray) -> np.ndarray:
-    """Euler-angle acceleration d/dt(Gamma omega) = Gamma omega_dot + Gamma_dot omega [rad/s^2] (the left of eq. 3)."""
-    phi, theta = euler_rad[0], euler_rad[1]
-    sphi, cphi, sth, cth = np.sin(phi), np.cos(phi), np.sin(theta), np.cos(theta)
-    q, r = body_rates_rad_s[1], body_rates_rad_s[2]
-    euler_rates = body_to_euler_rates(euler_rad, body_rates_rad_s)
-    dphi, dth = euler_rates[0], euler_rates[1]
+    """Euler-angle acceleration d/dt(Gamma omega) = Gamma omega_dot + Gamma_dot omega [rad/s^2] (the left of eq. 3).
+    One vehicle's on floats (the mock's log computes it every step), a batch's on rows."""
+    trig = euler_trig(euler_rad)
+    sphi, cphi, sth, cth = trig
+    _, q, r = components(body_rates_rad_s)
+    dphi, dth, _ = components(body_to_euler_rates(euler_rad, body_rates_rad_s, trig=trig))
+    g0, g1, g2 = components(body_to_euler_rates(euler_rad, body_accel_rad_s2, trig=trig))  # Gamma omega_dot
     a = sphi * q + cphi * r
     da_dangles = (cphi * q - sphi * r) * dphi  # d(a)/dt from the angles only
-    gamma_omega_dot = body_to_euler_rates(euler_rad, body_accel_rad_s2)
-    return gamma_omega_dot + np.stack(
-        (
-            dth / cth**2 * a + sth / cth * da_dangles,
-            (-sphi * q - cphi * r) * dphi,
-            da_dangles / cth + a * sth / cth**2 * dth,
-        )
+    return vec3(
+        g0 + (dth / cth**2 * a + sth / cth * da_dangles),
+        g1 + (-sphi * q - cphi * r) * dphi,
+        g2 + (da_dangles / cth + a * sth / cth**2 * dth),
     )
 
 

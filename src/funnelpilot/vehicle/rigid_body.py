@@ -14,7 +14,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from funnelpilot.types import Command, VehicleState
-from funnelpilot.vehicle.kinematics import body_to_euler_rates, euler_accel, euler_to_body_rates, sin_cos, vec3
+from funnelpilot.vehicle.kinematics import (
+    body_to_euler_rates,
+    components,
+    euler_accel,
+    euler_to_body_rates,
+    sin_cos,
+    vec3,
+)
 
 #: A disturbance as a function of time [s] returning an array broadcastable to (3,) or (3, N).
 Disturbance = Callable[[float], np.ndarray]
@@ -159,8 +166,9 @@ class RigidBody:
 
     def body_accel(self, body_rates: np.ndarray, torque_nm: np.ndarray, dist_nm: np.ndarray) -> np.ndarray:
         """omega_dot = J^-1 (-omega x J omega + F + d) [rad/s^2] (eq. 1), J diagonal."""
-        inv_j = column(self._inv_inertia, body_rates)
-        return np.array(_omega_dot(body_rates, (torque_nm + dist_nm) * inv_j, column(self._gyro_coef, body_rates)))
+        accel_in = (torque_nm + dist_nm) * column(self._inv_inertia, body_rates)
+        gyro = column(self._gyro_coef, body_rates)
+        return vec3(*_omega_dot(components(body_rates), components(accel_in), components(gyro)))  # (3,): on floats
 
     def step(self, state: VehicleState, command: Command, t_s: float, dt_s: float) -> VehicleState:
         """Advance by ``dt_s`` [s] with F held over the step (RK4 on x = [Theta; omega]): on floats for one vehicle,
@@ -182,11 +190,15 @@ class RigidBody:
         x1 = kind.ahead(x0, h / 6.0, kind.rk4_slope(k1, k2, k3, k4))  # x0 + h/6 (k1 + 2 k2 + 2 k3 + k4)
         return VehicleState(kind.array(x1[:3]), kind.array(x1[3:]))
 
-    def lumped_disturbance(self, state: VehicleState, command: Command, t_s: float) -> np.ndarray:
-        """The true Delta of eq. (3): d/dt(Gamma omega) - u, with u = Gamma J_Theta^-1 F [rad/s^2]."""
+    def lumped_disturbance(
+        self, state: VehicleState, command: Command, t_s: float, disturbance_nm: np.ndarray | None = None
+    ) -> np.ndarray:
+        """The true Delta of eq. (3): d/dt(Gamma omega) - u, with u = Gamma J_Theta^-1 F [rad/s^2].
+        ``disturbance_nm``: d(t_s) if the caller has it (else ``disturbance_torque``)."""
         torque = self.applied_torque(command)
         w = state.body_rates_rad_s
-        wdot = self.body_accel(w, torque, self.disturbance_torque(t_s, w))
+        d = self.disturbance_torque(t_s, w) if disturbance_nm is None else disturbance_nm
+        wdot = self.body_accel(w, torque, d)
         u = body_to_euler_rates(state.euler_rad, torque / column(self.inertia_nominal, w))
         return euler_accel(state.euler_rad, w, wdot) - u
 
