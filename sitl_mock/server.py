@@ -36,6 +36,7 @@ from typing import IO, Any
 
 from pymavlink.dialects.v20 import common as mavlink  # the constants; wire.Codec speaks the flavour's dialect
 
+from funnelpilot.polling import poll
 from sitl_mock.faults import LinkFaults
 from sitl_mock.vehicle import (
     MAV_CMD_COMPONENT_ARM_DISARM,
@@ -398,19 +399,9 @@ class MockServer:
             timeout_s = min(timeout_s, self.faults.next_release_s() - time.monotonic())
         if timeout_s <= 0.0:
             return
-        if spin_s > 0.0:
-            start = time.perf_counter()
-            end = start + min(spin_s, timeout_s)
-            while True:
-                if select.select(self._rlist, (), (), 0.0)[0]:
-                    return
-                now = time.perf_counter()
-                if now >= end:
-                    break
-            timeout_s -= now - start
-            if timeout_s <= 0.0:
-                return
-        select.select(self._rlist, [], [], timeout_s)
+        left = poll(self._rlist, spin_s, timeout_s)
+        if left is not None:
+            select.select(self._rlist, [], [], left)
 
     def _step(self) -> bool:
         """One physics step and its telemetry; True if an attitude message went out."""

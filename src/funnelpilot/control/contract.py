@@ -70,6 +70,13 @@ def all_set(mask: np.ndarray) -> bool:
     return False not in mask.tolist() if mask.ndim == 1 else bool(mask.all())
 
 
+def status_with_rejected(status: dict[str, np.ndarray], rejected: int) -> dict[str, np.ndarray]:
+    """A controller's ``status()``: a copy of its internals after the last step, with the count of refused states."""
+    s = dict(status)
+    s["rejected"] = np.asarray(rejected)
+    return s
+
+
 def zero_command(like: np.ndarray) -> Command:
     """The all-zero command shaped like ``like``."""
     return Command(np.zeros_like(like, dtype=float), np.zeros_like(like, dtype=float))

@@ -48,7 +48,14 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from funnelpilot.control.contract import command_from_accel, finite, per_axis, require_positive, zero_command
+from funnelpilot.control.contract import (
+    command_from_accel,
+    finite,
+    per_axis,
+    require_positive,
+    status_with_rejected,
+    zero_command,
+)
 from funnelpilot.types import Command, Reference, VehicleState
 from funnelpilot.vehicle.kinematics import PITCH_LIMIT_RAD, body_to_euler_rates, wrap_pi
 
@@ -217,6 +224,4 @@ class Hua2018:
 
     def status(self) -> dict[str, np.ndarray]:
         """e = wrap(Theta - r) [rad], the controller's e_td/e_dot_td/s, TD and ESO outputs, u, rejected."""
-        s = dict(self._status)
-        s["rejected"] = np.asarray(self.rejected)
-        return s
+        return status_with_rejected(self._status, self.rejected)

@@ -28,7 +28,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from funnelpilot.control.contract import command_from_torque, finite, per_axis, require_positive, zero_command
+from funnelpilot.control.contract import (
+    command_from_torque,
+    finite,
+    per_axis,
+    require_positive,
+    status_with_rejected,
+    zero_command,
+)
 from funnelpilot.types import Command, Reference, VehicleState
 from funnelpilot.vehicle.kinematics import PITCH_LIMIT_RAD, euler_to_body_rates, wrap_pi
 from funnelpilot.vehicle.rate_loop import PX4_RATE_D, PX4_RATE_FF, PX4_RATE_I, PX4_RATE_INT_LIM, PX4_RATE_P, RateLoop
@@ -118,6 +125,4 @@ class PX4Cascade:
 
     def status(self) -> dict[str, np.ndarray]:
         """e [rad], rate_sp [rad/s], torque_norm, rate_integral, u [rad/s^2] after the last step, and rejected."""
-        s = dict(self._status)
-        s["rejected"] = np.asarray(self.rejected)
-        return s
+        return status_with_rejected(self._status, self.rejected)

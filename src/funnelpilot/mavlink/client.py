@@ -42,7 +42,6 @@ import csv
 import logging
 import math
 import os
-import select
 import time
 from collections import deque
 from collections.abc import Callable, Mapping
@@ -75,6 +74,7 @@ from funnelpilot.mavlink.signing import (
     refuse_unsigned,
     signing_timestamp,
 )
+from funnelpilot.polling import poll
 from funnelpilot.types import Reference, VehicleState
 from funnelpilot.vehicle.kinematics import PITCH_LIMIT_RAD
 
@@ -585,19 +585,9 @@ class OffboardClient:
     def _wait(self, timeout_s: float) -> None:
         """Wait for data on the link for up to ``timeout_s`` [s]: poll for ``_spin_s`` first, then sleep."""
         fd = self._fd
-        if self._spin_s > 0.0 and fd is not None:
-            start = time.perf_counter()
-            end = start + min(self._spin_s, timeout_s)
-            while True:
-                if select.select((fd,), (), (), 0.0)[0]:
-                    return
-                now = time.perf_counter()
-                if now >= end:
-                    break
-            timeout_s -= now - start
-            if timeout_s <= 0.0:
-                return
-        self._conn.select(timeout_s)
+        left = timeout_s if fd is None else poll((fd,), self._spin_s, timeout_s)
+        if left is not None:
+            self._conn.select(left)
 
     def _recv(self) -> Any:
         """The next message on the link, or None: ``recv_msg``, with ATTITUDE decoded by codec on a UDP link."""
