@@ -31,6 +31,7 @@ import socket
 import struct
 import sys
 import time
+from collections import deque
 from dataclasses import dataclass
 from typing import IO, Any
 
@@ -69,6 +70,9 @@ MAX_WAIT_S = 0.05
 MAX_LAG_S = 0.25
 #: Most CSV rows left to write while the client computes before they are written whatever comes in.
 MAX_PENDING = 256
+#: Rows whose true d and Delta are computed at once, on (3, K) arrays, while the client computes: 32 rows cost
+#: about as much as 3 one by one, and each row's formatting then fits the client's ~50 us between two.
+TRUTH_CHUNK = 32
 #: In lockstep, poll the socket this long [s] for the client's answer before sleeping (0 with a single CPU).
 _CPUS = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 LOCKSTEP_SPIN_S = 1e-3 if _CPUS > 1 else 0.0
@@ -248,6 +252,7 @@ class MockServer:
         self._events_shown = 0
         self._log = CsvLog(options.log_path) if options.log_path else None
         self._pending: list[StepRecord] = []  #: steps flown whose CSV row is written while the client computes
+        self._truthful: deque[StepRecord] = deque()  #: of those, the ones with their true d and Delta
         self._prepared = False  #: the next step's client-independent work is done
         self._wake_r, self._wake_w = socket.socketpair()  #: request_stop wakes a sleeping loop through this pair
         self._wake_r.setblocking(False)
@@ -384,17 +389,24 @@ class MockServer:
     def _wait(self, timeout_s: float, spin_s: float = 0.0) -> None:
         """Until a datagram arrives or ``timeout_s`` [s] passes: the idle work, a poll for ``spin_s``, then sleep.
 
-        The idle work yields to the client: CSV rows are written one by one while nothing has arrived (the rest
-        waits for the next idle moment, at most ``MAX_PENDING`` rows)."""
+        The idle work yields to the client: CSV rows are written one by one while nothing has arrived, their truth
+        computed ``TRUTH_CHUNK`` rows at a time (the rest waits for the next idle moment, at most ``MAX_PENDING``
+        rows)."""
         if not self._prepared:
             self.vehicle.prepare_step()
             self._prepared = True
-        pending = self._pending
-        if pending:
-            if len(pending) > MAX_PENDING:
+        pending, truthful = self._pending, self._truthful
+        if pending or truthful:
+            if len(pending) + len(truthful) > MAX_PENDING:
                 self._flush_log()
-            while pending and not select.select(self._rlist, (), (), 0.0)[0]:
-                self._log.write(self.vehicle.with_truth(pending.pop(0)))
+            while not select.select(self._rlist, (), (), 0.0)[0]:
+                if truthful:
+                    self._log.write(truthful.popleft())
+                elif len(pending) >= TRUTH_CHUNK:
+                    truthful.extend(self.vehicle.with_truth_many(pending))
+                    pending.clear()
+                else:
+                    break
         if self._delays:
             timeout_s = min(timeout_s, self.faults.next_release_s() - time.monotonic())
         if timeout_s <= 0.0:
@@ -421,10 +433,12 @@ class MockServer:
         return sent
 
     def _flush_log(self) -> None:
-        """Write the CSV rows of the steps flown, with the true d and Delta (``MockVehicle.with_truth``)."""
+        """Write the CSV rows of the steps flown, in order, with the true d and Delta (``MockVehicle.with_truth``)."""
+        while self._truthful:
+            self._log.write(self._truthful.popleft())
         if self._pending:
-            for record in self._pending:
-                self._log.write(self.vehicle.with_truth(record))
+            for record in self.vehicle.with_truth_many(self._pending):
+                self._log.write(record)
             self._pending.clear()
 
     def _show_events(self) -> None:

@@ -253,7 +253,10 @@ class DisturbanceSignal:
         self._exprs = tuple(exprs)
         self._values: dict[float, np.ndarray] = {}
 
-    def __call__(self, t_s: float) -> np.ndarray:
+    def __call__(self, t_s: float | np.ndarray) -> np.ndarray:
+        """d(t_s), (3,), or at an array of times (K,), (3, K) (the log's truth for several steps at once)."""
+        if isinstance(t_s, np.ndarray):
+            return np.array([e(t_s) + np.zeros_like(t_s) for e in self._exprs])
         d = self._values.get(t_s)
         if d is None:
             d = np.array([e(t_s) for e in self._exprs])
@@ -707,6 +710,27 @@ class MockVehicle:
             plant.update(memo)
         r = record
         return StepRecord(r.t_s, r.euler_rad, w, r.rate_sp_rad_s, r.torque_nm, dist, delta, r.armed, r.custom_mode)
+
+    def with_truth_many(self, records: list[StepRecord]) -> list[StepRecord]:
+        """``with_truth`` of several records at once, on (3, K) arrays: the same equations (``lumped_disturbance``),
+        one numpy operation for all K rows; values within 1e-12 of ``with_truth``'s (tests). One record: as is."""
+        if len(records) < 2:
+            return [self.with_truth(r) for r in records]
+        t = np.array([r.t_s for r in records])
+        euler = np.array([r.euler_rad for r in records]).T
+        w = np.array([r.body_rates_rad_s for r in records]).T
+        torque = np.array([r.torque_nm for r in records]).T
+        plant = vars(self.plant)
+        memo = dict(plant)
+        try:
+            dist = self.plant.disturbance_torque(t, w) + np.zeros_like(w)
+            command = Command(torque, np.zeros_like(torque))
+            delta = self.plant.lumped_disturbance(VehicleState(euler, w), command, float(t[0]), dist)
+        finally:
+            plant.clear()
+            plant.update(memo)
+        # StepRecord(*r[:5], d, Delta, *r[7:]): a quarter of the cost of NamedTuple._replace
+        return [StepRecord(*r[:5], d, de, *r[7:]) for r, d, de in zip(records, dist.T, delta.T)]
 
     def prepare_step(self) -> None:
         """Work of the next ``step`` that does not depend on the client (the rate loop's integral, the disturbance

@@ -484,3 +484,32 @@ def test_fast_telemetry_frames_are_pymavlinks_bytes(demo_cfg):
             assert fast.telemetry_frame(v, msg_id) == slow.pack(slow.telemetry(v, msg_id)), (k, msg_id)
     assert fast.mav.seq == slow.mav.seq
     assert v.in_offboard and v.target.attitude_q is not None
+
+
+@pytest.mark.parametrize("kind", ["torque", "acceleration"])
+def test_log_truth_of_many_rows_at_once_equals_row_by_row(demo_cfg, kind):
+    """The mock computes its log's true d and Delta 32 rows at a time on (3, K) arrays while the client computes:
+    the same values as ``with_truth`` row by row (1e-12), for torque and acceleration disturbances, over steps
+    with rate setpoints up to the rate limits."""
+    import copy
+
+    cfg = copy.deepcopy(demo_cfg)
+    cfg["scenario"]["disturbance_kind"] = kind
+    v = make_vehicle(cfg, PX4, armed_at_boot=True)
+    v.set_attitude_target(128, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.5)
+    v.command(176, (1, 6, 0))  # OFFBOARD, with a setpoint streaming
+    assert v.in_offboard
+    rng = np.random.default_rng(3)
+    records = []
+    for k in range(40):
+        v.set_attitude_target(128, (1.0, 0.0, 0.0, 0.0), rng.normal(0.0, 1.0 if k % 5 else 30.0, 3), 0.5)
+        records.append(v.step())
+    one_by_one = [v.with_truth(r) for r in records]
+    together = v.with_truth_many(records)
+    assert len(together) == len(records)
+    for a, b in zip(one_by_one, together):
+        assert (a.t_s, a.armed, a.custom_mode) == (b.t_s, b.armed, b.custom_mode)
+        np.testing.assert_allclose(b.disturbance_nm, a.disturbance_nm, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(b.delta_rad_s2, a.delta_rad_s2, rtol=1e-12, atol=1e-12)
+    deltas = np.array([r.delta_rad_s2 for r in together])
+    assert np.ptp(deltas, axis=0).min() > 0.0 and np.abs(np.array([r.torque_nm for r in records])).max() > 0.1
