@@ -698,39 +698,38 @@ class MockVehicle:
     def with_truth(self, record: StepRecord) -> StepRecord:
         """``record`` with the true d(t) [N m] and lumped Delta [rad/s^2] of its step (pure: from the record's state
         and applied torque, so it can be computed after the step, e.g. while waiting for the client)."""
-        w = record.body_rates_rad_s
-        command = Command(record.torque_nm, np.zeros(3))  # applied torque: the plant's saturation changes nothing
-        plant = vars(self.plant)
-        memo = dict(plant)  # the plant may memoize its last d(t) for the next step: leave that as the step left it
-        try:
-            dist = self.plant.disturbance_torque(record.t_s, w) + np.zeros(3)
-            delta = self.plant.lumped_disturbance(VehicleState(record.euler_rad, w), command, record.t_s, dist)
-        finally:
-            plant.clear()
-            plant.update(memo)
         r = record
-        return StepRecord(r.t_s, r.euler_rad, w, r.rate_sp_rad_s, r.torque_nm, dist, delta, r.armed, r.custom_mode)
+        dist, delta = self._truth(r.t_s, r.euler_rad, r.body_rates_rad_s, r.torque_nm)
+        return StepRecord(*r[:5], dist, delta, *r[7:])
 
     def with_truth_many(self, records: list[StepRecord]) -> list[StepRecord]:
-        """``with_truth`` of several records at once, on (3, K) arrays: the same equations (``lumped_disturbance``),
-        one numpy operation for all K rows; values within 1e-12 of ``with_truth``'s (tests). One record: as is."""
+        """``with_truth`` of several records at once, on (3, K) arrays: the same equations, one numpy operation for
+        all K rows; values within 1e-12 of ``with_truth``'s (tests). One record: ``with_truth``, on floats."""
         if len(records) < 2:
             return [self.with_truth(r) for r in records]
         t = np.array([r.t_s for r in records])
         euler = np.array([r.euler_rad for r in records]).T
         w = np.array([r.body_rates_rad_s for r in records]).T
         torque = np.array([r.torque_nm for r in records]).T
+        dist, delta = self._truth(t, euler, w, torque)
+        # StepRecord(*r[:5], d, Delta, *r[7:]): a quarter of the cost of NamedTuple._replace
+        return [StepRecord(*r[:5], d, de, *r[7:]) for r, d, de in zip(records, dist.T, delta.T)]
+
+    def _truth(self, t_s, euler_rad, body_rates_rad_s, torque_nm) -> tuple[np.ndarray, np.ndarray]:
+        """The true d [N m] and Delta [rad/s^2] (``RigidBody.lumped_disturbance``) at ``t_s`` (a time, or K times)
+        of states and applied torques, (3,) or (3, K). The plant is left as the step left it: it may memoize its
+        last d(t) for the next step."""
+        w = body_rates_rad_s
         plant = vars(self.plant)
         memo = dict(plant)
         try:
-            dist = self.plant.disturbance_torque(t, w) + np.zeros_like(w)
-            command = Command(torque, np.zeros_like(torque))
-            delta = self.plant.lumped_disturbance(VehicleState(euler, w), command, float(t[0]), dist)
+            dist = self.plant.disturbance_torque(t_s, w) + np.zeros_like(w)
+            command = Command(torque_nm, np.zeros_like(w))  # applied torque: the plant's saturation changes nothing
+            delta = self.plant.lumped_disturbance(VehicleState(euler_rad, w), command, t_s, dist)
         finally:
             plant.clear()
             plant.update(memo)
-        # StepRecord(*r[:5], d, Delta, *r[7:]): a quarter of the cost of NamedTuple._replace
-        return [StepRecord(*r[:5], d, de, *r[7:]) for r, d, de in zip(records, dist.T, delta.T)]
+        return dist, delta
 
     def prepare_step(self) -> None:
         """Work of the next ``step`` that does not depend on the client (the rate loop's integral, the disturbance
