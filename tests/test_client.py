@@ -366,6 +366,39 @@ def test_fake_mode_accepted_but_never_shown_ends_the_flight():
     assert not fake.offboard
 
 
+class SlowIntervalAutopilot(FakeAutopilot):
+    """Streams ATTITUDE at its default 50 Hz for 0.2 s of its clock after SET_MESSAGE_INTERVAL arrives, then at the
+    requested rate, and only then acknowledges (an autopilot busy at boot)."""
+
+    def __init__(self, *args, **kw) -> None:
+        super().__init__(*args, **kw)
+        self._interval_due: tuple[float, float, int] | None = None
+
+    def _handle(self, msg) -> None:
+        if msg.get_type() == "COMMAND_LONG" and msg.command == codec.MAV_CMD_SET_MESSAGE_INTERVAL:
+            self._interval_due = (self.t + 0.2, msg.param2 * 1e-6, msg.command)
+            return
+        super()._handle(msg)
+
+    def _step(self) -> None:
+        if self._interval_due is not None and self.t >= self._interval_due[0]:
+            _, self.interval_s, command = self._interval_due
+            self._interval_due = None
+            self._next_attitude = self.t
+            self._ack(command, codec.MAV_RESULT_ACCEPTED)
+        super()._step()
+
+
+def test_fake_stream_at_its_old_rate_before_the_request_is_answered_is_no_gap():
+    """``gaps`` counts steps longer than 3 periods of the requested rate: the default 50 Hz stream before the
+    autopilot has answered SET_MESSAGE_INTERVAL (20 ms steps, 12 ms at 250 Hz) is not a gap."""
+    settings = fast_settings(demo_config(), command_timeout_s=2.0)
+    result, fake = _fly_fake("px4", 2.0, settings=settings, cls=SlowIntervalAutopilot)
+    assert result.stop_reason is StopReason.DURATION, result.message
+    assert fake.interval_s == pytest.approx(0.004)  # the request took effect, 0.2 s late
+    assert result.gaps == 0
+
+
 def test_fake_mode_taken_away():
     def pilot(fake):
         _wait_offboard_for(fake, 1.0)

@@ -392,6 +392,7 @@ class OffboardClient:
         self._mode_requested = self._seen_offboard = False
         self._offboard_now = False
         self._mode_acked, self._heartbeats_against_ack = False, 0
+        self._gaps_from_t = math.inf
         self._rate_window = None
         self._rate_low = 0
 
@@ -403,6 +404,7 @@ class OffboardClient:
         self._phase = _Phase.SETUP
         interval = codec.message_interval_params(codec.MSG_ID_ATTITUDE, s.attitude_rate_hz)
         result = self._command(codec.MAV_CMD_SET_MESSAGE_INTERVAL, interval)
+        self._gaps_from_t = None  # gaps count from the next ATTITUDE on: before it, the stream ran at its old rate
         if result != codec.MAV_RESULT_ACCEPTED:
             self._warn(
                 f"SET_MESSAGE_INTERVAL(ATTITUDE, {s.attitude_rate_hz:g} Hz): "
@@ -766,7 +768,9 @@ class OffboardClient:
                 self._out_of_order += 1
                 self._reject("attitude-out-of-order")
                 return
-            if t_s - self._attitude_t > self._gap_s:
+            if self._gaps_from_t is None:  # the first ATTITUDE since the rate request was answered
+                self._gaps_from_t = t_s
+            if t_s - self._attitude_t > self._gap_s and self._attitude_t >= self._gaps_from_t:
                 self._gaps += 1
         self._unwrap(msg.time_boot_ms)
         if self._attitude_first_t is None:
@@ -1039,6 +1043,8 @@ class OffboardClient:
         self._rate_limit = np.asarray(s.rate_limit_rad_s, dtype=float)
         self._guard_limit = tuple(float(v) for v in s.rate_limit_rad_s)  #: the send guard's rate limit [rad/s]
         self._gap_s = 3.0 / s.attitude_rate_hz  #: a longer step between two ATTITUDE is a gap [s]
+        #: autopilot time [s] of the first ATTITUDE at the requested rate (None: the next one; inf: not asked yet)
+        self._gaps_from_t: float | None = math.inf
         self._pitch_limit = getattr(law, "pitch_limit_rad", PITCH_LIMIT_RAD)
         self._spin_s, self._command_sent_at = 0.0, -math.inf
         self._ref_ahead: tuple[float, Reference] | None = None  #: (t since engagement [s], reference) looked ahead
