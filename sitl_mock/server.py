@@ -71,7 +71,7 @@ MAX_LAG_S = 0.25
 #: Most CSV rows left to write while the client computes before they are written whatever comes in.
 MAX_PENDING = 256
 #: Rows whose true d and Delta are computed at once, on (3, K) arrays, while the client computes: 32 rows cost
-#: about as much as 3 one by one, and each row's formatting then fits the client's ~50 us between two.
+#: about as much as 7 one by one (113 us against 15 each), and each row's formatting then fits the client's ~50 us.
 TRUTH_CHUNK = 32
 #: In lockstep, poll the socket this long [s] for the client's answer before sleeping (0 with a single CPU).
 _CPUS = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
