@@ -17,12 +17,12 @@ client's answer waited.
 from __future__ import annotations
 
 import importlib
-import struct
 from typing import Any, NamedTuple
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from funnelpilot import mavframe
 from funnelpilot.vehicle.kinematics import euler_to_quaternion
 from sitl_mock.settings import ARDUPILOT, PX4
 from sitl_mock.vehicle import (
@@ -64,10 +64,6 @@ SENSORS = (
 )
 
 
-MAVLINK2_MAGIC = 0xFD
-#: MAVLink 2 header: magic, len, incompat_flags, compat_flags, seq, sysid, compid, msgid (24 bit: 16 + 8).
-_V2_HEADER = struct.Struct("<BBBBBBBHB")
-_CRC = struct.Struct("<H")
 _ATTITUDE = mavlink.MAVLink_attitude_message
 _QUATERNION = mavlink.MAVLink_attitude_quaternion_message
 _TARGET = mavlink.MAVLink_attitude_target_message
@@ -77,18 +73,6 @@ _SETPOINT = mavlink.MAVLink_set_attitude_target_message
 _SETPOINT_ID = mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET  # 82
 _SETPOINT_SIZE = _SETPOINT.unpacker.size  # 39
 _SETPOINT_CRC_EXTRA = bytes((_SETPOINT.crc_extra,))
-
-
-#: pymavlink's CRC-16/MCRF4XX function (fastcrc's) when it has one; None: its pure-Python x25crc.
-_MCRF4XX = getattr(mavlink, "mcrf4xx", None)
-
-
-def _crc(body: bytes, crc_extra: bytes) -> int:
-    """MAVLink's checksum of header-without-magic + payload + crc_extra (pymavlink's x25crc; fastcrc's function
-    directly when there is one: the x25crc object around it costs three times the CRC)."""
-    if _MCRF4XX is not None:
-        return _MCRF4XX(body + crc_extra, 0xFFFF)
-    return mavlink.x25crc(body + crc_extra).crc
 
 
 _ZERO4 = (0.0, 0.0, 0.0, 0.0)
@@ -205,21 +189,16 @@ class Codec:
         """The MAVLink 2 frame of message ``msg_id`` (one of ``_FRAMES``) with its payload fields in wire order
         (pymavlink's ``ordered_fieldnames``, arrays flattened): pymavlink's bytes, without its message object."""
         unpacker, crc_extra = _FRAMES[msg_id]
-        payload = unpacker.pack(*values)
-        plen = len(payload)
-        while plen > 1 and payload[plen - 1] == 0:  # MAVLink 2 drops trailing zero bytes
-            plen -= 1
         mav = self.mav
-        header = _V2_HEADER.pack(MAVLINK2_MAGIC, plen, 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, msg_id, 0)
-        body = header[1:] + payload[:plen]
+        data = mavframe.frame(msg_id, unpacker.pack(*values), mav.seq, mav.srcSystem, mav.srcComponent, crc_extra)
         mav.seq = (mav.seq + 1) % 256
-        return header[:1] + body + _CRC.pack(_crc(body, crc_extra))
+        return data
 
     def ignorable(self, data: bytes, handled: frozenset[int]) -> bool:
         """True when ``data`` is exactly one unsigned MAVLink 2 frame of a message id not in ``handled``: nothing the
         mock acts on, so it need not be decoded (decoding it would give a message that is then ignored)."""
         n = len(data)
-        if n < 12 or data[0] != MAVLINK2_MAGIC or data[2] or n != data[1] + 12 or not self._fast_in():
+        if n < 12 or data[0] != mavframe.MAGIC or data[2] or n != data[1] + 12 or not self._fast_in():
             return False
         return (data[7] | data[8] << 8 | data[9] << 16) not in handled
 
@@ -227,13 +206,13 @@ class Codec:
         """The SET_ATTITUDE_TARGET of a datagram that is exactly one unsigned MAVLink 2 SET_ATTITUDE_TARGET frame
         with a valid checksum; None for anything else (give it to ``decode``). Values as pymavlink decodes them."""
         n = len(data)
-        if n < 12 or data[0] != MAVLINK2_MAGIC or data[2] or data[7] != _SETPOINT_ID or data[8] or data[9]:
+        if n < 12 or data[0] != mavframe.MAGIC or data[2] or data[7] != _SETPOINT_ID or data[8] or data[9]:
             return None
         plen = data[1]
         if n != plen + 12 or not 0 < plen <= _SETPOINT_SIZE or not self._fast_in():
             return None
         end = 10 + plen
-        if _CRC.unpack_from(data, end)[0] != _crc(data[1:end], _SETPOINT_CRC_EXTRA):
+        if not mavframe.crc_ok(data, end, _SETPOINT_CRC_EXTRA):
             return None
         payload = data[10:end]
         if plen < _SETPOINT_SIZE:

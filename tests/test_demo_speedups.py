@@ -11,9 +11,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from funnelpilot.config import load_config
 from funnelpilot.control.rate_mapping import body_rate_setpoint, thrust_setpoint
-from funnelpilot.mavlink import codec
 from funnelpilot.vehicle.rate_loop import RateLoop
-from sitl_mock import wire
 from sitl_mock.faults import FaultSettings, LinkFaults
 from sitl_mock.settings import PX4, settings_from_config
 from sitl_mock.vehicle import MockVehicle
@@ -35,12 +33,18 @@ def test_the_lazy_generators_draw_the_streams_of_the_seed():
 
 
 def test_the_crc_shortcut_is_pymavlinks_x25crc():
+    """``mavframe.crc`` (fastcrc's function, as pymavlink's dialects call it) and its fallback without fastcrc
+    (pymavlink's generator's x25crc) both give the dialect's x25crc."""
+    from pymavlink.generator.mavcrc import x25crc
+
+    from funnelpilot import mavframe
+
     rng = np.random.default_rng(0)
     for n in (0, 1, 9, 38, 280):
         body = rng.integers(0, 256, n, dtype=np.uint8).tobytes()
         for extra in (b"\x27", b"\xfe"):
             want = mavlink.x25crc(body + extra).crc
-            assert codec._crc(body, extra) == want and wire._crc(body, extra) == want
+            assert mavframe.crc(body, extra) == want and x25crc(body + extra).crc == want
 
 
 def test_the_rate_loop_keeps_its_integral_over_a_non_finite_sample():

@@ -20,12 +20,12 @@ imported directly so that the wire version does not depend on the ``MAVLINK20`` 
 from __future__ import annotations
 
 import math
-import struct
 from typing import Any
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from funnelpilot import mavframe
 from funnelpilot.types import VehicleState
 
 #: The pymavlink module (MAVLink 2, ardupilotmega dialect) used by the client and the tests.
@@ -334,28 +334,12 @@ def heartbeat_fields() -> dict[str, Any]:
 
 # -------------------------------------------------------------------------------------------------- fast frames
 
-MAVLINK2_MAGIC = 0xFD  # 253
-#: MAVLink 2 header: magic, len, incompat_flags, compat_flags, seq, sysid, compid, msgid (24 bit: 16 + 8).
-_V2_HEADER = struct.Struct("<BBBBBBBHB")
-_CRC = struct.Struct("<H")
 _ATTITUDE = mavlink2.MAVLink_attitude_message
 _ATTITUDE_SIZE = _ATTITUDE.unpacker.size  # 28
 _ATTITUDE_CRC_EXTRA = bytes((_ATTITUDE.crc_extra,))
 _SET_ATTITUDE_TARGET = mavlink2.MAVLink_set_attitude_target_message
 _SET_ATTITUDE_TARGET_ID = mavlink2.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET  # 82
 _SET_ATTITUDE_TARGET_CRC_EXTRA = bytes((_SET_ATTITUDE_TARGET.crc_extra,))
-
-
-#: pymavlink's CRC-16/MCRF4XX function (fastcrc's) when it has one; None: its pure-Python x25crc.
-_MCRF4XX = getattr(mavlink2, "mcrf4xx", None)
-
-
-def _crc(body: bytes, crc_extra: bytes) -> int:
-    """MAVLink's checksum (CRC-16/MCRF4XX of header-without-magic + payload + crc_extra), pymavlink's x25crc
-    (called directly when fastcrc is there: the x25crc object around it costs three times the CRC)."""
-    if _MCRF4XX is not None:
-        return _MCRF4XX(body + crc_extra, 0xFFFF)
-    return mavlink2.x25crc(body + crc_extra).crc
 
 
 class AttitudeMessage:
@@ -404,13 +388,13 @@ def parse_attitude_frame(data: bytes) -> AttitudeMessage | None:
     """
     n = len(data)
     # magic, incompat_flags 0 (unsigned), msgid 30 (low, mid, high bytes)
-    if n < 12 or data[0] != MAVLINK2_MAGIC or data[2] or data[7] != 30 or data[8] or data[9]:
+    if n < 12 or data[0] != mavframe.MAGIC or data[2] or data[7] != 30 or data[8] or data[9]:
         return None
     plen = data[1]
     if n != plen + 12 or not 0 < plen <= _ATTITUDE_SIZE:
         return None
     end = 10 + plen
-    if _CRC.unpack_from(data, end)[0] != _crc(data[1:end], _ATTITUDE_CRC_EXTRA):
+    if not mavframe.crc_ok(data, end, _ATTITUDE_CRC_EXTRA):
         return None
     payload = data[10:end]
     if plen < _ATTITUDE_SIZE:
@@ -424,7 +408,7 @@ def unused_frame(data: bytes, used: frozenset[int] | set[int]) -> bool:
     with a valid checksum: a frame the caller may log and drop without decoding it (pymavlink would decode it to a
     message the caller ignores)."""
     n = len(data)
-    if n < 12 or data[0] != MAVLINK2_MAGIC or data[2] or n != data[1] + 12:
+    if n < 12 or data[0] != mavframe.MAGIC or data[2] or n != data[1] + 12:
         return False
     msg_id = data[7] | data[8] << 8 | data[9] << 16
     if msg_id in used:
@@ -432,7 +416,7 @@ def unused_frame(data: bytes, used: frozenset[int] | set[int]) -> bool:
     msg_type = mavlink2.mavlink_map.get(msg_id)
     if msg_type is None:
         return False
-    return _CRC.unpack_from(data, n - 2)[0] == _crc(data[1 : n - 2], bytes((msg_type.crc_extra,)))
+    return mavframe.crc_ok(data, n - 2, bytes((msg_type.crc_extra,)))
 
 
 def set_attitude_target_frame(fields: dict[str, Any], seq: int, src_system: int, src_component: int) -> bytes:
@@ -454,13 +438,9 @@ def set_attitude_target_frame(fields: dict[str, Any], seq: int, src_system: int,
         fields["target_component"],
         fields["type_mask"],
     )
-    plen = len(payload)
-    while plen > 1 and payload[plen - 1] == 0:
-        plen -= 1
-    msg_id = _SET_ATTITUDE_TARGET_ID
-    header = _V2_HEADER.pack(MAVLINK2_MAGIC, plen, 0, 0, seq, src_system, src_component, msg_id & 0xFFFF, msg_id >> 16)
-    body = header[1:] + payload[:plen]
-    return header[:1] + body + _CRC.pack(_crc(body, _SET_ATTITUDE_TARGET_CRC_EXTRA))
+    return mavframe.frame(
+        _SET_ATTITUDE_TARGET_ID, payload, seq, src_system, src_component, _SET_ATTITUDE_TARGET_CRC_EXTRA
+    )
 
 
 def rates_command_frame(
@@ -496,12 +476,9 @@ def rates_command_frame(
         int(target_component),
         RATES_THRUST_TYPE_MASK,  # the last payload byte, never 0: nothing to strip
     )
-    msg_id = _SET_ATTITUDE_TARGET_ID
-    header = _V2_HEADER.pack(
-        MAVLINK2_MAGIC, len(payload), 0, 0, seq, src_system, src_component, msg_id & 0xFFFF, msg_id >> 16
+    return mavframe.frame(
+        _SET_ATTITUDE_TARGET_ID, payload, seq, src_system, src_component, _SET_ATTITUDE_TARGET_CRC_EXTRA
     )
-    body = header[1:] + payload
-    return header[:1] + body + _CRC.pack(_crc(body, _SET_ATTITUDE_TARGET_CRC_EXTRA))
 
 
 # --------------------------------------------------------------------------------------------------------- modes
