@@ -315,7 +315,7 @@ def load_config(path: str | Path | None = None) -> dict[str, Any]:
 
         name = "demo" if path is None else str(path)
         text = resources.files("funnelpilot").joinpath("data", BUNDLED[name]).read_text()
-        source = f"bundled {name}"
+        source, is_json = f"bundled {name}", False
     else:
         p = Path(path)
         try:
@@ -324,8 +324,7 @@ def load_config(path: str | Path | None = None) -> dict[str, Any]:
             raise ConfigError(f"{path}: cannot read config ({exc.strerror or exc})") from None
         except UnicodeDecodeError as exc:
             raise ConfigError(f"{path}: not a text file (byte {exc.start})") from None
-        name, source = p.stem, str(path)
-    is_json = path is not None and str(path) not in BUNDLED and Path(path).suffix.lower() == ".json"
+        name, source, is_json = p.stem, str(path), p.suffix.lower() == ".json"
     data = parse_json(text, source) if is_json else parse_yaml(text, source)
     try:
         return validate(data, name)
