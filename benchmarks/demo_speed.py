@@ -8,7 +8,10 @@ factor counts it, without the mock's process start-up); the steps flown, the cli
 whole command's wall time (Python start-up, imports, the offline simulation and the summary included). Then the
 medians over the runs.
 
-Run: ``.venv/bin/python benchmarks/demo_speed.py [--runs 5] [--flavor px4]``.
+``--mock-start both`` alternates the demo's two ways of starting the mock (``fork``, its default on Linux, and
+``exec``, a new ``python -m sitl_mock``) run by run, and prints the medians of each.
+
+Run: ``.venv/bin/python benchmarks/demo_speed.py [--runs 5] [--flavor px4] [--mock-start fork|exec|both]``.
 """
 
 from __future__ import annotations
@@ -24,10 +27,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def run_demo(flavor: str) -> tuple[dict, float]:
+def run_demo(flavor: str, mock_start: str) -> tuple[dict, float]:
     t0 = time.perf_counter()
     out = subprocess.run(
-        [sys.executable, "-m", "funnelpilot.cli", "demo", "--flavor", flavor, "--json"],
+        [sys.executable, "-m", "funnelpilot.cli", "demo", "--flavor", flavor, "--mock-start", mock_start, "--json"],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -43,28 +46,35 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--runs", type=int, default=5)  # this VM stalls for 2-65 ms now and then: a median of 3 moves
     p.add_argument("--flavor", default="px4", choices=("px4", "ardupilot"))
+    p.add_argument("--mock-start", default="fork", choices=("fork", "exec", "both"))
     args = p.parse_args()
-    walls, factors, engaged = [], [], []
+    ways = ("fork", "exec") if args.mock_start == "both" else (args.mock_start,)
+    runs: dict[str, list[dict]] = {way: [] for way in ways}
     print(f"funnelpilot demo --flavor {args.flavor} (20 s scenario, lockstep), {args.runs} runs:")
     for i in range(args.runs):
-        flight, total = run_demo(args.flavor)
-        wall, factor = flight["wall_s"], flight["speedup_vs_realtime"]
-        link = flight["link"]
-        walls.append(wall)
-        factors.append(factor)
-        engaged.append(flight["engaged_speedup_vs_realtime"])
+        for way in ways if i % 2 == 0 else ways[::-1]:
+            flight, total = run_demo(args.flavor, way)
+            flight["whole_command_s"] = total
+            runs[way].append(flight)
+            link = flight["link"]
+            print(
+                f"  run {i + 1} ({way}): {flight['steps']} steps, wall {flight['wall_s']:.3f} s, "
+                f"{flight['speedup_vs_realtime']:5.1f}x real time (target >= 20x), "
+                f"{flight['engaged_speedup_vs_realtime']:5.1f}x while engaged ({flight['engaged_wall_s']:.3f} s); "
+                f"loop latency median {link['latency_ms_median'] * 1e3:.0f} us, "
+                f"p99 {link['latency_ms_p99'] * 1e3:.0f} us; {flight['stop_reason']}, funnel held "
+                f"{flight['funnel_held']}; whole command {total:.2f} s"
+            )
+    for way, flights in runs.items():
+        walls = [f["wall_s"] for f in flights]
+        factors = [f["speedup_vs_realtime"] for f in flights]
+        engaged = [f["engaged_speedup_vs_realtime"] for f in flights]
+        whole = [f["whole_command_s"] for f in flights]
         print(
-            f"  run {i + 1}: {flight['steps']} steps, wall {wall:.3f} s, {factor:5.1f}x real time "
-            f"(target >= 20x), {engaged[-1]:5.1f}x while engaged ({flight['engaged_wall_s']:.3f} s); "
-            f"loop latency median {link['latency_ms_median'] * 1e3:.0f} us, "
-            f"p99 {link['latency_ms_p99'] * 1e3:.0f} us; {flight['stop_reason']}, funnel held "
-            f"{flight['funnel_held']}; whole command {total:.2f} s"
+            f"  median ({way}): wall {statistics.median(walls):.3f} s, {statistics.median(factors):.1f}x real time, "
+            f"{statistics.median(engaged):.1f}x while engaged, whole command {statistics.median(whole):.2f} s; "
+            f"best {min(walls):.3f} s, {max(factors):.1f}x, {max(engaged):.1f}x while engaged"
         )
-    print(
-        f"  median: wall {statistics.median(walls):.3f} s, {statistics.median(factors):.1f}x real time, "
-        f"{statistics.median(engaged):.1f}x while engaged; best {min(walls):.3f} s, {max(factors):.1f}x, "
-        f"{max(engaged):.1f}x while engaged"
-    )
 
 
 if __name__ == "__main__":

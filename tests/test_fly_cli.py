@@ -11,10 +11,12 @@ from pymavlink import mavutil
 from .conftest import cli_argv, free_udp_port, start_mock
 
 
-@pytest.mark.parametrize("flavor", ["px4", "ardupilot"])
-def test_demo_json(flavor, tmp_path):
+@pytest.mark.parametrize(("flavor", "mock_start"), [("px4", []), ("ardupilot", []), ("px4", ["--mock-start", "exec"])])
+def test_demo_json(flavor, mock_start, tmp_path):
     out = subprocess.run(
-        cli_argv("demo", "--flavor", flavor, "--duration", "3", "--json", "--plot", str(tmp_path / "figs")),
+        cli_argv(
+            "demo", "--flavor", flavor, "--duration", "3", "--json", "--plot", str(tmp_path / "figs"), *mock_start
+        ),
         capture_output=True,
         text=True,
         timeout=120,

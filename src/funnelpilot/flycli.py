@@ -146,13 +146,17 @@ def cmd_fly(args: argparse.Namespace) -> int:
     return 0 if result.stop_reason in CLEAN_STOPS else EXIT_FAILED
 
 
-def _start_mock(flavor: str, port: int, cfg: dict[str, Any], tmp: Path) -> subprocess.Popen:
+def _start_mock(
+    flavor: str, port: int, cfg: dict[str, Any], tmp: Path, how: str = "exec"
+) -> subprocess.Popen | mock_process.ForkedMock:
     """The mock flying ``cfg``, handed over as JSON (the config the client validated, read without PyYAML), its
-    CSV log at ``tmp``/mock.csv."""
+    CSV log at ``tmp``/mock.csv; ``how``: "exec" (``python -m sitl_mock``) or "fork" (this process forked)."""
     scenario = tmp / "scenario.json"
     scenario.write_text(json.dumps(cfg))
     extra = ["--log", str(tmp / "mock.csv"), "--config", str(scenario)]
     try:
+        if how == "fork":
+            return mock_process.start_forked(flavor, port, *extra)
         return mock_process.start(flavor, port, *extra)
     except RuntimeError as exc:
         raise ClientError(str(exc)) from None
@@ -243,6 +247,9 @@ def _factor(value: float | None) -> str:
 def cmd_demo(args: argparse.Namespace) -> int:
     from funnelpilot import sim
 
+    if args.mock_start == "fork" and not mock_process.FORK_START:
+        print(f"funnelpilot demo: --mock-start fork works on Linux only, not on {sys.platform}", file=sys.stderr)
+        return 2
     cfg = load_config(args.config)
     duration = args.duration if args.duration is not None else cfg["scenario"]["duration_s"]
     with sigterm_ends_flight(), tempfile.TemporaryDirectory(prefix="funnelpilot-demo-") as tmp:
@@ -252,7 +259,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         gc.freeze()  # as in cmd_fly: a full collection in flight stalled the loop for 15 ms once a demo
         wall0 = time.perf_counter()  # the demo's wall time: from starting the mock to its exit
         try:
-            mock = _start_mock(args.flavor, client.local_address()[1], cfg, Path(tmp))
+            mock = _start_mock(args.flavor, client.local_address()[1], cfg, Path(tmp), args.mock_start)
             try:
                 result = client.fly(law, reference, duration, arm=True, log_path=args.log)
             finally:
@@ -338,4 +345,11 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     d.add_argument("--plot", metavar="DIR", default=None, help="write the demo's figures as PNG into DIR")
     d.add_argument("--log", default=None, metavar="FILE", help="also write the flight's .tlog and CSV")
     d.add_argument("--json", action="store_true", help="print {flight, offline} as one JSON object")
+    d.add_argument(
+        "--mock-start",
+        choices=("fork", "exec"),
+        default="fork" if mock_process.FORK_START else "exec",
+        help="start the mock by forking this process (Linux; the default there) or as a new python -m sitl_mock "
+        "(elsewhere)",
+    )
     d.set_defaults(func=cmd_demo)
