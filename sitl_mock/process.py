@@ -13,11 +13,18 @@ import select
 import signal
 import subprocess
 import sys
+import threading
 import time
 import traceback
 
 #: Whether ``start_forked`` may be used: Linux only (macOS frameworks are not fork-safe; Windows has no fork).
 FORK_START = sys.platform.startswith("linux")
+
+
+def can_fork() -> bool:
+    """``FORK_START``, and this process runs one thread (a fork copies only the calling thread: a lock another
+    thread held at that moment would stay locked in the child)."""
+    return FORK_START and threading.active_count() == 1
 
 
 def mock_argv(flavor: str, target_port: int, *extra: str, lockstep: bool = True) -> list[str]:
@@ -166,7 +173,7 @@ def _run_child(argv: list[str], out_w: int, err_w: int) -> None:
 
 
 def start_forked(flavor: str, target_port: int, *extra: str, lockstep: bool = True) -> ForkedMock:
-    """As ``start``, in a forked child of this process (Linux: ``FORK_START``); RuntimeError if it fails."""
+    """As ``start``, in a forked child of this process (where ``can_fork()``); RuntimeError if it fails."""
     proc = ForkedMock(mock_argv(flavor, target_port, *extra, lockstep=lockstep)[3:])
     _check_started(proc, proc.readline())
     return proc

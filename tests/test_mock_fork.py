@@ -1,16 +1,19 @@
 """The demo's forked mock (``sitl_mock.process.start_forked``): it flies as ``python -m sitl_mock`` does, keeps
 none of the parent's sockets, reports through its own pipes even when the parent's stdout is captured, stops on
-SIGTERM whatever handler the parent installed, and refuses bad arguments with the mock's own message."""
+SIGTERM whatever handler the parent installed, refuses bad arguments with the mock's own message, and gives way to
+a new interpreter while other threads run."""
 
 from __future__ import annotations
 
 import os
 import signal
 import socket
+import subprocess
+import threading
 
 import pytest
 
-from funnelpilot.flycli import OffboardClient, ReferenceSignal, build_law, load_config
+from funnelpilot.flycli import OffboardClient, ReferenceSignal, _start_mock, build_law, load_config
 from sitl_mock import process as mock_process
 
 pytestmark = pytest.mark.skipif(not mock_process.FORK_START, reason="the forked start is Linux-only")
@@ -76,3 +79,24 @@ def test_stop_kills_a_forked_mock_that_ignores_sigterm():
                 os.kill(mock.pid, signal.SIGKILL)
                 mock.wait(5)
     assert mock.returncode == -signal.SIGKILL
+
+
+def test_demo_start_takes_a_new_interpreter_while_threads_run(tmp_path):
+    cfg = load_config(None)
+    release = threading.Event()
+    worker = threading.Thread(target=release.wait, daemon=True)
+    worker.start()
+    try:
+        assert not mock_process.can_fork()  # a fork would copy only this thread; a lock the other held stays held
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sink:
+            sink.bind(("127.0.0.1", 0))
+            mock = _start_mock("px4", sink.getsockname()[1], cfg, tmp_path, "fork")
+            try:
+                assert isinstance(mock, subprocess.Popen)
+            finally:
+                line = mock_process.stop(mock)
+    finally:
+        release.set()
+        worker.join(5)
+    assert line.startswith("sitl_mock: px4 stopped (SIGTERM)")
+    assert mock_process.can_fork()

@@ -150,12 +150,13 @@ def _start_mock(
     flavor: str, port: int, cfg: dict[str, Any], tmp: Path, how: str = "exec"
 ) -> subprocess.Popen | mock_process.ForkedMock:
     """The mock flying ``cfg``, handed over as JSON (the config the client validated, read without PyYAML), its
-    CSV log at ``tmp``/mock.csv; ``how``: "exec" (``python -m sitl_mock``) or "fork" (this process forked)."""
+    CSV log at ``tmp``/mock.csv; ``how``: "exec" (``python -m sitl_mock``) or "fork" (this process forked, if it
+    runs a single thread; else as "exec")."""
     scenario = tmp / "scenario.json"
     scenario.write_text(json.dumps(cfg))
     extra = ["--log", str(tmp / "mock.csv"), "--config", str(scenario)]
     try:
-        if how == "fork":
+        if how == "fork" and mock_process.can_fork():  # else (threads running) a new interpreter, as "exec"
             return mock_process.start_forked(flavor, port, *extra)
         return mock_process.start(flavor, port, *extra)
     except RuntimeError as exc:
