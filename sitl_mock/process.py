@@ -80,7 +80,12 @@ class ForkedMock:
         for stream in (sys.stdout, sys.stderr):  # what is buffered here must not be written twice
             if stream is not None:
                 stream.flush()
-        pid = os.fork()
+        try:
+            pid = os.fork()
+        except OSError:
+            for fd in (out_r, out_w, err_r, err_w):
+                os.close(fd)
+            raise
         if pid == 0:  # the child: never returns
             _run_child(argv, out_w, err_w)
         os.close(out_w)
@@ -109,6 +114,8 @@ class ForkedMock:
         return self.returncode
 
     def wait(self, timeout: float | None = None) -> int:
+        if timeout is None and self.returncode is None:
+            self.returncode = os.waitstatus_to_exitcode(os.waitpid(self.pid, 0)[1])
         end = None if timeout is None else time.monotonic() + timeout
         while self.poll() is None:
             if end is not None and time.monotonic() >= end:
