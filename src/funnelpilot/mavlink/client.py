@@ -1,6 +1,6 @@
 """The MAVLink offboard client: ATTITUDE in, the USDE-funnel law, SET_ATTITUDE_TARGET (body rates + thrust) out.
 
-One thin socket loop around pure parts (``codec``, ``control.rate_mapping``, the law):
+One thin loop around pure parts (``codec``, ``control.rate_mapping``, the law) and the socket's I/O (``link``):
 
 1. open any pymavlink URL (``udpin:0.0.0.0:14540``, ``udpout:``, ``tcp:``, a serial device ``/dev/ttyUSB0,57600``)
    as system 245, component 191 (onboard computer), MAVLink 2;
@@ -51,7 +51,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from pymavlink import mavutil
 
 from funnelpilot.control.rate_mapping import body_rate_setpoint, thrust_setpoint
 from funnelpilot.mavlink import codec
@@ -68,13 +67,8 @@ from funnelpilot.mavlink.flight import (
     Terminated,
     TlogWriter,
 )
-from funnelpilot.mavlink.signing import (
-    SIGNING_KEY_BYTES,
-    SigningMAVLink,
-    refuse_unsigned,
-    signing_timestamp,
-)
-from funnelpilot.polling import poll
+from funnelpilot.mavlink.link import Link
+from funnelpilot.mavlink.signing import SIGNING_KEY_BYTES
 from funnelpilot.types import Reference, VehicleState
 from funnelpilot.vehicle.kinematics import PITCH_LIMIT_RAD
 
@@ -107,23 +101,6 @@ RATE_LOW_STOP_WINDOWS = 5
 RATE_JUMP_WINDOWS = 3
 #: Relative slack on the rate limit in the send guard (float32 rounding on the wire is applied after the guard).
 GUARD_RATE_SLACK = 1e-9
-#: URL schemes pymavlink opens (a serial device is a path such as /dev/ttyUSB0 or COM3).
-URL_SCHEMES = ("udpin", "udpout", "udp", "udpbcast", "tcp", "tcpin")
-
-
-def check_url(url: str) -> None:
-    """``LinkError`` for a URL pymavlink cannot open: an unknown scheme, a missing host or port."""
-    device, _ = split_url(url)
-    if device.startswith("/") or device.upper().startswith("COM"):
-        return
-    scheme, sep, rest = device.partition(":")
-    if not sep or scheme not in URL_SCHEMES:
-        raise LinkError(
-            f"cannot open {url!r}: unknown URL scheme {scheme!r} (use {', '.join(URL_SCHEMES)} or a serial device)"
-        )
-    host, sep, port = rest.rpartition(":")
-    if not sep or not port.isdigit() or not 0 <= int(port) <= 65535:
-        raise LinkError(f"cannot open {url!r}: expected {scheme}:HOST:PORT with a port in 0..65535")
 
 
 def command_is_safe(rates, thrust: float, rate_limit) -> bool:
@@ -157,14 +134,6 @@ def bad_data_category(reason: str) -> str:
     if "unknown" in text:
         return "unknown-id"
     return "bad-frame"
-
-
-def split_url(url: str) -> tuple[str, int]:
-    """pymavlink device and baud rate from a URL; a serial device may carry ``,BAUD`` (default 57600)."""
-    device, _, baud = url.rpartition(",")
-    if device and baud.isdigit():
-        return device, int(baud)
-    return url, 57600
 
 
 #: Messages acted on only when they come from the engaged autopilot (system and component); others are counted.
@@ -218,65 +187,34 @@ class OffboardClient:
             settings = OffboardSettings.from_config(settings)
         self.url = url
         self.settings: OffboardSettings = settings
-        self._conn: Any = None
+        self._link: Link | None = None
         self.autopilot: str | None = None
         self.target_system: int | None = None
         self.target_component = codec.MAV_COMP_ID_AUTOPILOT1
-        self._tlog: TlogWriter | None = None
         self._custom_mode = 0
         self._armed = False
-        self._udp = False  #: a mavutil UDP link: datagrams are read here and ATTITUDE decoded by codec
-        self._fd: int | None = None  #: the link's file descriptor for polling (None: cannot poll)
-        self._spin_s = 0.0  #: how long to poll before sleeping in select [s] (0: do not poll)
         self._command_sent_at = -math.inf  #: perf_counter of the last SET_ATTITUDE_TARGET answering an ATTITUDE
 
     # ------------------------------------------------------------------------------------------------- link
 
     def open(self) -> OffboardClient:
         """Open the link (MAVLink 2). Returns self."""
-        if self._conn is not None:
-            return self
-        check_url(self.url)
-        device, baud = split_url(self.url)
-        s = self.settings
-        try:
-            conn = mavutil.mavlink_connection(
-                device, baud=baud, source_system=s.source_system, source_component=s.source_component
+        if self._link is None:
+            s = self.settings
+            self._link = Link.open(
+                self.url, s.source_system, s.source_component, self._signing_key, self._signing_link_id
             )
-        except Exception as err:  # noqa: BLE001 - pymavlink raises many kinds; each is "cannot open"
-            raise LinkError(f"cannot open {self.url!r}: {err}") from None
-        # MAVLink 2 whatever MAVLINK20 says, and no auto-switch that would replace this parser.
-        mav_class = codec.MAVLINK.MAVLink if self._signing_key is None else SigningMAVLink
-        conn.mav = mav_class(conn, srcSystem=s.source_system, srcComponent=s.source_component)
-        conn.mav.robust_parsing = True
-        conn.WIRE_PROTOCOL_VERSION = "2.0"
-        conn.first_byte = False
-        if self._signing_key is not None:
-            signing = conn.mav.signing
-            signing.secret_key = self._signing_key
-            signing.sign_outgoing = True
-            signing.allow_unsigned_callback = refuse_unsigned
-            signing.link_id = self._signing_link_id
-            signing.timestamp = signing_timestamp()
-        self._conn = conn
-        self._udp = type(conn) is mavutil.mavudp
-        fd = getattr(conn, "fd", None)
-        self._fd = fd if isinstance(fd, int) and fd >= 0 else None
         return self
 
     def local_address(self) -> tuple[str, int] | None:
         """(host, port) the link's socket is bound to, for UDP/TCP links (e.g. ``udpin:127.0.0.1:0``)."""
-        sock = getattr(self._conn, "port", None)
-        try:
-            return sock.getsockname()[:2]
-        except (AttributeError, OSError):
-            return None
+        return None if self._link is None else self._link.local_address()
 
     def close(self) -> None:
         """Close the link."""
-        if self._conn is not None:
-            self._conn.close()
-            self._conn = None
+        if self._link is not None:
+            self._link.close()
+            self._link = None
 
     def __enter__(self) -> OffboardClient:
         return self.open()
@@ -533,7 +471,7 @@ class OffboardClient:
                 target_component=self.target_component,
                 confirmation=confirmation,
             )
-            self._send(self._conn.mav.command_long_encode(**fields_))
+            self._link.send(self._link.mav.command_long_encode(**fields_))
             deadline = time.monotonic() + s.command_timeout_s
             while self._serve_until(lambda: command in self._acks, deadline - time.monotonic(), quiet):
                 result = self._acks.pop(command)
@@ -558,8 +496,8 @@ class OffboardClient:
         s = self.settings
         for _ in range(s.command_retries + 1):
             self._params.pop(name, None)
-            self._send(
-                self._conn.mav.param_request_read_encode(
+            self._link.send(
+                self._link.mav.param_request_read_encode(
                     self.target_system, self.target_component, name.encode("ascii"), -1
                 )
             )
@@ -582,57 +520,12 @@ class OffboardClient:
                 return False
             wait = 0.02 if deadline is None else min(0.02, deadline - now)
             if wait > 0:
-                self._wait(wait)
-
-    def _wait(self, timeout_s: float) -> None:
-        """Wait for data on the link for up to ``timeout_s`` [s]: poll for ``_spin_s`` first, then sleep."""
-        fd = self._fd
-        left = timeout_s if fd is None else poll((fd,), self._spin_s, timeout_s)
-        if left is not None:
-            self._conn.select(left)
-
-    def _recv(self) -> Any:
-        """The next message on the link, or None: ``recv_msg``, with ATTITUDE decoded by codec on a UDP link."""
-        conn = self._conn
-        mav = conn.mav
-        if not self._udp or mav.buf_len() or mav.signing.secret_key is not None or mav.callback is not None:
-            return conn.recv_msg()
-        # mavudp.recv_msg without pymavlink's generic parser for the one message of the hot path, and without
-        # decoding the messages the client ignores
-        while True:
-            conn.pre_message()
-            data = conn.recv()
-            if not data:
-                return None
-            msg = codec.parse_attitude_frame(data)
-            if msg is not None:
-                self._count_frame(data)
-                return msg
-            if not codec.unused_frame(data, USED_MESSAGES):
-                msg = mav.parse_char(data)
-                if msg is not None:
-                    conn.post_message(msg)
-                return msg
-            self._count_frame(data)
-            if self._tlog is not None:
-                self._tlog.write(data)
-
-    def _count_frame(self, data: bytes) -> None:
-        """What pymavlink counts for a frame it parses: bytes, packets, and sequence gaps per (system, component)."""
-        conn = self._conn
-        mav = conn.mav
-        mav.total_bytes_received += len(data)
-        mav.total_packets_received += 1
-        src = (data[5], data[6])
-        last = conn.last_seq.get(src, -1)
-        if last != -1 and data[4] != (last + 1) % 256:
-            conn.mav_loss += (data[4] - last - 1) % 256
-        conn.last_seq[src] = data[4]
-        conn.mav_count += 1
+                self._link.wait(wait)
 
     def _drain(self) -> None:
+        link = self._link
         while True:
-            msg = self._recv()
+            msg = link.recv(USED_MESSAGES)
             if msg is None:
                 return
             arrival = time.perf_counter()
@@ -643,8 +536,8 @@ class OffboardClient:
             if kind.startswith("UNKNOWN_"):  # pymavlink's message of an id outside the dialect
                 self._reject("unknown-id")
                 continue
-            if self._tlog is not None:
-                self._tlog.write(msg.get_msgbuf())
+            if link.tlog is not None:
+                link.tlog.write(msg.get_msgbuf())
             self._handle(msg, arrival)
             if self._pending_stop is not None:
                 stop, self._pending_stop = self._pending_stop, None
@@ -653,7 +546,7 @@ class OffboardClient:
     def _heartbeat_if_due(self, now: float) -> None:
         if now - self._heartbeat_sent >= 1.0:
             self._heartbeat_sent = now
-            self._send(self._conn.mav.heartbeat_encode(**codec.heartbeat_fields()))
+            self._link.send(self._link.mav.heartbeat_encode(**codec.heartbeat_fields()))
 
     def _periodic(self, now: float) -> None:
         self._heartbeat_if_due(now)
@@ -664,11 +557,6 @@ class OffboardClient:
             silent = now - self._attitude_wall
             if silent > self.settings.stale_timeout_s:
                 raise _Stop(StopReason.STALE_TELEMETRY, f"no valid ATTITUDE for {silent:.2f} s")
-
-    def _send(self, msg: Any) -> None:
-        self._conn.mav.send(msg)
-        if self._tlog is not None:
-            self._tlog.write(msg.get_msgbuf())
 
     def _reject(self, category: str, count: int = 1) -> None:
         self._rejected_by[category] = self._rejected_by.get(category, 0) + count
@@ -739,7 +627,7 @@ class OffboardClient:
 
     def _on_attitude(self, msg: Any, arrival: float) -> None:
         # poll for the next ATTITUDE when this one answered our last command at once (lockstep)
-        self._spin_s = SPIN_WINDOW_S if arrival - self._command_sent_at < SPIN_WINDOW_S else 0.0
+        self._link.spin_s = SPIN_WINDOW_S if arrival - self._command_sent_at < SPIN_WINDOW_S else 0.0
         try:
             if type(msg) is codec.AttitudeMessage:
                 _, state = codec.attitude_values_to_state(
@@ -901,7 +789,7 @@ class OffboardClient:
         values["fun_margin"] = margin
         for name, value in values.items():
             if math.isfinite(value):
-                self._send(self._conn.mav.named_value_float_encode(**codec.named_value_fields(t_ms, name, value)))
+                self._link.send(self._link.mav.named_value_float_encode(**codec.named_value_fields(t_ms, name, value)))
 
     def _send_rates(self, time_boot_ms: int, rates: np.ndarray, thrust: float) -> None:
         """The one send point of SET_ATTITUDE_TARGET: an unsafe setpoint (non-finite, beyond the rate limit, thrust
@@ -912,12 +800,13 @@ class OffboardClient:
             if self._guarded <= 3:
                 self._warn(f"unsafe setpoint replaced by zero rates at hover thrust: {rates!r}, thrust {thrust!r}")
             rates, thrust = np.zeros(3), self.settings.hover_thrust
-        mav = self._conn.mav
+        link = self._link
+        mav = link.mav
         if mav.signing.sign_outgoing or mav.send_callback is not None:
             fields_ = codec.rates_command_fields(
                 time_boot_ms, rates, thrust, target_system=self.target_system, target_component=self.target_component
             )
-            self._send(codec.encode_set_attitude_target(mav, fields_))
+            link.send(codec.encode_set_attitude_target(mav, fields_))
         else:  # MAVLink.send with codec's packer: the same frame, the same counters
             frame = codec.rates_command_frame(
                 time_boot_ms,
@@ -929,26 +818,8 @@ class OffboardClient:
                 target_system=self.target_system,
                 target_component=self.target_component,
             )
-            self._write(frame)
-            mav.seq = (mav.seq + 1) % 256
-            mav.total_packets_sent += 1
-            mav.total_bytes_sent += len(frame)
-            if self._tlog is not None:
-                self._tlog.write(frame)
+            link.send_frame(frame)
         self._commands_out += 1
-
-    def _write(self, frame: bytes) -> None:
-        """``mav.file.write(frame)``; on a ``udpin:`` link with a single peer, the one ``sendto`` that
-        ``mavudp.write`` makes then (send errors ignored as there), without its per-frame bookkeeping."""
-        conn = self._conn
-        if self._udp and conn.udp_server and len(conn.clients) == 1:
-            for address in conn.clients:
-                try:  # noqa: SIM105 - contextlib.suppress costs about a microsecond, and this runs every step
-                    conn.port.sendto(frame, address)
-                except OSError:
-                    pass
-            return
-        conn.write(frame)
 
     def _send_neutral(self, time_boot_ms: int, state: VehicleState | None) -> None:
         s = self.settings
@@ -1028,7 +899,7 @@ class OffboardClient:
             self._heartbeat_if_due(now)
             if now >= deadline:
                 return
-            self._conn.select(min(0.01, deadline - now))
+            self._link.conn.select(min(0.01, deadline - now))
 
     def _drain_quietly(self) -> None:
         with contextlib.suppress(_Stop):
@@ -1046,7 +917,7 @@ class OffboardClient:
         #: autopilot time [s] of the first ATTITUDE at the requested rate (None: the next one; inf: not asked yet)
         self._gaps_from_t: float | None = math.inf
         self._pitch_limit = getattr(law, "pitch_limit_rad", PITCH_LIMIT_RAD)
-        self._spin_s, self._command_sent_at = 0.0, -math.inf
+        self._link.spin_s, self._command_sent_at = 0.0, -math.inf
         self._ref_ahead: tuple[float, Reference] | None = None  #: (t since engagement [s], reference) looked ahead
         self._attitude_ms = self._period_ms = 0  #: time_boot_ms of the last ATTITUDE and its step from the one before
         self._phase = _Phase.WAIT_HEARTBEAT if self.autopilot is None else _Phase.SETUP
@@ -1088,17 +959,17 @@ class OffboardClient:
         self._telemetry_due = -math.inf
         self._handback = "none"
         self._warnings: list[str] = []
-        self._tlog = self._csv = self._csv_file = None
+        self._csv = self._csv_file = None
         if log_path is not None:
             path = Path(log_path)
-            self._tlog = TlogWriter(path)
+            self._link.tlog = TlogWriter(path)
             self._csv_file = open(path.with_suffix(".csv"), "w", newline="")  # noqa: SIM115 - closed in _close_logs
             self._csv = csv.writer(self._csv_file)
             self._csv.writerow(CSV_COLUMNS)
 
     def _flush_logs(self) -> None:
-        if self._tlog is not None:
-            self._tlog.flush()
+        if self._link.tlog is not None:
+            self._link.tlog.flush()
         if self._csv_file is not None:
             self._csv_file.flush()
 
@@ -1132,7 +1003,7 @@ class OffboardClient:
                 target_system=self.target_system,
                 target_component=self.target_component,
             )
-            self._send(self._conn.mav.command_long_encode(**fields_))
+            self._link.send(self._link.mav.command_long_encode(**fields_))
         elif self._rate_low >= RATE_LOW_STOP_WINDOWS:
             self._pending_stop = _Stop(
                 StopReason.STREAM_RATE,
@@ -1141,9 +1012,9 @@ class OffboardClient:
             )
 
     def _close_logs(self) -> None:
-        if self._tlog is not None:
-            self._tlog.close()
-            self._tlog = None
+        if self._link.tlog is not None:
+            self._link.tlog.close()
+            self._link.tlog = None
         if self._csv_file is not None:
             self._csv_file.close()
             self._csv_file = self._csv = None

@@ -225,7 +225,7 @@ class ReceiveHarness:
         if count:
             self.report.inputs += 1
         self.sock.sendto(data, self.addr)
-        select.select([c._fd], [], [], DELIVERY_TIMEOUT_S)
+        select.select([c._link.fd], [], [], DELIVERY_TIMEOUT_S)
         try:
             c._drain()
         except _Reboot:
