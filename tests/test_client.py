@@ -25,7 +25,7 @@ from pymavlink import mavutil
 
 from funnelpilot.mavlink import codec
 from funnelpilot.mavlink.client import OffboardClient, fly
-from funnelpilot.mavlink.flight import AutopilotNotFoundError, OffboardSettings, StopReason
+from funnelpilot.mavlink.flight import CSV_COLUMNS, AutopilotNotFoundError, OffboardSettings, StopReason
 from funnelpilot.types import Reference
 from funnelpilot.vehicle.kinematics import body_to_euler_rates
 
@@ -304,7 +304,13 @@ def test_fake_flight_engages_and_tracks(flavor, tmp_path):
     assert kinds.get("NAMED_VALUE_FLOAT", 0) >= 4 * 10  # 4 values at ~5 Hz for 3 s
     assert kinds["COMMAND_ACK"] >= 2 and kinds["HEARTBEAT"] >= 2
     rows = (tmp_path / "flight.csv").read_text().splitlines()
-    assert rows[0].split(",")[:3] == ["t", "e_roll", "e_pitch"] and len(rows) == n + 1
+    assert rows[0].split(",") == CSV_COLUMNS and len(rows) == n + 1
+    table = np.array([[float(x) for x in r.split(",")] for r in rows[1:]])
+    col = {name: i for i, name in enumerate(CSV_COLUMNS)}
+    assert np.array_equal(table[:, col["t"]], result.t)  # the same values as the flight's result, to the bit
+    for name in ("e", "theta_b", "delta_hat", "u", "omega_sp"):
+        block = table[:, [col[f"{name}_{a}"] for a in ("roll", "pitch", "yaw")]]
+        assert np.array_equal(block, getattr(result, name)), name
 
 
 def test_fake_widened_funnel_is_reported():

@@ -38,7 +38,6 @@ instead of sleeping in ``select``: waking a sleeping process costs tens of micro
 from __future__ import annotations
 
 import contextlib
-import csv
 import logging
 import math
 import os
@@ -56,11 +55,12 @@ from funnelpilot.control.rate_mapping import body_rate_setpoint, thrust_setpoint
 from funnelpilot.mavlink import codec
 from funnelpilot.mavlink.flight import (
     AXES,
-    CSV_COLUMNS,
+    CSV_STATUS_KEYS,
     AutopilotNotFoundError,
     ClientError,
     FlightResult,
     FlightTrack,
+    InternalsCsv,
     LinkError,
     OffboardSettings,
     StopReason,
@@ -749,7 +749,7 @@ class OffboardClient:
             hold_input(u_applied)  # the USDE must see the u the clipped setpoint realises
         status = self._law.status()
         nan3 = np.full(3, np.nan)
-        row = {k: np.asarray(status.get(k, nan3), dtype=float) for k in ("e", "theta_b", "zeta", "z", "delta_hat")}
+        row = {k: np.asarray(status.get(k, nan3), dtype=float) for k in CSV_STATUS_KEYS}
         self._track.append(
             [t_s - self._t0, *state.euler_rad.tolist(), *np.asarray(ref.euler_rad, dtype=float).tolist()]
             + row["e"].tolist()
@@ -760,10 +760,7 @@ class OffboardClient:
             + [float(thrust)]
         )
         if self._csv is not None:
-            values = [t_s - self._t0]
-            for key in ("e", "theta_b", "zeta", "z", "delta_hat"):
-                values += row[key].tolist()
-            self._csv.writerow(values + np.asarray(u_applied).tolist() + omega_sp.tolist())
+            self._csv.write(t_s - self._t0, row, u_applied, omega_sp)
         if t_s >= self._telemetry_due:
             self._telemetry_due = t_s + 1.0 / s.telemetry_rate_hz
             self._send_named_values(row)
@@ -959,19 +956,17 @@ class OffboardClient:
         self._telemetry_due = -math.inf
         self._handback = "none"
         self._warnings: list[str] = []
-        self._csv = self._csv_file = None
+        self._csv: InternalsCsv | None = None
         if log_path is not None:
             path = Path(log_path)
             self._link.tlog = TlogWriter(path)
-            self._csv_file = open(path.with_suffix(".csv"), "w", newline="")  # noqa: SIM115 - closed in _close_logs
-            self._csv = csv.writer(self._csv_file)
-            self._csv.writerow(CSV_COLUMNS)
+            self._csv = InternalsCsv(path.with_suffix(".csv"))
 
     def _flush_logs(self) -> None:
         if self._link.tlog is not None:
             self._link.tlog.flush()
-        if self._csv_file is not None:
-            self._csv_file.flush()
+        if self._csv is not None:
+            self._csv.flush()
 
     def _check_rate(self, t_s: float) -> None:
         """Stream-rate watch on the autopilot clock: after ``RATE_LOW_RESEND_WINDOWS`` windows below
@@ -1015,9 +1010,9 @@ class OffboardClient:
         if self._link.tlog is not None:
             self._link.tlog.close()
             self._link.tlog = None
-        if self._csv_file is not None:
-            self._csv_file.close()
-            self._csv_file = self._csv = None
+        if self._csv is not None:
+            self._csv.close()
+            self._csv = None
 
     def _warn(self, text: str) -> None:
         log.warning(text)

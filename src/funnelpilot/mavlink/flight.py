@@ -1,11 +1,13 @@
 """What a flight is set up with and what it leaves: ``OffboardSettings``, ``StopReason`` and the errors,
-``FlightResult``, the per-step ``FlightTrack`` behind it, and the ``.tlog`` writer with the CSV's columns.
+``FlightResult``, the per-step ``FlightTrack`` behind it, the ``.tlog`` writer and the CSV of the controller's
+internals.
 
 Values only: no socket and no clock here but the wall-clock stamps of the ``.tlog`` (MAVProxy's format).
 """
 
 from __future__ import annotations
 
+import csv
 import struct
 import time
 from collections.abc import Mapping
@@ -217,9 +219,32 @@ class TlogWriter:
         self._file.close()
 
 
-CSV_COLUMNS = ["t"] + [
-    f"{name}_{axis}" for name in ("e", "theta_b", "zeta", "z", "delta_hat", "u", "omega_sp") for axis in AXES
-]
+#: The controller's internals written per step (``--log FILE`` -> FILE.csv): e, theta_b [rad], zeta, z [rad/s],
+#: Delta_hat and u applied [rad/s^2], omega_sp [rad/s], per axis.
+CSV_STATUS_KEYS = ("e", "theta_b", "zeta", "z", "delta_hat")
+CSV_COLUMNS = ["t"] + [f"{name}_{axis}" for name in (*CSV_STATUS_KEYS, "u", "omega_sp") for axis in AXES]
+
+
+class InternalsCsv:
+    """The CSV of the controller's internals, one row per engaged step in ``CSV_COLUMNS`` order."""
+
+    def __init__(self, path: str | Path) -> None:
+        self._file = open(path, "w", newline="")  # noqa: SIM115 - closed by close()
+        self._writer = csv.writer(self._file)
+        self._writer.writerow(CSV_COLUMNS)
+
+    def write(self, t_s: float, status: Mapping[str, np.ndarray], u_applied, omega_sp) -> None:
+        """One step: time since engagement [s], the law's status (``CSV_STATUS_KEYS``, (3,) each), u, omega_sp."""
+        values = [t_s]
+        for key in CSV_STATUS_KEYS:
+            values += status[key].tolist()
+        self._writer.writerow(values + np.asarray(u_applied, dtype=float).tolist() + np.asarray(omega_sp).tolist())
+
+    def flush(self) -> None:
+        self._file.flush()
+
+    def close(self) -> None:
+        self._file.close()
 
 
 class FlightTrack:
