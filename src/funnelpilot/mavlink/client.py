@@ -68,6 +68,7 @@ from funnelpilot.mavlink.flight import (
     TlogWriter,
 )
 from funnelpilot.mavlink.link import Link
+from funnelpilot.mavlink.rate_watch import RATE_WINDOW_S, RESEND, STOP, StreamRateWatch
 from funnelpilot.mavlink.signing import SIGNING_KEY_BYTES
 from funnelpilot.types import Reference, VehicleState
 from funnelpilot.vehicle.kinematics import PITCH_LIMIT_RAD
@@ -91,14 +92,6 @@ LOG_FLUSH_INTERVAL_S = 0.5
 REBOOT_BACKSTEP_MS = 1000
 #: Re-engagements after autopilot reboots before the flight ends (``autopilot-reboot``).
 MAX_REENGAGEMENTS = 3
-#: Stream-rate check: a window of this much autopilot time [s]; the rate is low below this fraction of the request.
-RATE_WINDOW_S = 1.0
-RATE_LOW_FRACTION = 0.5
-#: Low-rate windows in a row before SET_MESSAGE_INTERVAL is re-sent, and before the flight stops (``stream-rate``).
-RATE_LOW_RESEND_WINDOWS = 2
-RATE_LOW_STOP_WINDOWS = 5
-#: A window longer than this many ``RATE_WINDOW_S`` is a jump of the autopilot's clock and is not judged.
-RATE_JUMP_WINDOWS = 3
 #: Relative slack on the rate limit in the send guard (float32 rounding on the wire is applied after the guard).
 GUARD_RATE_SLACK = 1e-9
 
@@ -331,8 +324,7 @@ class OffboardClient:
         self._offboard_now = False
         self._mode_acked, self._heartbeats_against_ack = False, 0
         self._gaps_from_t = math.inf
-        self._rate_window = None
-        self._rate_low = 0
+        self._rate_watch.reset()
 
     # ------------------------------------------------------------------------------------------- handshake
 
@@ -672,7 +664,9 @@ class OffboardClient:
         self._attitude_in_run += 1
         phase = self._phase
         if phase is _Phase.ENGAGED:
-            self._check_rate(t_s)
+            verdict = self._rate_watch.update(t_s, self._attitude_in)
+            if verdict is not None:
+                self._on_low_rate(verdict)
         if phase is _Phase.ENGAGING and self._offboard_now:
             self._engage(t_s, state)
             phase = _Phase.ENGAGED
@@ -942,8 +936,7 @@ class OffboardClient:
         self._guarded = self._reengaged = 0
         self._flown_s = 0.0  #: engaged time flown before the last autopilot reboot [s]
         self._flush_due = -math.inf
-        self._rate_window: tuple[float, int] | None = None  #: (autopilot time [s], attitude_in) at window start
-        self._rate_low = 0  #: low-rate windows in a row
+        self._rate_watch = StreamRateWatch(s.attitude_rate_hz)
         self._commands_out = self._neutral_sent = 0
         self._latency: list[float] = []
         self._first_command_wall = self._last_command_wall = math.nan  #: perf_counter of engaged commands [s]
@@ -968,28 +961,12 @@ class OffboardClient:
         if self._csv is not None:
             self._csv.flush()
 
-    def _check_rate(self, t_s: float) -> None:
-        """Stream-rate watch on the autopilot clock: after ``RATE_LOW_RESEND_WINDOWS`` windows below
-        ``RATE_LOW_FRACTION`` of the requested rate re-send SET_MESSAGE_INTERVAL and warn; stop after
-        ``RATE_LOW_STOP_WINDOWS``."""
-        s = self.settings
-        if self._rate_window is None:
-            self._rate_window = (t_s, self._attitude_in)
-            return
-        t_start, n_start = self._rate_window
-        if t_s - t_start < RATE_WINDOW_S:
-            return
-        rate = (self._attitude_in - n_start) / (t_s - t_start)
-        self._rate_window = (t_s, self._attitude_in)
-        if t_s - t_start > RATE_JUMP_WINDOWS * RATE_WINDOW_S:  # a time jump, not a slow stream: judge the next one
-            return
-        if rate >= RATE_LOW_FRACTION * s.attitude_rate_hz:
-            self._rate_low = 0
-            return
-        self._rate_low += 1
-        if self._rate_low == RATE_LOW_RESEND_WINDOWS:
+    def _on_low_rate(self, verdict: str) -> None:
+        """The stream-rate watch's verdict: ``RESEND`` SET_MESSAGE_INTERVAL (and warn), or ``STOP`` the flight."""
+        s, watch = self.settings, self._rate_watch
+        if verdict == RESEND:
             self._warn(
-                f"ATTITUDE rate dropped to {rate:.1f} Hz (requested {s.attitude_rate_hz:g} Hz); "
+                f"ATTITUDE rate dropped to {watch.rate_hz:.1f} Hz (requested {s.attitude_rate_hz:g} Hz); "
                 "SET_MESSAGE_INTERVAL sent again"
             )
             fields_ = codec.command_long_fields(
@@ -999,11 +976,11 @@ class OffboardClient:
                 target_component=self.target_component,
             )
             self._link.send(self._link.mav.command_long_encode(**fields_))
-        elif self._rate_low >= RATE_LOW_STOP_WINDOWS:
+        elif verdict == STOP:
             self._pending_stop = _Stop(
                 StopReason.STREAM_RATE,
-                f"ATTITUDE at {rate:.1f} Hz for {self._rate_low:d} windows of {RATE_WINDOW_S:g} s, requested "
-                f"{s.attitude_rate_hz:g} Hz (MAVProxy --streamrate? SR*_EXTRA1?)",
+                f"ATTITUDE at {watch.rate_hz:.1f} Hz for {watch.low_windows:d} windows of {RATE_WINDOW_S:g} s, "
+                f"requested {s.attitude_rate_hz:g} Hz (MAVProxy --streamrate? SR*_EXTRA1?)",
             )
 
     def _close_logs(self) -> None:
