@@ -22,7 +22,6 @@ USED = frozenset({0, 22, 30, 77, 253})  # the client's USED_MESSAGES
 def _frames() -> list[bytes]:
     """ATTITUDE (seq 0), HEARTBEAT (1), SYS_STATUS (2: not used), then ATTITUDE with seq 5 (two frames lost)."""
     mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
-    mav.robust_parsing = True
     att = mav.attitude_encode(1234, 0.1, -0.2, 0.3, 0.01, -0.02, 0.03)
     hb = mav.heartbeat_encode(2, 12, 0, 0, 0)
     status = mav.sys_status_encode(0, 0, 0, 500, 12000, -1, 80, 0, 0, 0, 0, 0, 0)
