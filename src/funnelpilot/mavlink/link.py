@@ -1,7 +1,8 @@
 """One pymavlink connection as the offboard client uses it: opened from a URL for MAVLink 2 (signed or not), frames
 read (on a UDP link, ATTITUDE decoded by ``codec`` and the messages the client does not read left undecoded),
-messages and pre-packed frames sent, every frame in and out copied to the ``.tlog`` when there is one, and the wait
-for data (poll for ``spin_s``, then sleep in ``select``).
+messages and pre-packed frames sent and copied to the ``.tlog`` when there is one (so are the frames it drops
+undecoded; the messages it returns are copied by the client, which leaves out what it rejects as bad data), and the
+wait for data (poll for ``spin_s``, then sleep in ``select``).
 
 I/O only: what the frames mean, and when to send what, is the client's (``client.py``).
 """
