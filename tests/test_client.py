@@ -17,6 +17,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -125,6 +126,9 @@ class FakeAutopilot(threading.Thread):
         self.commands: list[tuple[int, list[float]]] = []
         self.setpoints = 0
         self.stopped = threading.Event()
+        #: (sim time in offboard and armed [s], action(fake)) still to run, by the fake's own loop
+        self._scheduled: list[tuple[float, Callable[[FakeAutopilot], None]]] = []
+        self._offboard_since: float | None = None
         self._got_setpoint = False
         self._next_attitude = self.t
         self._next_heartbeat = self.t
@@ -134,6 +138,11 @@ class FakeAutopilot(threading.Thread):
         """The pilot switches mode; the next heartbeat shows it at once."""
         self.custom_mode = custom_mode
         self._next_heartbeat = self.t
+
+    def after_offboard(self, sim_s: float, action: Callable[[FakeAutopilot], None]) -> None:
+        """Run ``action(self)`` in the fake's loop once it has flown ``sim_s`` of sim time offboard and armed: at a
+        sim time, whatever the machine's load (a test thread that waits for it may wake up late)."""
+        self._scheduled.append((sim_s, action))
 
     def stop(self) -> None:
         self.stopped.set()
@@ -153,6 +162,13 @@ class FakeAutopilot(threading.Thread):
             pass
 
     def _step(self) -> None:
+        if self.offboard and self.armed:
+            since = self._offboard_since = self.t if self._offboard_since is None else self._offboard_since
+            for entry in [e for e in self._scheduled if self.t >= since + e[0] - 1e-9]:
+                self._scheduled.remove(entry)
+                entry[1](self)
+            if self.stopped.is_set():
+                return
         sent_attitude = False
         if self.t >= self._next_heartbeat:
             self._next_heartbeat = self.t + 1.0
@@ -239,10 +255,15 @@ def _client_and_fake(flavor: str, settings: OffboardSettings, cls=None, **fake_k
     return client, fake
 
 
-def _fly_fake(flavor: str, duration_s: float = 3.0, *, settings=None, during=None, log_path=None, **fake_kw):
+def _fly_fake(
+    flavor: str, duration_s: float = 3.0, *, settings=None, during=None, schedule=(), log_path=None, **fake_kw
+):
+    """Fly the fake; ``during(fake)`` runs in a thread, ``schedule``'s (sim s, action) in the fake's own loop."""
     cfg = demo_config()
     settings = settings or fast_settings(cfg)
     client, fake = _client_and_fake(flavor, settings, **fake_kw)
+    for sim_s, action in schedule:
+        fake.after_offboard(sim_s, action)
     if during is not None:
         threading.Thread(target=during, args=(fake,), daemon=True).start()
     try:
@@ -406,27 +427,35 @@ def test_fake_stream_at_its_old_rate_before_the_request_is_answered_is_no_gap():
 
 
 def test_fake_mode_taken_away():
+    taken_at = []
+
     def pilot(fake):
-        _wait_offboard_for(fake, 1.0)
+        taken_at.append(fake.t)
         fake.take_mode(codec.px4_custom_mode(codec.PX4_MAIN_MODE_POSCTL))
 
-    result, fake = _fly_fake("px4", 30.0, during=pilot)
+    result, fake = _fly_fake("px4", 30.0, schedule=[(1.0, pilot)])
     assert result.stop_reason is StopReason.MODE_LEFT
     assert "POSCTL" in result.message
-    assert result.engaged and 0.9 < result.t[-1] < 1.5
+    # the HEARTBEAT that shows POSCTL goes out at once: nothing is flown after it
+    assert result.engaged and result.t[-1] > 0.5
+    assert taken_at[0] - 0.02 < result.t0_s + result.t[-1] < taken_at[0] + 1e-9
     assert "pilot" in result.handback
     assert fake.custom_mode == codec.px4_custom_mode(codec.PX4_MAIN_MODE_POSCTL)  # not fought back
 
 
 def test_fake_stale_telemetry():
-    def kill(fake):
-        _wait_offboard_for(fake, 1.0)
+    silent_at = []
+
+    def fall_silent(fake):
+        silent_at.append(fake.t)
         fake.stopped.set()
 
-    result, _ = _fly_fake("ardupilot", 30.0, during=kill)
+    result, _ = _fly_fake("ardupilot", 30.0, schedule=[(1.0, fall_silent)])
     assert result.stop_reason is StopReason.STALE_TELEMETRY
     assert "ATTITUDE" in result.message
-    assert result.engaged and 0.9 < result.t[-1] < 1.5
+    # flown up to the last ATTITUDE the autopilot sent (at 250 Hz), then stopped
+    assert result.engaged and result.t[-1] > 0.5
+    assert silent_at[0] - 0.02 < result.t0_s + result.t[-1] < silent_at[0] + 1e-9
     assert "failed" in result.handback  # nobody answered the hold request
 
 
