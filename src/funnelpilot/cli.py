@@ -73,9 +73,20 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="funnelpilot", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(
+        prog="funnelpilot",
+        description="USDE-funnel attitude control (Gao et al. 2022): simulate it, fly a PX4 or ArduPilot vehicle "
+        "with it over MAVLink, fly the bundled mock autopilot, replay telemetry logs through the estimator.",
+        epilog="Exit status: 0 success, 1 a run that failed (a funnel that did not hold is not a failure), "
+        "2 bad usage or config.",
+    )
     sub = p.add_subparsers(dest="command", required=True)
-    s = sub.add_parser("sim", help="run the offline simulator on a scenario config")
+    s = sub.add_parser(
+        "sim",
+        help="run the offline simulator on a scenario config",
+        description="Simulate a scenario config (the paper's Section 5 by default) with one controller or all "
+        "(--compare: a Table-2-style table); --plot writes the paper's Figures 2-6 (docs/reproduction.md).",
+    )
     s.add_argument("--config", default="paper", help="scenario YAML (default: the bundled paper scenario)")
     s.add_argument("--controller", default="usde-funnel", choices=CONTROLLERS)
     s.add_argument("--compare", action="store_true", help="run every controller and print a Table-2-style table")

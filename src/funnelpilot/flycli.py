@@ -306,7 +306,13 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
     """Register ``fly`` and ``demo``."""
-    f = sub.add_parser("fly", help="fly a PX4 or ArduPilot vehicle (or SITL) over MAVLink with the law")
+    f = sub.add_parser(
+        "fly",
+        help="fly a PX4 or ArduPilot vehicle (or SITL) over MAVLink with the law",
+        description="Read ATTITUDE, run the USDE-funnel law, stream SET_ATTITUDE_TARGET body rates and thrust "
+        "(PX4: OFFBOARD; ArduPilot: GUIDED_NOGPS or GUIDED); stop on stale telemetry, a mode change or Ctrl-C and "
+        "hand the vehicle back (docs/flying.md).",
+    )
     f.add_argument("--url", required=True, help="pymavlink URL, e.g. udpin:0.0.0.0:14540 (PX4 offboard port)")
     f.add_argument("--autopilot", default="auto", choices=("auto", "px4", "ardupilot"))
     f.add_argument("--config", default=None, help="scenario YAML (default: the bundled demo scenario)")
@@ -339,7 +345,12 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         "again (default: offboard.reboot_wait_s, 0: stop at once)",
     )
     f.set_defaults(func=cmd_fly)
-    d = sub.add_parser("demo", help="fly the bundled mock autopilot over loopback UDP in lockstep")
+    d = sub.add_parser(
+        "demo",
+        help="fly the bundled mock autopilot over loopback UDP in lockstep",
+        description="Start the bundled mock autopilot (sitl_mock) in lockstep, fly it with the law over loopback "
+        "UDP, and print the flight's figures beside the offline simulator's on the same plant.",
+    )
     d.add_argument("--flavor", default="px4", choices=("px4", "ardupilot"))
     d.add_argument("--config", default=None, help="scenario YAML (default: the bundled demo scenario)")
     d.add_argument("--duration", type=float, default=None, help="seconds (default: scenario.duration_s)")
