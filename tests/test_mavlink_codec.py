@@ -10,7 +10,13 @@ import pytest
 
 from funnelpilot.control.rate_mapping import TILT_COS_FLOOR, body_rate_setpoint, thrust_setpoint
 from funnelpilot.mavlink import codec
-from funnelpilot.vehicle.kinematics import body_to_euler_rates, euler_accel
+from funnelpilot.vehicle.kinematics import (
+    PITCH_LIMIT_RAD,
+    body_to_euler_rates,
+    euler_accel,
+    euler_to_body_rates,
+    euler_trig,
+)
 
 mavlink = codec.MAVLINK
 
@@ -264,13 +270,30 @@ def test_mapping_clips_and_reports_the_applied_u():
 
 
 def test_mapping_is_array_generic():
+    """A batch's columns are the one-vehicle setpoints (their trig differs by rounding: math's sin against
+    kinematics.sin_cos), and one vehicle's are (M1), the clip and (M2) as written, to the bit, clipped or not."""
     rng = np.random.default_rng(2)
-    euler, omega, u = rng.uniform(-0.5, 0.5, (3, 6)), rng.uniform(-1, 1, (3, 6)), rng.uniform(-80, 80, (3, 6))
+    n = 40
+    euler, omega, u = rng.uniform(-0.5, 0.5, (3, n)), rng.uniform(-1, 1, (3, n)), rng.uniform(-30, 30, (3, n))
+    euler[1, :4] = [1.55, -1.55, 1.4, -1.6]  # pitch beyond the limit: Gamma at the clipped pitch
     sp, ua = body_rate_setpoint(euler, omega, u, T_R, 3.0)
-    assert sp.shape == ua.shape == (3, 6)
-    for j in range(6):
-        sp1, ua1 = body_rate_setpoint(euler[:, j], omega[:, j], u[:, j], T_R, 3.0)
-        assert sp1 == pytest.approx(sp[:, j]) and ua1 == pytest.approx(ua[:, j])
+    assert sp.shape == ua.shape == (3, n)
+    clipped = 0
+    for j in range(n):
+        e, w, uj = euler[:, j], omega[:, j], u[:, j]
+        sp1, ua1 = body_rate_setpoint(e, w, uj, T_R, 3.0)
+        np.testing.assert_allclose(sp1, sp[:, j], rtol=0, atol=1e-14)
+        np.testing.assert_allclose(ua1, ua[:, j], rtol=1e-14, atol=1e-13)
+        trig = euler_trig(e, PITCH_LIMIT_RAD)
+        by_arrays = w + T_R * euler_to_body_rates(e, uj, trig=trig)  # (M1)
+        limited = np.minimum(np.maximum(by_arrays, -3.0), 3.0)
+        assert np.array_equal(sp1, limited)
+        if np.array_equal(limited, by_arrays):
+            assert np.array_equal(ua1, uj)
+        else:
+            clipped += 1
+            assert np.array_equal(ua1, body_to_euler_rates(e, (limited - w) / T_R, trig=trig))  # (M2)
+    assert 5 < clipped < n - 5  # both paths taken
 
 
 def test_thrust_setpoint():
