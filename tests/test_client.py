@@ -163,8 +163,9 @@ class FakeAutopilot(threading.Thread):
 
     def _step(self) -> None:
         if self.offboard and self.armed:
-            since = self._offboard_since = self.t if self._offboard_since is None else self._offboard_since
-            for entry in [e for e in self._scheduled if self.t >= since + e[0] - 1e-9]:
+            if self._offboard_since is None:
+                self._offboard_since = self.t
+            for entry in [e for e in self._scheduled if self.t >= self._offboard_since + e[0] - 1e-9]:
                 self._scheduled.remove(entry)
                 entry[1](self)
             if self.stopped.is_set():
