@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from funnelpilot import metrics
+from funnelpilot import compiled_batch, metrics
 from funnelpilot.scenario import (
     DEG,
     FunnelSpec,
@@ -79,6 +79,7 @@ class _OnGrid:
             else (values,)
         )
         finite = all(np.isfinite(np.asarray(v, dtype=float)).all() for v in parts)
+        self.grid = values if finite else None  #: the signal on the grid (None: not finite there)
         self._table = [row(values, i) for i in range(n)] if finite else []
 
     def __call__(self, t_s: float):
@@ -189,7 +190,10 @@ class BatchResult:
     max_ratio: np.ndarray
     held: int
     steps: int
-    wall_s: float
+    wall_s: float  #: the runs' time [s], without the compile time
+    engine: str = "numpy"  #: "numpy" ((3, N) arrays) or "compiled" (``compiled_batch``, numba)
+    compile_s: float = 0.0  #: the compiled engine's time to load or compile its kernel in this call [s]
+    final_state: VehicleState | None = None  #: the vehicles' state after the last step, (3, N)
 
     @property
     def vehicle_steps_per_s(self) -> float:
@@ -209,8 +213,14 @@ def randomised(cfg: dict[str, Any], n: int, seed: int = 0, spread: float = 0.5):
     return j_star, amp, VehicleState(r0[:, None] + e0, np.zeros((3, n)))
 
 
-def simulate_batch(cfg: dict[str, Any], n: int, seed: int = 0, controller_name: str = "usde-funnel") -> BatchResult:
-    """N randomised runs of the scenario at once (the same controller and plant code on (3, N) arrays)."""
+def simulate_batch(
+    cfg: dict[str, Any], n: int, seed: int = 0, controller_name: str = "usde-funnel", engine: str = "auto"
+) -> BatchResult:
+    """N randomised runs of the scenario at once. ``engine``: "numpy" runs the same controller and plant code as
+    one run on (3, N) arrays; "compiled" runs the law on the rigid body through ``compiled_batch`` (numba: the
+    same equations compiled for floats); "auto" takes "compiled" where it applies and numba is installed."""
+    if engine not in ("auto", "numpy", "compiled"):
+        raise ValueError(f"engine must be 'auto', 'numpy' or 'compiled', got {engine!r}")
     sc = cfg["scenario"]
     dt, steps = sc["dt_s"], int(round(sc["duration_s"] / sc["dt_s"])) + 1
     j_star, amp, state = randomised(cfg, n, seed)
@@ -218,6 +228,15 @@ def simulate_batch(cfg: dict[str, Any], n: int, seed: int = 0, controller_name: 
     plant = build_plant(cfg, inertia_uncertainty=j_star, dist=lambda t_s: base(t_s)[:, None] * amp)
     ctl = build_controller(controller_name, cfg)
     inv_bound = 1.0 / FunnelSpec.from_config(cfg).bound(np.arange(steps) * dt)
+    unsupported = _compiled_unsupported(cfg, controller_name, ref, base)
+    if engine == "compiled" and unsupported:
+        raise ValueError(f"the compiled batch cannot run this: {unsupported}")
+    if engine == "compiled" or (engine == "auto" and not unsupported):
+        grids = (ref.grid.euler_rad, ref.grid.euler_rates_rad_s, ref.grid.euler_accel_rad_s2)
+        worst, final, compile_s, wall = compiled_batch.run(
+            ctl, state.euler_rad, state.body_rates_rad_s, plant, base.grid, amp, grids, inv_bound, dt, steps
+        )
+        return _batch_result(worst, final, steps, wall, "compiled", compile_s)
     worst = np.zeros((3, n))
     t0 = time.perf_counter()
     ctl.reset(0.0, state, _column_ref(ref(0.0)))
@@ -228,10 +247,29 @@ def simulate_batch(cfg: dict[str, Any], n: int, seed: int = 0, controller_name: 
         ratio = np.abs(wrap_pi(state.euler_rad - r.euler_rad))
         np.maximum(worst, ratio * inv_bound[k], out=worst)
         state = plant.step(state, cmd, tk, dt)
-    wall = time.perf_counter() - t0
+    return _batch_result(worst, state, steps, time.perf_counter() - t0, "numpy", 0.0)
+
+
+def _compiled_unsupported(cfg: dict[str, Any], controller_name: str, ref: _OnGrid, dist: _OnGrid) -> str:
+    """Why the compiled batch cannot run this scenario ("" if it can)."""
+    if not compiled_batch.available():
+        return "numba is not installed (pip install 'funnelpilot[fast]')"
+    if controller_name != "usde-funnel":
+        return f"it runs the usde-funnel law only, not {controller_name!r}"
+    if cfg["scenario"]["model"] != "rigid-body":
+        return "it runs the rigid-body model only"
+    if ref.grid is None or dist.grid is None:
+        return "the reference or the disturbance is not finite on the time grid"
+    return ""
+
+
+def _batch_result(
+    worst: np.ndarray, final: VehicleState, steps: int, wall_s: float, engine: str, compile_s: float
+) -> BatchResult:
+    """Per-vehicle worst ratio over the axes (a non-finite one counts as inf: not held)."""
     worst = worst.max(axis=0)
     worst[~np.isfinite(worst)] = np.inf
-    return BatchResult(worst, int(np.sum(worst < 1.0)), steps, wall)
+    return BatchResult(worst, int(np.sum(worst < 1.0)), steps, wall_s, engine, compile_s, final)
 
 
 def _column_ref(r: Reference) -> Reference:

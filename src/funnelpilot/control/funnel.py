@@ -56,40 +56,66 @@ class Funnel:
         |e| = RESTART_TARGET_RATIO * theta_b(t0) instead of dividing by zero.
         """
         if isinstance(error_rad, float):  # one axis: its parameters as floats
-            self.t0_s = float(t_s)
             self.alpha_eff, self._l, self._gamma = (float(v) for v in (self.alpha_rad, self.l_per_s, self.gamma_rad))
         else:
             shape = np.shape(error_rad)
-            self.t0_s = np.full(shape, float(t_s))
             self.alpha_eff = np.broadcast_to(_col(self.alpha_rad, error_rad), shape).copy()
             # full-size (not (3, 1)) for the same reason as contract.per_axis: broadcasting arithmetic is slower
             self._l, self._gamma = (
                 np.broadcast_to(_col(v, error_rad), shape).copy() for v in (self.l_per_s, self.gamma_rad)
             )
         self._neg_l, self._l2 = -self._l, self._l * self._l
-        return self.restart(t_s, error_rad, abs(error_rad) >= RESTART_RATIO * self.bound(t_s)[0])
+        self.t0_s, self.alpha_eff, widened = start_state(float(t_s), error_rad, self.alpha_eff, self._gamma)
+        return widened
 
     def restart(self, t_s: float, error_rad: np.ndarray | float, mask: np.ndarray | bool) -> np.ndarray | bool:
         """Restart the axes in ``mask`` at ``t_s``: t0 = t_s and alpha widened if |e| needs it. Returns ``mask``."""
         if isinstance(mask, bool):  # one axis
-            if mask:
-                self.alpha_eff = max(float(self.alpha_rad), abs(error_rad) / RESTART_TARGET_RATIO - self._gamma)
-                self.t0_s = float(t_s)
+            alpha, gamma = float(self.alpha_rad), self._gamma
+        elif np.any(mask):
+            alpha, gamma = (
+                np.broadcast_to(_col(v, error_rad), np.shape(error_rad)) for v in (self.alpha_rad, self.gamma_rad)
+            )
+        else:
             return mask
-        if np.any(mask):
-            gamma = np.broadcast_to(_col(self.gamma_rad, error_rad), np.shape(error_rad))
-            alpha = np.broadcast_to(_col(self.alpha_rad, error_rad), np.shape(error_rad))
-            widened = np.maximum(alpha, np.abs(error_rad) / RESTART_TARGET_RATIO - gamma)
-            self.alpha_eff = np.where(mask, widened, self.alpha_eff)
-            self.t0_s = np.where(mask, t_s, self.t0_s)
+        self.t0_s, self.alpha_eff = restart_state(t_s, error_rad, mask, self.t0_s, self.alpha_eff, alpha, gamma)
         return mask
 
     def bound(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """theta_b, theta_b_dot, theta_b_ddot at ``t_s`` (17) [rad, rad/s, rad/s^2]."""
-        since = t_s - self.t0_s
-        exp, maximum = (math.exp, max) if isinstance(since, float) else (np.exp, np.maximum)
-        decay = self.alpha_eff * exp(self._neg_l * maximum(since, 0.0))
-        return decay + self._gamma, self._neg_l * decay, self._l2 * decay
+        return funnel_bound(t_s - self.t0_s, self.alpha_eff, self._neg_l, self._l2, self._gamma)
+
+
+def funnel_bound(since_s, alpha_eff, neg_l, l2, gamma) -> tuple:
+    """theta_b = alpha exp(-l t) + gamma (17) and its first two derivatives, ``since_s`` [s] after the funnel's
+    start (clamped at 0), from the effective alpha, -l, l^2 and gamma: floats (``math``), arrays (numpy), or
+    compiled for a batch (``compiled_batch``)."""
+    if isinstance(since_s, float):
+        decay = alpha_eff * math.exp(neg_l * max(since_s, 0.0))
+    else:
+        decay = alpha_eff * np.exp(neg_l * np.maximum(since_s, 0.0))
+    return decay + gamma, neg_l * decay, l2 * decay
+
+
+def restart_state(t_s: float, e, leaving, t0_s, alpha_eff, alpha, gamma) -> tuple:
+    """(t0, alpha_eff) with the axes in ``leaving`` restarted at ``t_s``: t0 = t_s and alpha_eff = max(alpha,
+    |e| / RESTART_TARGET_RATIO - gamma), so that |e| sits at RESTART_TARGET_RATIO * theta_b or below. One axis's
+    floats and a bool, or arrays and a mask."""
+    if isinstance(leaving, bool):
+        if leaving:
+            return t_s, max(alpha, abs(e) / RESTART_TARGET_RATIO - gamma)
+        return t0_s, alpha_eff
+    widened = np.maximum(alpha, np.abs(e) / RESTART_TARGET_RATIO - gamma)
+    return np.where(leaving, t_s, t0_s), np.where(leaving, widened, alpha_eff)
+
+
+def start_state(t_s: float, e, alpha, gamma) -> tuple:
+    """(t0, alpha_eff, widened) of a funnel started at ``t_s`` for the initial error e: where |e| reaches
+    RESTART_RATIO * theta_b(t0) = RESTART_RATIO (alpha + gamma), the paper's |e(0)| < alpha + gamma fails (or
+    nearly) and alpha is widened (``restart_state``); ``widened`` says where."""
+    leaving = abs(e) >= RESTART_RATIO * (alpha + gamma)  # (17) at t = t0
+    t0_s, alpha_eff = restart_state(t_s, e, leaving, t_s, alpha, alpha, gamma)
+    return t0_s, alpha_eff, leaving
 
 
 def virtual_control(e, e_dot, theta_b, theta_b_dot, theta_b_ddot, k_theta):

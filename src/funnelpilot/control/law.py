@@ -26,15 +26,22 @@ from __future__ import annotations
 import numpy as np
 
 from funnelpilot.control.contract import (
-    any_set,
     command_from_accel,
     finite,
     per_axis,
     require_positive,
     zero_command,
 )
-from funnelpilot.control.funnel import RESTART_RATIO, Funnel, funnel_variable, virtual_control
-from funnelpilot.control.usde import USDE
+from funnelpilot.control.funnel import (
+    RESTART_RATIO,
+    Funnel,
+    funnel_bound,
+    funnel_variable,
+    restart_state,
+    start_state,
+    virtual_control,
+)
+from funnelpilot.control.usde import USDE, estimate, filters
 from funnelpilot.types import Command, Reference, VehicleState
 from funnelpilot.vehicle.kinematics import PITCH_LIMIT_RAD, body_to_euler_rates, euler_trig, wrap_pi
 
@@ -75,30 +82,31 @@ class UsdeFunnelLaw:
     def reset(self, t_s: float, state: VehicleState, reference: Reference) -> None:
         """Start the USDE and the funnel at ``t_s``; axes whose |e| lies outside alpha + gamma get a wider alpha.
 
-        One vehicle, (3,), gets an estimator and a funnel per axis on Python floats (``step`` then runs axis by
-        axis: numpy costs about 0.3 us per operation on (3,), a float operation 0.05); a batch, (3, N), runs every
-        axis of every vehicle at once on arrays. The same equations serve both (``_axis_law``)."""
+        One vehicle, (3,), keeps its state per axis on Python floats (``step`` then runs axis by axis: numpy
+        costs about 0.3 us per operation on (3,), a float operation 0.05); a batch, (3, N), runs every axis of
+        every vehicle at once on arrays. The same equations serve both (``axis_law``), and a compiled batch
+        (``compiled_batch``)."""
         like = state.euler_rad
-        self._k_theta = per_axis(self.k_theta, like)
-        self._k_omega = per_axis(self.k_omega, like)
         self._j = per_axis(self.inertia_nominal, like)
         limit = per_axis(self.torque_limit_nm, like)
         self._limit = limit if np.isfinite(limit).any() else None  # None: no saturation to check
         omega2 = body_to_euler_rates(state.euler_rad, state.body_rates_rad_s, self.pitch_limit_rad)
         error = wrap_pi(state.euler_rad - reference.euler_rad)
-        if like.ndim == 1:
-            self._k_theta, self._k_omega = self._k_theta.tolist(), self._k_omega.tolist()
-            alpha, l_, gamma = (
-                per_axis(v, like).tolist() for v in (self.funnel.alpha_rad, self.funnel.l_per_s, self.funnel.gamma_rad)
-            )
-            self._axes = [(USDE(self.usde.k_s), Funnel(*p)) for p in zip(alpha, l_, gamma)]
-            for (usde, _), w in zip(self._axes, omega2.tolist()):
-                usde.reset(t_s, w)
-            self.widened_at_start = np.array([f.start(t_s, x) for (_, f), x in zip(self._axes, error.tolist())])
+        f = self.funnel
+        settings = [per_axis(v, like) for v in (f.alpha_rad, f.l_per_s, f.gamma_rad, self.k_theta, self.k_omega)]
+        self._one = like.ndim == 1
+        if self._one:  # per axis, on floats
+            settings, omega2, error = [v.tolist() for v in settings], omega2.tolist(), error.tolist()
+            self._params = [law_params(self.usde.k_s, *v, self.cross_weight_rad_s2) for v in zip(*settings)]
+            self._usde = [usde_start(float(t_s), w) for w in omega2]
+            started = [start_state(float(t_s), x, p[1], p[4]) for x, p in zip(error, self._params)]
+            self._funnel = [s[:2] for s in started]
+            self.widened_at_start = np.array([s[2] for s in started])
         else:
-            self._axes = None
-            self.usde.reset(t_s, omega2)
-            self.widened_at_start = self.funnel.start(t_s, error)
+            self._params = law_params(self.usde.k_s, *settings, self.cross_weight_rad_s2)
+            self._usde = usde_start(float(t_s), omega2)
+            *self._funnel, self.widened_at_start = start_state(float(t_s), error, self._params[1], self._params[4])
+            self._funnel = tuple(self._funnel)
         self.restarts = np.asarray(self.widened_at_start, dtype=int) * 0
         self.rejected = 0
         self._last = zero_command(like)
@@ -112,25 +120,25 @@ class UsdeFunnelLaw:
         trig = euler_trig(euler, self.pitch_limit_rad)  # Gamma and Gamma^-1 below are at the same attitude
         omega2 = body_to_euler_rates(euler, state.body_rates_rad_s, trig=trig)  # Omega2 = Gamma omega (3)
         ref = (reference.euler_rad, reference.euler_rates_rad_s, reference.euler_accel_rad_s2)
-        if self._axes is None:  # a batch: every axis of every vehicle at once
-            u, e, theta_b, z, delta_hat, restarted = self._axis_law(
-                t_s, self.usde, self.funnel, euler, omega2, *ref, self._k_theta, self._k_omega
+        if not self._one:  # a batch: every axis of every vehicle at once
+            u, e, theta_b, z, delta_hat, restarted, self._usde, self._funnel = axis_law(
+                float(t_s), euler, omega2, *ref, self._usde, self._funnel, self._params
             )
             if restarted is not False:
                 self.restarts = self.restarts + restarted
         else:  # one vehicle: axis by axis, on floats
             per_axis_out = [
-                self._axis_law(t_s, usde, funnel, *values)
-                for (usde, funnel), *values in zip(
-                    self._axes,
+                axis_law(float(t_s), *values)
+                for values in zip(
                     euler.tolist(),
                     omega2.tolist(),
                     *(np.ravel(x).tolist() for x in ref),
-                    self._k_theta,
-                    self._k_omega,
+                    self._usde,
+                    self._funnel,
+                    self._params,
                 )
             ]
-            u, e, theta_b, z, delta_hat, restarted = zip(*per_axis_out)  # status() makes arrays of them
+            u, e, theta_b, z, delta_hat, restarted, self._usde, self._funnel = zip(*per_axis_out)
             if True in restarted:
                 self.restarts = self.restarts + np.array(restarted)
             u = np.array(u)
@@ -147,51 +155,29 @@ class UsdeFunnelLaw:
         }
         return self._last
 
-    def _axis_law(self, t_s, usde, funnel, angle, omega2, r, r_dot, r_ddot, k_theta, k_omega) -> tuple:
-        """Eqs. (6), (17)-(24) on one axis (floats) or on all axes of all vehicles (arrays): the Euler angle Omega1
-        [rad] and rate Omega2 [rad/s], the reference r, r_dot, r_ddot; returns (u [rad/s^2], e [rad], theta_b
-        [rad], z [rad/s], Delta_hat [rad/s^2], restarted: the axes restarted, or False for none). The funnel restarts
-        where |e| reaches RESTART_RATIO * theta_b (and widens if it must)."""
-        delta_hat = usde.update(t_s, omega2)  # (6)
-        e = wrap_pi(angle - r)  # e = Omega1 - r
-        e_dot = omega2 - r_dot
-        theta_b, theta_b_dot, theta_b_ddot = funnel.bound(t_s)  # (17)
-        leaving = abs(e) >= RESTART_RATIO * theta_b
-        restarting = leaving if isinstance(leaving, bool) else any_set(leaving)
-        if restarting:
-            funnel.restart(t_s, e, leaving)
-            theta_b, theta_b_dot, theta_b_ddot = funnel.bound(t_s)
-        g, g_dot = virtual_control(e, e_dot, theta_b, theta_b_dot, theta_b_ddot, k_theta)
-        z = e_dot - g  # (22): z = Omega2 - tau with tau = r_dot + g (21)
-        tau_dot = r_ddot + g_dot
-        u = tau_dot - k_omega * z - delta_hat  # (24), corrected
-        if self.cross_weight_rad_s2 > 0.0:
-            zeta, chi = funnel_variable(e, theta_b)  # (18), (20) corrected
-            u = u - self.cross_weight_rad_s2 * chi * zeta
-        return u, e, theta_b, z, delta_hat, (leaving if restarting else False)
-
     def hold_input(self, u_rad_s2: np.ndarray) -> None:
         """Feed the USDE the Euler-angle acceleration u [rad/s^2] applied from now until the next step (the
         controller's own command does this; a caller whose actuator applied less, e.g. a clipped rate setpoint,
         feeds what was applied)."""
-        if self._axes is None:
-            self.usde.hold_input(u_rad_s2)
+        if not self._one:
+            self._usde = self._usde[:4] + (u_rad_s2,)
             return
-        for (usde, _), u in zip(self._axes, np.asarray(u_rad_s2, dtype=float).reshape(3).tolist()):
-            usde.hold_input(u)
+        u = np.asarray(u_rad_s2, dtype=float).reshape(3).tolist()
+        self._usde = [s[:4] + (x,) for s, x in zip(self._usde, u)]
 
     @property
     def held_input(self) -> np.ndarray:
         """The u [rad/s^2] the USDE holds until the next step."""
-        if self._axes is None:
-            return self.usde._u
-        return np.array([usde._u for usde, _ in self._axes])
+        if not self._one:
+            return self._usde[4]
+        return np.array([s[4] for s in self._usde])
 
     def bound(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """theta_b, theta_b_dot, theta_b_ddot (17) of the running funnel at ``t_s`` [rad, rad/s, rad/s^2]."""
-        if self._axes is None:
-            return self.funnel.bound(t_s)
-        return tuple(np.array(v) for v in zip(*(funnel.bound(t_s) for _, funnel in self._axes)))
+        if not self._one:
+            return _running_bound(float(t_s), self._funnel, self._params)
+        per_axis_bounds = (_running_bound(float(t_s), f, p) for f, p in zip(self._funnel, self._params))
+        return tuple(np.array(v) for v in zip(*per_axis_bounds))
 
     def status(self) -> dict[str, np.ndarray]:
         """e, theta_b, zeta, chi, margin = 1 - |e|/theta_b, z, tau, delta_hat, u after the last step (SI units)."""
@@ -203,3 +189,53 @@ class UsdeFunnelLaw:
         s["restarts"] = self.restarts
         s["rejected"] = np.asarray(self.rejected)
         return s
+
+
+def law_params(k_s, alpha, l_per_s, gamma, k_theta, k_omega, cross_weight) -> tuple:
+    """The settings ``axis_law`` reads, in its order: (k [s], alpha [rad], -l, l^2, gamma [rad], k_theta, k_omega,
+    w [rad/s^2]), for one axis (floats) or a batch (arrays, full-size)."""
+    return (k_s, alpha, -l_per_s, l_per_s * l_per_s, gamma, k_theta, k_omega, cross_weight)
+
+
+def usde_start(t_s: float, omega2) -> tuple:
+    """The USDE's state at its start (usde.py): (t, Omega2, lag = 0, uf = 0, held u = 0), so Delta_hat(t) = 0."""
+    return (t_s, omega2, 0.0 * omega2, 0.0 * omega2, 0.0 * omega2)
+
+
+def axis_law(t_s: float, angle, omega2, r, r_dot, r_ddot, usde: tuple, funnel: tuple, params: tuple) -> tuple:
+    """Eqs. (4)-(6), (17)-(24) on one axis (floats) or on all axes of all vehicles (arrays), pure: the Euler angle
+    Omega1 [rad] and rate Omega2 [rad/s], the reference r, r_dot, r_ddot, the USDE's state (t, Omega2, lag, uf,
+    held u; ``usde_start``), the funnel's (t0, alpha_eff; ``funnel.start_state``) and ``law_params``. Returns (u
+    [rad/s^2], e [rad], theta_b [rad], z [rad/s], Delta_hat [rad/s^2], restarted: the axes restarted or False for
+    none, the USDE's new state, the funnel's). The funnel restarts where |e| reaches RESTART_RATIO * theta_b (and
+    widens if it must). A sample at or before the USDE's last time leaves its filters as they are."""
+    k_s, alpha, neg_l, l2, gamma, k_theta, k_omega, cross_weight = params
+    t_prev, omega2_prev, lag, u_f, u_held = usde
+    h = t_s - t_prev
+    if h > 0.0:
+        lag, u_f = filters(lag, u_f, u_held, omega2_prev, omega2, h, k_s)  # (4)
+        t_prev, omega2_prev = t_s, omega2
+    delta_hat = estimate(lag, u_f, k_s)  # (6)
+    e = wrap_pi(angle - r)  # e = Omega1 - r
+    e_dot = omega2 - r_dot
+    t0, alpha_eff = funnel
+    theta_b, theta_b_dot, theta_b_ddot = funnel_bound(t_s - t0, alpha_eff, neg_l, l2, gamma)  # (17)
+    leaving = abs(e) >= RESTART_RATIO * theta_b
+    restarting = leaving if isinstance(leaving, bool) else bool(leaving.any())
+    if restarting:
+        t0, alpha_eff = restart_state(t_s, e, leaving, t0, alpha_eff, alpha, gamma)
+        theta_b, theta_b_dot, theta_b_ddot = funnel_bound(t_s - t0, alpha_eff, neg_l, l2, gamma)
+    g, g_dot = virtual_control(e, e_dot, theta_b, theta_b_dot, theta_b_ddot, k_theta)
+    z = e_dot - g  # (22): z = Omega2 - tau with tau = r_dot + g (21)
+    tau_dot = r_ddot + g_dot
+    u = tau_dot - k_omega * z - delta_hat  # (24), corrected
+    if cross_weight > 0.0:
+        zeta, chi = funnel_variable(e, theta_b)  # (18), (20) corrected
+        u = u - cross_weight * chi * zeta
+    restarted = leaving if restarting else False
+    return u, e, theta_b, z, delta_hat, restarted, (t_prev, omega2_prev, lag, u_f, u_held), (t0, alpha_eff)
+
+
+def _running_bound(t_s: float, funnel: tuple, params: tuple) -> tuple:
+    """(17) of a funnel state (t0, alpha_eff) at ``t_s``."""
+    return funnel_bound(t_s - funnel[0], funnel[1], params[2], params[3], params[4])

@@ -51,21 +51,31 @@ class USDE:
         h = t_s - self._t
         if not h > 0.0:
             return self.estimate
-        k = self.k_s
-        a = math.exp(-h / k)
-        b = 1.0 - a
-        omega2 = euler_rates_rad_s
-        # (4), exact for Omega2 linear over [t - h, t] (slope s = (v1 - v0)/h): Omega2f(h) = v1 - k s + a (x0 - v0
-        # + k s), so the lag Omega2f - Omega2 goes from y0 to a y0 - b k s
-        self._lag = a * self._lag - (b * k / h) * (omega2 - self._omega2)
-        # (4), exact for u held over [t - h, t]
-        self._u_f = a * self._u_f + b * self._u
-        self._omega2 = omega2
+        self._lag, self._u_f = filters(self._lag, self._u_f, self._u, self._omega2, euler_rates_rad_s, h, self.k_s)
+        self._omega2 = euler_rates_rad_s
         self._t = float(t_s)
-        # (6): Delta_hat = (Omega2 - Omega2f)/k - uf
-        self.estimate = (-1.0 / k) * self._lag - self._u_f
+        self.estimate = estimate(self._lag, self._u_f, self.k_s)
         return self.estimate
 
     def hold_input(self, u_rad_s2: np.ndarray | float) -> None:
         """Record u [rad/s^2], the Euler-angle acceleration applied from now until the next update."""
         self._u = u_rad_s2
+
+
+def filters(lag, u_f, u_held, omega2_prev, omega2, h_s: float, k_s: float) -> tuple:
+    """The filters (4) advanced exactly over one sample period ``h_s`` [s]: returns (lag, uf), with lag =
+    Omega2f - Omega2 [rad/s] and uf [rad/s^2]. Omega2 goes linearly from ``omega2_prev`` to ``omega2`` over the
+    period and u is ``u_held`` throughout. Operators only: floats, arrays, or compiled for a batch
+    (``compiled_batch``)."""
+    a = math.exp(-h_s / k_s)
+    b = 1.0 - a
+    # (4), exact for Omega2 linear over [t - h, t] (slope s = (v1 - v0)/h): Omega2f(h) = v1 - k s + a (x0 - v0 + k s),
+    # so the lag Omega2f - Omega2 goes from y0 to a y0 - b k s
+    lag = a * lag - (b * k_s / h_s) * (omega2 - omega2_prev)
+    # (4), exact for u held over [t - h, t]
+    return lag, a * u_f + b * u_held
+
+
+def estimate(lag, u_f, k_s: float):
+    """(6): Delta_hat = (Omega2 - Omega2f)/k - uf = -lag/k - uf [rad/s^2]."""
+    return (-1.0 / k_s) * lag - u_f

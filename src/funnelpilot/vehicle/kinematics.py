@@ -52,9 +52,7 @@ def euler_trig(euler_rad: np.ndarray, pitch_limit_rad: float | None = None) -> t
     (within 4e-16 of ``math``'s values)."""
     if euler_rad.ndim == 1:
         phi, pitch = euler_rad.tolist()[:2]
-        if pitch_limit_rad is not None:
-            pitch = min(max(pitch, -pitch_limit_rad), pitch_limit_rad)
-        return math.sin(phi), math.cos(phi), math.sin(pitch), math.cos(pitch)
+        return attitude_trig(phi, pitch, math.inf if pitch_limit_rad is None else pitch_limit_rad)
     angles = euler_rad[:2]
     pitch = euler_rad[1]
     if pitch_limit_rad is not None and (
@@ -74,11 +72,8 @@ def body_to_euler_rates(
     cos(phi)/cos(theta)]. With ``pitch_limit_rad`` the pitch is clipped to +-limit first, so the result stays
     bounded near theta = +-90 deg.
     """
-    sphi, cphi, sth, cth = euler_trig(euler_rad, pitch_limit_rad) if trig is None else trig
-    p, q, r = components(body_rates_rad_s)
-    a = sphi * q + cphi * r
-    psi_dot = a / cth  # and phi_dot = p + tan(theta) a = p + sin(theta) psi_dot
-    return vec3(p + sth * psi_dot, cphi * q - sphi * r, psi_dot)
+    trig = euler_trig(euler_rad, pitch_limit_rad) if trig is None else trig
+    return vec3(*gamma_times(trig, *components(body_rates_rad_s)))
 
 
 def euler_to_body_rates(
@@ -89,9 +84,31 @@ def euler_to_body_rates(
     Gamma^-1 = [1, 0, -sin(theta); 0, cos(phi), sin(phi) cos(theta); 0, -sin(phi), cos(phi) cos(theta)] is
     finite everywhere (it only loses rank at theta = +-90 deg).
     """
-    sphi, cphi, sth, cth = euler_trig(euler_rad, pitch_limit_rad) if trig is None else trig
-    dphi, dth, dpsi = components(euler_rates_rad_s)
-    return vec3(dphi - sth * dpsi, cphi * dth + sphi * cth * dpsi, -sphi * dth + cphi * cth * dpsi)
+    trig = euler_trig(euler_rad, pitch_limit_rad) if trig is None else trig
+    return vec3(*gamma_inv_times(trig, *components(euler_rates_rad_s)))
+
+
+def attitude_trig(phi_rad: float, pitch_rad: float, pitch_limit_rad: float) -> tuple:
+    """(sin phi, cos phi, sin theta, cos theta) of one attitude's floats, the pitch clipped to +-limit first (pass
+    ``math.inf`` for none). What ``euler_trig`` gives one vehicle; compiled for a batch (``compiled_batch``)."""
+    pitch = min(max(pitch_rad, -pitch_limit_rad), pitch_limit_rad)
+    return math.sin(phi_rad), math.cos(phi_rad), math.sin(pitch), math.cos(pitch)
+
+
+def gamma_times(trig: tuple, p, q, r) -> tuple:
+    """Theta_dot = Gamma(Theta) omega (1), per component [rad/s], from ``trig`` = (sin phi, cos phi, sin theta,
+    cos theta): phi_dot = p + tan(theta) a = p + sin(theta) psi_dot, theta_dot = cos(phi) q - sin(phi) r,
+    psi_dot = a / cos(theta), with a = sin(phi) q + cos(phi) r. Floats or rows (operators only)."""
+    sphi, cphi, sth, cth = trig
+    a = sphi * q + cphi * r
+    psi_dot = a / cth
+    return p + sth * psi_dot, cphi * q - sphi * r, psi_dot
+
+
+def gamma_inv_times(trig: tuple, dphi, dth, dpsi) -> tuple:
+    """omega = Gamma^-1(Theta) Theta_dot, per component [rad/s] (``euler_to_body_rates``). Floats or rows."""
+    sphi, cphi, sth, cth = trig
+    return dphi - sth * dpsi, cphi * dth + sphi * cth * dpsi, -sphi * dth + cphi * cth * dpsi
 
 
 def euler_accel(euler_rad: np.ndarray, body_rates_rad_s: np.ndarray, body_accel_rad_s2: np.ndarray) -> np.ndarray:

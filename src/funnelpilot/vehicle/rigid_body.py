@@ -19,6 +19,7 @@ from funnelpilot.vehicle.kinematics import (
     components,
     euler_accel,
     euler_to_body_rates,
+    gamma_times,
     sin_cos,
     vec3,
 )
@@ -37,68 +38,67 @@ def column(values: np.ndarray, like: np.ndarray) -> np.ndarray:
     return values if values.ndim == like.ndim else values.reshape((3,) + (1,) * (like.ndim - 1))
 
 
-class _Floats:
-    """One vehicle: a state is a list of Python floats (math's sin and cos; about half the cost of numpy on (6,))."""
-
-    state = rows = staticmethod(np.ndarray.tolist)
-    pack = staticmethod(list)
-    array = staticmethod(np.array)
-
-    @staticmethod
-    def trig(x) -> tuple:
-        return math.sin(x[0]), math.cos(x[0]), math.sin(x[1]), math.cos(x[1])
-
-    @staticmethod
-    def ahead(x0, h: float, slope):
-        """x0 + h slope."""
-        return [a + h * b for a, b in zip(x0, slope)]
-
-    @staticmethod
-    def rk4_slope(k1, k2, k3, k4):
-        """k1 + 2 (k2 + k3) + k4."""
-        return [a + 2.0 * (b + c) + d for a, b, c, d in zip(k1, k2, k3, k4)]
-
-
-class _Rows:
-    """A batch: a state is a (6, N) array whose rows are the components (one numpy call serves all N vehicles);
-    per-axis inputs are lists of their rows (unpacked once a step, not in every stage)."""
-
-    state = array = staticmethod(np.asarray)
-    rows = staticmethod(list)
-    pack = staticmethod(np.array)
-
-    @staticmethod
-    def trig(x) -> tuple:
-        s, c = sin_cos(x[:2])
-        return s[0], c[0], s[1], c[1]
-
-    @staticmethod
-    def ahead(x0, h: float, slope):
-        """x0 + h slope, in one new array."""
-        x = slope * h
-        x += x0
-        return x
-
-    @staticmethod
-    def rk4_slope(k1, k2, k3, k4):
-        """k1 + 2 (k2 + k3) + k4, in k2's array."""
-        k2 += k3
-        k2 *= 2.0
-        k2 += k1
-        k2 += k4
-        return k2
-
-
-def _derivative(x, accel_in, gyro_coef, kind=_Rows):
+def _derivative(x, accel_in, gyro_coef) -> tuple | np.ndarray:
     """dx/dt of x = (phi, theta, psi, p, q, r): Theta_dot = Gamma(Theta) omega and omega_dot = gyro_coef * (q r, r p,
-    p q) + accel_in, eq. (1) with J diagonal and accel_in = (F + d) / J [rad/s^2]. ``kind`` says what a component is:
-    a float (``_Floats``) or a row of N vehicles (``_Rows``). Gamma's entries are those of
-    ``kinematics.body_to_euler_rates``, written out here because this is the integrator's inner loop."""
-    sphi, cphi, stheta, ctheta = kind.trig(x)
+    p q) + accel_in, eq. (1) with J diagonal and accel_in = (F + d) / J [rad/s^2]. A component of x is a float (one
+    vehicle, or compiled for a batch: ``compiled_batch``) or a row of N vehicles (x a (6, N) array; one numpy call
+    serves all N)."""
+    phi, theta = x[0], x[1]
+    if isinstance(phi, float):
+        trig = (math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta))
+    else:
+        s, c = sin_cos(x[:2])
+        trig = (s[0], c[0], s[1], c[1])
     p, q, r = x[3], x[4], x[5]
-    a = sphi * q + cphi * r
-    psi_dot = a / ctheta
-    return kind.pack((p + stheta * psi_dot, cphi * q - sphi * r, psi_dot, *_omega_dot((p, q, r), accel_in, gyro_coef)))
+    e0, e1, e2 = gamma_times(trig, p, q, r)
+    w0, w1, w2 = _omega_dot((p, q, r), accel_in, gyro_coef)
+    if isinstance(p, float):
+        return (e0, e1, e2, w0, w1, w2)
+    return np.array((e0, e1, e2, w0, w1, w2))
+
+
+def _ahead(x0, h: float, slope):
+    """x0 + h slope: six floats, or a (6, N) array (in one new array)."""
+    if isinstance(x0[0], float):
+        return (
+            x0[0] + h * slope[0],
+            x0[1] + h * slope[1],
+            x0[2] + h * slope[2],
+            x0[3] + h * slope[3],
+            x0[4] + h * slope[4],
+            x0[5] + h * slope[5],
+        )
+    x = slope * h
+    x += x0
+    return x
+
+
+def _rk4_slope(k1, k2, k3, k4):
+    """k1 + 2 (k2 + k3) + k4: six floats, or (6, N) arrays (in k2's array)."""
+    if isinstance(k1[0], float):
+        return (
+            k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0],
+            k1[1] + 2.0 * (k2[1] + k3[1]) + k4[1],
+            k1[2] + 2.0 * (k2[2] + k3[2]) + k4[2],
+            k1[3] + 2.0 * (k2[3] + k3[3]) + k4[3],
+            k1[4] + 2.0 * (k2[4] + k3[4]) + k4[4],
+            k1[5] + 2.0 * (k2[5] + k3[5]) + k4[5],
+        )
+    k2 += k3
+    k2 *= 2.0
+    k2 += k1
+    k2 += k4
+    return k2
+
+
+def rk4_step(x0, accel_start, accel_mid, accel_end, gyro_coef, h_s: float):
+    """One classical RK4 step of ``_derivative`` over ``h_s`` [s], the input (F + d)/J [rad/s^2] taken at the
+    step's start, middle and end: x0 + h/6 (k1 + 2 k2 + 2 k3 + k4). Six floats (a tuple) or a (6, N) array."""
+    k1 = _derivative(x0, accel_start, gyro_coef)
+    k2 = _derivative(_ahead(x0, 0.5 * h_s, k1), accel_mid, gyro_coef)
+    k3 = _derivative(_ahead(x0, 0.5 * h_s, k2), accel_mid, gyro_coef)
+    k4 = _derivative(_ahead(x0, h_s, k3), accel_end, gyro_coef)
+    return _ahead(x0, h_s / 6.0, _rk4_slope(k1, k2, k3, k4))
 
 
 def _omega_dot(w, accel_in, gyro_coef) -> tuple:
@@ -174,21 +174,13 @@ class RigidBody:
         """Advance by ``dt_s`` [s] with F held over the step (RK4 on x = [Theta; omega]): on floats for one vehicle,
         on (6, N) rows for a batch (the same ``_derivative``, the same arithmetic in the same order)."""
         like = state.body_rates_rad_s
-        kind = _Floats if like.ndim == 1 else _Rows
-        rows = kind.rows
         force = self.applied_torque(command) * column(self._inv_inertia, like)  # F / J [rad/s^2]
-        gyro = rows(column(self._gyro_coef, like))
+        gyro = components(column(self._gyro_coef, like))
         h = dt_s
-        x0 = kind.state(np.concatenate((state.euler_rad, like)))
-        b0 = rows(force + self.disturbance_accel(t_s, like))
-        bm = rows(force + self.disturbance_accel(t_s + 0.5 * h, like))
-        b1 = rows(force + self.disturbance_accel(t_s + h, like))
-        k1 = _derivative(x0, b0, gyro, kind)
-        k2 = _derivative(kind.ahead(x0, 0.5 * h, k1), bm, gyro, kind)
-        k3 = _derivative(kind.ahead(x0, 0.5 * h, k2), bm, gyro, kind)
-        k4 = _derivative(kind.ahead(x0, h, k3), b1, gyro, kind)
-        x1 = kind.ahead(x0, h / 6.0, kind.rk4_slope(k1, k2, k3, k4))  # x0 + h/6 (k1 + 2 k2 + 2 k3 + k4)
-        return VehicleState(kind.array(x1[:3]), kind.array(x1[3:]))
+        x0 = np.concatenate((state.euler_rad, like))
+        accel = [components(force + self.disturbance_accel(t, like)) for t in (t_s, t_s + 0.5 * h, t_s + h)]
+        x1 = rk4_step(tuple(x0.tolist()) if like.ndim == 1 else x0, *accel, gyro, h)  # one vehicle: on floats
+        return VehicleState(np.asarray(x1[:3]), np.asarray(x1[3:]))
 
     def lumped_disturbance(
         self, state: VehicleState, command: Command, t_s: float, disturbance_nm: np.ndarray | None = None
