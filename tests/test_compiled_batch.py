@@ -109,3 +109,17 @@ def test_the_cache_key_follows_the_shared_sources(monkeypatch, tmp_path):
     edited.write_bytes(Path(funnel.__file__).read_bytes() + b"\n# an edit\n")
     monkeypatch.setattr(funnel, "__file__", str(edited))
     assert compiled_batch.cache_dir() != first
+
+
+def test_an_unwritable_cache_only_costs_the_compile(monkeypatch, tmp_path):
+    """Where the cache directory cannot be made (here a file stands in its way) the kernel compiles in memory,
+    and runs as the cached one does."""
+    blocker = tmp_path / "not-a-directory"
+    blocker.write_text("")
+    cfg = _config("paper.yaml", 0.2)
+    want = simulate_batch(cfg, 4, seed=2, engine="compiled")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(blocker))
+    monkeypatch.setattr(compiled_batch, "_kernel", None)
+    got = simulate_batch(cfg, 4, seed=2, engine="compiled")
+    assert not blocker.is_dir() and got.compile_s > 0
+    np.testing.assert_array_equal(got.max_ratio, want.max_ratio)

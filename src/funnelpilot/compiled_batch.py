@@ -6,7 +6,8 @@ in the live step and in ``simulate``: ``law.axis_law`` (eqs. (4)-(6), (17)-(24))
 functions it calls, ``kinematics.attitude_trig``, ``gamma_times`` and ``gamma_inv_times`` (eq. (1)), and the
 plant's ``rigid_body.rk4_step``. What is here is the loop around them: ``simulate_batch``'s loop over vehicles and
 steps, and the law's ``step`` (Omega2 = Gamma omega, ``axis_law`` per axis, F = J_Theta Gamma^-1 u with its
-saturation, the held input). ``tests/test_compiled_batch.py`` checks it against one vehicle's runs of ``simulate``.
+saturation, the held input). ``tests/test_compiled_batch.py`` checks it against the numpy batch (which
+tests/test_law.py and tests/test_plant.py check against one vehicle's runs).
 
 One difference in what is refused: the numpy batch's law refuses a step for all vehicles when any one holds a
 non-finite value; here each vehicle is judged alone (a vehicle that diverged stops no other).
@@ -84,10 +85,16 @@ def compiled_kernel():
 
         for fn in _SHARED:  # a division by zero gives inf or NaN, as Python floats' numpy counterparts do
             register_jitable(error_model="numpy")(fn)
+        directory = cache_dir()
+        try:  # an unwritable cache (a read-only home, say) only costs the compile each time
+            directory.mkdir(parents=True, exist_ok=True)
+            cache = os.access(directory, os.W_OK)
+        except OSError:
+            cache = False
         saved = numba.config.CACHE_DIR
-        numba.config.CACHE_DIR = str(cache_dir())  # read once, when the dispatcher makes its cache
+        numba.config.CACHE_DIR = str(directory)  # read once, when the dispatcher makes its cache
         try:
-            kernel = numba.njit(_run, error_model="numpy", cache=True)
+            kernel = numba.njit(_run, error_model="numpy", cache=cache)
         finally:
             numba.config.CACHE_DIR = saved
         col, row, table = np.zeros((3, 1)), np.ones(3), np.zeros((3, 3))
@@ -136,9 +143,7 @@ def run(
     kernel = compiled_kernel()
     t1 = time.perf_counter()
     like = np.zeros(3)
-    f = ctl.funnel
-    settings = [per_axis(v, like) for v in (f.alpha_rad, f.l_per_s, f.gamma_rad, ctl.k_theta, ctl.k_omega)]
-    params = np.array([law.law_params(ctl.usde.k_s, *v, ctl.cross_weight_rad_s2) for v in zip(*settings)])
+    params = np.array(ctl.axis_params())
     inertia = plant.inertia
     scale = (1.0 / inertia) if plant.disturbance_kind == "torque" else np.ones_like(inertia)
     plant_limit = np.full(3, np.inf) if plant.torque_limit_nm is None else per_axis(plant.torque_limit_nm, like)

@@ -47,9 +47,9 @@ from funnelpilot.vehicle.kinematics import PITCH_LIMIT_RAD, body_to_euler_rates,
 
 
 class UsdeFunnelLaw:
-    """The law. Gains per axis; ``inertia_nominal`` is J_Theta [kg m^2]. ``usde`` and ``funnel`` hold the settings
-    and a batch's state; one vehicle's state is per axis (``reset``): read it with ``bound``, ``held_input`` and
-    ``status``, which serve both."""
+    """The law. Gains per axis; ``inertia_nominal`` is J_Theta [kg m^2]. ``usde`` and ``funnel`` hold the
+    (validated) settings; the state is the USDE's and the funnel's tuples of ``axis_law``, per axis for one vehicle
+    and as arrays for a batch (``reset``): read it with ``bound``, ``held_input`` and ``status``."""
 
     name = "usde-funnel"
 
@@ -92,24 +92,32 @@ class UsdeFunnelLaw:
         self._limit = limit if np.isfinite(limit).any() else None  # None: no saturation to check
         omega2 = body_to_euler_rates(state.euler_rad, state.body_rates_rad_s, self.pitch_limit_rad)
         error = wrap_pi(state.euler_rad - reference.euler_rad)
-        f = self.funnel
-        settings = [per_axis(v, like) for v in (f.alpha_rad, f.l_per_s, f.gamma_rad, self.k_theta, self.k_omega)]
         self._one = like.ndim == 1
         if self._one:  # per axis, on floats
-            settings, omega2, error = [v.tolist() for v in settings], omega2.tolist(), error.tolist()
-            self._params = [law_params(self.usde.k_s, *v, self.cross_weight_rad_s2) for v in zip(*settings)]
+            omega2, error = omega2.tolist(), error.tolist()
+            self._params = self.axis_params()
             self._usde = [usde_start(float(t_s), w) for w in omega2]
             started = [start_state(float(t_s), x, p[1], p[4]) for x, p in zip(error, self._params)]
             self._funnel = [s[:2] for s in started]
             self.widened_at_start = np.array([s[2] for s in started])
         else:
-            self._params = law_params(self.usde.k_s, *settings, self.cross_weight_rad_s2)
+            self._params = law_params(self.usde.k_s, *self._settings(like), self.cross_weight_rad_s2)
             self._usde = usde_start(float(t_s), omega2)
             *self._funnel, self.widened_at_start = start_state(float(t_s), error, self._params[1], self._params[4])
             self._funnel = tuple(self._funnel)
         self.restarts = np.asarray(self.widened_at_start, dtype=int) * 0
         self.rejected = 0
         self._last = zero_command(like)
+
+    def axis_params(self) -> list[tuple]:
+        """``law_params`` of each axis as floats: what ``axis_law`` reads for one vehicle."""
+        settings = [v.tolist() for v in self._settings(np.zeros(3))]
+        return [law_params(self.usde.k_s, *v, self.cross_weight_rad_s2) for v in zip(*settings)]
+
+    def _settings(self, like: np.ndarray) -> list[np.ndarray]:
+        """alpha [rad], l [1/s], gamma [rad], k_theta, k_omega, each shaped like ``like``."""
+        f = self.funnel
+        return [per_axis(v, like) for v in (f.alpha_rad, f.l_per_s, f.gamma_rad, self.k_theta, self.k_omega)]
 
     def step(self, t_s: float, state: VehicleState, reference: Reference) -> Command:
         """One control period at time ``t_s`` [s]: eqs. (6), (17)-(24), then F and its saturation."""
