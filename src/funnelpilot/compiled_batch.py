@@ -2,12 +2,12 @@
 ``pip install 'funnelpilot[fast]'``; without numba the batch runs on numpy arrays instead).
 
 No equation is written again here. The kernel compiles, for Python floats, the same functions that one vehicle runs
-in the live step and in ``simulate``: ``law.axis_law`` (eqs. (4)-(6), (17)-(24)) with the funnel's and the USDE's
-functions it calls, ``kinematics.attitude_trig``, ``gamma_times`` and ``gamma_inv_times`` (eq. (1)), and the
-plant's ``rigid_body.rk4_step``. What is here is the loop around them: ``simulate_batch``'s loop over vehicles and
-steps, and the law's ``step`` (Omega2 = Gamma omega, ``axis_law`` per axis, F = J_Theta Gamma^-1 u with its
-saturation, the held input). ``tests/test_compiled_batch.py`` checks it against the numpy batch (which
-tests/test_law.py and tests/test_plant.py check against one vehicle's runs).
+in the live step and in ``simulate``: ``law.vehicle_start`` and ``law.vehicle_law`` (the law's reset and step:
+Omega2 = Gamma omega, ``axis_law`` per axis with eqs. (4)-(6), (17)-(24), F = J_Theta Gamma^-1 u and its
+saturation) with everything they call, and the plant's ``rigid_body.rk4_step``. What is here is the loop around
+them: ``simulate_batch``'s loop over vehicles and steps, its funnel check, and the plant's torque clip and
+(F + d) / J. ``tests/test_compiled_batch.py`` checks it against the numpy batch (which tests/test_law.py and
+tests/test_plant.py check against one vehicle's runs).
 
 One difference in what is refused: the numpy batch's law refuses a step for all vehicles when any one holds a
 non-finite value; here each vehicle is judged alone (a vehicle that diverged stops no other).
@@ -46,6 +46,9 @@ _SHARED = (
     kinematics.gamma_inv_times,
     law.usde_start,
     law.axis_law,
+    law.tuple_clip,
+    law.vehicle_start,
+    law.vehicle_law,
     rigid_body._omega_dot,
     rigid_body._derivative,
     rigid_body._ahead,
@@ -83,7 +86,7 @@ def compiled_kernel():
         import numba
         from numba.extending import register_jitable
 
-        for fn in _SHARED:  # a division by zero gives inf or NaN, as Python floats' numpy counterparts do
+        for fn in (*_SHARED, _row3, _row8, _input):  # a division by zero gives inf or NaN, as numpy's does
             register_jitable(error_model="numpy")(fn)
         directory = cache_dir()
         try:  # an unwritable cache (a read-only home, say) only costs the compile each time
@@ -198,20 +201,16 @@ def _run(
     n = euler0.shape[1]
     worst = np.zeros((3, n))
     final = np.empty((6, n))
-    usde_s = np.empty((3, 5))  # per axis: (t, Omega2, lag, uf, held u)
-    funnel_s = np.empty((3, 2))  # per axis: (t0, alpha_eff)
-    u = np.empty(3)
+    axis_params = (_row8(params, 0), _row8(params, 1), _row8(params, 2))
+    inertia = (j_nominal[0], j_nominal[1], j_nominal[2])
+    limit = (ctl_limit[0], ctl_limit[1], ctl_limit[2])
+    plant_lim = (plant_limit[0], plant_limit[1], plant_limit[2])
     for i in range(n):
         x = (euler0[0, i], euler0[1, i], euler0[2, i], rates0[0, i], rates0[1, i], rates0[2, i])
         gyro_i = (gyro[0, i], gyro[1, i], gyro[2, i])
-        # the law's reset at t = 0
-        omega2 = kinematics.gamma_times(kinematics.attitude_trig(x[0], x[1], pitch_limit), x[3], x[4], x[5])
-        for a in range(3):
-            start = law.usde_start(0.0, omega2[a])
-            for j in range(5):
-                usde_s[a, j] = start[j]
-            started = funnel.start_state(0.0, kinematics.wrap_pi(x[a] - ref_r[0, a]), params[a, 1], params[a, 4])
-            funnel_s[a, 0], funnel_s[a, 1] = started[0], started[1]
+        usde_s, funnel_s, _ = law.vehicle_start(  # the law's reset at t = 0
+            0.0, (x[0], x[1], x[2]), (x[3], x[4], x[5]), _row3(ref_r, 0), axis_params, pitch_limit
+        )
         torque = (0.0, 0.0, 0.0)
         for k in range(steps):
             t = k * dt
@@ -220,59 +219,48 @@ def _run(
                 if ratio > worst[a, i] or ratio != ratio:  # a NaN stays, as in np.maximum
                     worst[a, i] = ratio
             if math.isfinite(x[0] + x[1] + x[2] + x[3] + x[4] + x[5]):  # the law's step (else: its last command)
-                trig = kinematics.attitude_trig(x[0], x[1], pitch_limit)
-                omega2 = kinematics.gamma_times(trig, x[3], x[4], x[5])
-                for a in range(3):
-                    out = law.axis_law(
-                        t,
-                        x[a],
-                        omega2[a],
-                        ref_r[k, a],
-                        ref_rd[k, a],
-                        ref_rdd[k, a],
-                        (usde_s[a, 0], usde_s[a, 1], usde_s[a, 2], usde_s[a, 3], usde_s[a, 4]),
-                        (funnel_s[a, 0], funnel_s[a, 1]),
-                        (params[a, 0], params[a, 1], params[a, 2], params[a, 3])
-                        + (params[a, 4], params[a, 5], params[a, 6], params[a, 7]),
-                    )
-                    u[a] = out[0]
-                    for j in range(5):
-                        usde_s[a, j] = out[6][j]
-                    funnel_s[a, 0], funnel_s[a, 1] = out[7][0], out[7][1]
-                body = kinematics.gamma_inv_times(trig, u[0], u[1], u[2])  # F = J_Theta Gamma^-1 u
-                f0, f1, f2 = j_nominal[0] * body[0], j_nominal[1] * body[1], j_nominal[2] * body[2]
-                if abs(f0) > ctl_limit[0] or abs(f1) > ctl_limit[1] or abs(f2) > ctl_limit[2]:
-                    f0 = min(max(f0, -ctl_limit[0]), ctl_limit[0])
-                    f1 = min(max(f1, -ctl_limit[1]), ctl_limit[1])
-                    f2 = min(max(f2, -ctl_limit[2]), ctl_limit[2])
-                    applied = kinematics.gamma_times(trig, f0 / j_nominal[0], f1 / j_nominal[1], f2 / j_nominal[2])
-                    u[0], u[1], u[2] = applied[0], applied[1], applied[2]
-                for a in range(3):
-                    usde_s[a, 4] = u[a]  # the USDE is fed the u that was applied
-                torque = (f0, f1, f2)
-            # the plant: RK4 with F held over the step, (F + d) / J at the step's start, middle and end
-            force = (
-                min(max(torque[0], -plant_limit[0]), plant_limit[0]) * inv_inertia[0, i],
-                min(max(torque[1], -plant_limit[1]), plant_limit[1]) * inv_inertia[1, i],
-                min(max(torque[2], -plant_limit[2]), plant_limit[2]) * inv_inertia[2, i],
-            )
+                out = law.vehicle_law(
+                    t,
+                    (x[0], x[1], x[2]),
+                    (x[3], x[4], x[5]),
+                    _row3(ref_r, k),
+                    _row3(ref_rd, k),
+                    _row3(ref_rdd, k),
+                    usde_s,
+                    funnel_s,
+                    axis_params,
+                    inertia,
+                    limit,
+                    pitch_limit,
+                )
+                torque, usde_s, funnel_s = out[1], out[8], out[9]
+            # the plant (RigidBody.step): F clipped at its limit and held, (F + d) / J at the start, middle and end
+            f = law.tuple_clip(torque, plant_lim)
+            force = (f[0] * inv_inertia[0, i], f[1] * inv_inertia[1, i], f[2] * inv_inertia[2, i])
             m = 2 * k
-            accel_start = (
-                force[0] + dist[m, 0] * dist_gain[0, i],
-                force[1] + dist[m, 1] * dist_gain[1, i],
-                force[2] + dist[m, 2] * dist_gain[2, i],
-            )
-            accel_mid = (
-                force[0] + dist[m + 1, 0] * dist_gain[0, i],
-                force[1] + dist[m + 1, 1] * dist_gain[1, i],
-                force[2] + dist[m + 1, 2] * dist_gain[2, i],
-            )
-            accel_end = (
-                force[0] + dist[m + 2, 0] * dist_gain[0, i],
-                force[1] + dist[m + 2, 1] * dist_gain[1, i],
-                force[2] + dist[m + 2, 2] * dist_gain[2, i],
-            )
-            x = rigid_body.rk4_step(x, accel_start, accel_mid, accel_end, gyro_i, dt)
+            start = _input(force, dist, m, dist_gain, i)
+            mid = _input(force, dist, m + 1, dist_gain, i)
+            end = _input(force, dist, m + 2, dist_gain, i)
+            x = rigid_body.rk4_step(x, start, mid, end, gyro_i, dt)
         for j in range(6):
             final[j, i] = x[j]
     return worst, final
+
+
+def _row3(table, k):
+    """Row k of a (T, 3) table as three floats."""
+    return (table[k, 0], table[k, 1], table[k, 2])
+
+
+def _input(force, dist, row, gain, i):
+    """(F + d) / J of vehicle i [rad/s^2], d from row ``row`` of the (2 steps + 1, 3) disturbance table."""
+    return (
+        force[0] + dist[row, 0] * gain[0, i],
+        force[1] + dist[row, 1] * gain[1, i],
+        force[2] + dist[row, 2] * gain[2, i],
+    )
+
+
+def _row8(table, a):
+    """Row a of a (3, 8) table as eight floats."""
+    return (table[a, 0], table[a, 1], table[a, 2], table[a, 3], table[a, 4], table[a, 5], table[a, 6], table[a, 7])

@@ -43,7 +43,15 @@ from funnelpilot.control.funnel import (
 )
 from funnelpilot.control.usde import USDE, estimate, filters
 from funnelpilot.types import Command, Reference, VehicleState
-from funnelpilot.vehicle.kinematics import PITCH_LIMIT_RAD, body_to_euler_rates, euler_trig, wrap_pi
+from funnelpilot.vehicle.kinematics import (
+    PITCH_LIMIT_RAD,
+    attitude_trig,
+    body_to_euler_rates,
+    euler_trig,
+    gamma_inv_times,
+    gamma_times,
+    wrap_pi,
+)
 
 
 class UsdeFunnelLaw:
@@ -90,17 +98,16 @@ class UsdeFunnelLaw:
         self._j = per_axis(self.inertia_nominal, like)
         limit = per_axis(self.torque_limit_nm, like)
         self._limit = limit if np.isfinite(limit).any() else None  # None: no saturation to check
-        omega2 = body_to_euler_rates(state.euler_rad, state.body_rates_rad_s, self.pitch_limit_rad)
-        error = wrap_pi(state.euler_rad - reference.euler_rad)
         self._one = like.ndim == 1
         if self._one:  # per axis, on floats
-            omega2, error = omega2.tolist(), error.tolist()
-            self._params = self.axis_params()
-            self._usde = [usde_start(float(t_s), w) for w in omega2]
-            started = [start_state(float(t_s), x, p[1], p[4]) for x, p in zip(error, self._params)]
-            self._funnel = [s[:2] for s in started]
-            self.widened_at_start = np.array([s[2] for s in started])
+            self._params = tuple(self.axis_params())
+            self._j, self._limit = tuple(self._j.tolist()), tuple(limit.tolist())
+            floats = (tuple(v.tolist()) for v in (state.euler_rad, state.body_rates_rad_s, reference.euler_rad))
+            self._usde, self._funnel, widened = vehicle_start(float(t_s), *floats, self._params, self.pitch_limit_rad)
+            self.widened_at_start = np.array(widened)
         else:
+            omega2 = body_to_euler_rates(state.euler_rad, state.body_rates_rad_s, self.pitch_limit_rad)
+            error = wrap_pi(state.euler_rad - reference.euler_rad)
             self._params = law_params(self.usde.k_s, *self._settings(like), self.cross_weight_rad_s2)
             self._usde = usde_start(float(t_s), omega2)
             *self._funnel, self.widened_at_start = start_state(float(t_s), error, self._params[1], self._params[4])
@@ -125,34 +132,35 @@ class UsdeFunnelLaw:
             self.rejected += 1
             return self._last
         euler = state.euler_rad
-        trig = euler_trig(euler, self.pitch_limit_rad)  # Gamma and Gamma^-1 below are at the same attitude
-        omega2 = body_to_euler_rates(euler, state.body_rates_rad_s, trig=trig)  # Omega2 = Gamma omega (3)
         ref = (reference.euler_rad, reference.euler_rates_rad_s, reference.euler_accel_rad_s2)
-        if not self._one:  # a batch: every axis of every vehicle at once
+        if self._one:  # one vehicle: axis by axis, on floats
+            out = vehicle_law(
+                float(t_s),
+                tuple(euler.tolist()),
+                tuple(state.body_rates_rad_s.tolist()),
+                *(tuple(np.ravel(x).tolist()) for x in ref),
+                self._usde,
+                self._funnel,
+                self._params,
+                self._j,
+                self._limit,
+                self.pitch_limit_rad,
+            )
+            u, torque, omega2, e, theta_b, z, delta_hat, restarted, self._usde, self._funnel = out
+            if True in restarted:
+                self.restarts = self.restarts + np.array(restarted)
+            self._last = Command(np.array(torque), np.array(u))
+        else:  # a batch: every axis of every vehicle at once
+            trig = euler_trig(euler, self.pitch_limit_rad)  # Gamma and Gamma^-1 below are at the same attitude
+            omega2 = body_to_euler_rates(euler, state.body_rates_rad_s, trig=trig)  # Omega2 = Gamma omega (3)
             u, e, theta_b, z, delta_hat, restarted, self._usde, self._funnel = axis_law(
                 float(t_s), euler, omega2, *ref, self._usde, self._funnel, self._params
             )
             if restarted is not False:
                 self.restarts = self.restarts + restarted
-        else:  # one vehicle: axis by axis, on floats
-            per_axis_out = [
-                axis_law(float(t_s), *values)
-                for values in zip(
-                    euler.tolist(),
-                    omega2.tolist(),
-                    *(np.ravel(x).tolist() for x in ref),
-                    self._usde,
-                    self._funnel,
-                    self._params,
-                )
-            ]
-            u, e, theta_b, z, delta_hat, restarted, self._usde, self._funnel = zip(*per_axis_out)
-            if True in restarted:
-                self.restarts = self.restarts + np.array(restarted)
-            u = np.array(u)
-        # F = J_Theta Gamma^-1 u, saturated; the USDE is fed the u that was applied
-        self._last = command_from_accel(euler, u, self._j, self._limit, self.pitch_limit_rad, trig)
-        self.hold_input(self._last.euler_accel_rad_s2)
+            # F = J_Theta Gamma^-1 u, saturated; the USDE is fed the u that was applied
+            self._last = command_from_accel(euler, u, self._j, self._limit, self.pitch_limit_rad, trig)
+            self.hold_input(self._last.euler_accel_rad_s2)
         self._status = {
             "e": e,
             "theta_b": theta_b,
@@ -171,7 +179,7 @@ class UsdeFunnelLaw:
             self._usde = self._usde[:4] + (u_rad_s2,)
             return
         u = np.asarray(u_rad_s2, dtype=float).reshape(3).tolist()
-        self._usde = [s[:4] + (x,) for s, x in zip(self._usde, u)]
+        self._usde = tuple(s[:4] + (x,) for s, x in zip(self._usde, u))
 
     @property
     def held_input(self) -> np.ndarray:
@@ -208,6 +216,62 @@ def law_params(k_s, alpha, l_per_s, gamma, k_theta, k_omega, cross_weight) -> tu
 def usde_start(t_s: float, omega2) -> tuple:
     """The USDE's state at its start (usde.py): (t, Omega2, lag = 0, uf = 0, held u = 0), so Delta_hat(t) = 0."""
     return (t_s, omega2, 0.0 * omega2, 0.0 * omega2, 0.0 * omega2)
+
+
+def vehicle_start(t_s: float, euler: tuple, body_rates: tuple, r: tuple, params: tuple, pitch_limit_rad: float):
+    """The law's state at its start for one vehicle's floats (three of each): (the USDE's per axis, the funnel's
+    per axis, widened per axis), with Omega2 = Gamma omega (1), e = Omega1 - r and ``funnel.start_state``."""
+    trig = attitude_trig(euler[0], euler[1], pitch_limit_rad)
+    omega2 = gamma_times(trig, body_rates[0], body_rates[1], body_rates[2])
+    f0 = start_state(t_s, wrap_pi(euler[0] - r[0]), params[0][1], params[0][4])
+    f1 = start_state(t_s, wrap_pi(euler[1] - r[1]), params[1][1], params[1][4])
+    f2 = start_state(t_s, wrap_pi(euler[2] - r[2]), params[2][1], params[2][4])
+    usde = (usde_start(t_s, omega2[0]), usde_start(t_s, omega2[1]), usde_start(t_s, omega2[2]))
+    return usde, ((f0[0], f0[1]), (f1[0], f1[1]), (f2[0], f2[1])), (f0[2], f1[2], f2[2])
+
+
+def vehicle_law(
+    t_s: float, euler, body_rates, r, r_dot, r_ddot, usde, funnel, params, inertia, limit, pitch_limit_rad: float
+) -> tuple:
+    """The law's step for one vehicle, pure, on floats (three of each input; the states and ``law_params`` per
+    axis): Omega2 = Gamma omega (1, the pitch clipped to +-``pitch_limit_rad``), ``axis_law`` on each axis, then
+    F = J_Theta Gamma^-1 u [N m]; where F exceeds +-limit it is clipped and u recomputed from the applied F, and
+    the USDE holds the u that was applied. Returns (u [rad/s^2], F [N m], Omega2 [rad/s], e, theta_b, z,
+    Delta_hat, restarted, the USDE's states, the funnel's), each per axis. Run by ``UsdeFunnelLaw.step`` and
+    compiled for a batch (``compiled_batch``)."""
+    trig = attitude_trig(euler[0], euler[1], pitch_limit_rad)  # Gamma and Gamma^-1 at the same attitude
+    omega2 = gamma_times(trig, body_rates[0], body_rates[1], body_rates[2])
+    o0 = axis_law(t_s, euler[0], omega2[0], r[0], r_dot[0], r_ddot[0], usde[0], funnel[0], params[0])
+    o1 = axis_law(t_s, euler[1], omega2[1], r[1], r_dot[1], r_ddot[1], usde[1], funnel[1], params[1])
+    o2 = axis_law(t_s, euler[2], omega2[2], r[2], r_dot[2], r_ddot[2], usde[2], funnel[2], params[2])
+    u = (o0[0], o1[0], o2[0])
+    body = gamma_inv_times(trig, u[0], u[1], u[2])
+    f = (inertia[0] * body[0], inertia[1] * body[1], inertia[2] * body[2])
+    if abs(f[0]) > limit[0] or abs(f[1]) > limit[1] or abs(f[2]) > limit[2]:
+        f = tuple_clip(f, limit)
+        u = gamma_times(trig, f[0] / inertia[0], f[1] / inertia[1], f[2] / inertia[2])
+    states = (o0[6][:4] + (u[0],), o1[6][:4] + (u[1],), o2[6][:4] + (u[2],))  # the USDE holds the applied u
+    return (
+        u,
+        f,
+        omega2,
+        (o0[1], o1[1], o2[1]),
+        (o0[2], o1[2], o2[2]),
+        (o0[3], o1[3], o2[3]),
+        (o0[4], o1[4], o2[4]),
+        (o0[5], o1[5], o2[5]),
+        states,
+        (o0[7], o1[7], o2[7]),
+    )
+
+
+def tuple_clip(values: tuple, limit: tuple) -> tuple:
+    """Three floats clipped to +-limit."""
+    return (
+        min(max(values[0], -limit[0]), limit[0]),
+        min(max(values[1], -limit[1]), limit[1]),
+        min(max(values[2], -limit[2]), limit[2]),
+    )
 
 
 def axis_law(t_s: float, angle, omega2, r, r_dot, r_ddot, usde: tuple, funnel: tuple, params: tuple) -> tuple:
