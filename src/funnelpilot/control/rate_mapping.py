@@ -50,7 +50,15 @@ import math
 import numpy as np
 
 from funnelpilot.control.contract import all_set, per_axis
-from funnelpilot.vehicle.kinematics import PITCH_LIMIT_RAD, body_to_euler_rates, euler_to_body_rates, euler_trig
+from funnelpilot.vehicle.kinematics import (
+    PITCH_LIMIT_RAD,
+    attitude_trig,
+    body_to_euler_rates,
+    euler_to_body_rates,
+    euler_trig,
+    gamma_inv_times,
+    gamma_times,
+)
 
 #: Smallest cos(phi) cos(theta) used by the tilt compensation (at most 2 x hover thrust).
 TILT_COS_FLOOR = 0.5
@@ -70,6 +78,10 @@ def body_rate_setpoint(
     ``time_constant_s`` T_r [s] and ``rate_limit_rad_s`` omega_max [rad/s] per body axis (scalar, (3,) or (3, N)).
     Returns ``(omega_sp [rad/s], u_applied [rad/s^2])``, both shaped like ``u_rad_s2``.
     """
+    if np.ndim(u_rad_s2) == 1:  # one vehicle: on floats (numpy costs about 0.3 us per operation on (3,))
+        return _setpoint_floats(
+            euler_rad, body_rates_rad_s, u_rad_s2, time_constant_s, rate_limit_rad_s, pitch_limit_rad
+        )
     euler = np.asarray(euler_rad, dtype=float)
     omega = np.asarray(body_rates_rad_s, dtype=float)
     u = np.asarray(u_rad_s2, dtype=float)
@@ -86,6 +98,28 @@ def body_rate_setpoint(
         return omega_sp, u
     u_applied = body_to_euler_rates(euler, (clipped - omega) / t_r, trig=trig)  # (M2)
     return clipped, u_applied
+
+
+def _setpoint_floats(euler_rad, body_rates_rad_s, u_rad_s2, time_constant_s, rate_limit_rad_s, pitch_limit_rad):
+    """``body_rate_setpoint`` of one vehicle, (M1), the clip and (M2) on Python floats."""
+    u = np.asarray(u_rad_s2, dtype=float)
+    t_r = per_axis(time_constant_s, u).tolist()
+    limit = per_axis(rate_limit_rad_s, u).tolist()
+    if not all(t > 0 and lim > 0 for t, lim in zip(t_r, limit)):  # NaN fails it too
+        if not all(t > 0 for t in t_r):
+            raise ValueError(f"rate-loop time constant must be > 0 s on every axis, got {time_constant_s!r}")
+        raise ValueError(f"rate limit must be > 0 on every axis, got {rate_limit_rad_s!r}")
+    phi, theta, _ = np.asarray(euler_rad, dtype=float).tolist()
+    omega = np.asarray(body_rates_rad_s, dtype=float).tolist()
+    limit_rad = math.inf if pitch_limit_rad is None else pitch_limit_rad
+    trig = attitude_trig(phi, theta, limit_rad)  # Gamma^-1 of (M1) and Gamma of (M2) at the same attitude
+    body = gamma_inv_times(trig, *u.tolist())
+    omega_sp = [w + t * b for w, t, b in zip(omega, t_r, body)]  # (M1)
+    clipped = [min(max(v, -lim), lim) for v, lim in zip(omega_sp, limit)]
+    if all(c == v for c, v in zip(clipped, omega_sp)):  # nothing clipped (a NaN compares unequal: (M2) path)
+        return np.array(omega_sp), u
+    u_applied = gamma_times(trig, *((c - w) / t for c, w, t in zip(clipped, omega, t_r)))  # (M2)
+    return np.array(clipped), np.array(u_applied)
 
 
 def thrust_setpoint(euler_rad: np.ndarray, hover_thrust: float, tilt_compensation: bool = True) -> np.ndarray | float:
