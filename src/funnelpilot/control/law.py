@@ -23,6 +23,8 @@ Defined everywhere (docs/derivation.md, "Where the law is defined"):
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from funnelpilot.control.contract import (
@@ -128,17 +130,18 @@ class UsdeFunnelLaw:
 
     def step(self, t_s: float, state: VehicleState, reference: Reference) -> Command:
         """One control period at time ``t_s`` [s]: eqs. (6), (17)-(24), then F and its saturation."""
-        if not finite(state):
-            self.rejected += 1
-            return self._last
         euler = state.euler_rad
         ref = (reference.euler_rad, reference.euler_rates_rad_s, reference.euler_accel_rad_s2)
         if self._one:  # one vehicle: axis by axis, on floats
+            angles, rates = euler.tolist(), state.body_rates_rad_s.tolist()
+            if not math.isfinite(sum(angles) + sum(rates)):  # contract.finite, on the lists made here anyway
+                self.rejected += 1
+                return self._last
             out = vehicle_law(
                 float(t_s),
-                tuple(euler.tolist()),
-                tuple(state.body_rates_rad_s.tolist()),
-                *(tuple(np.ravel(x).tolist()) for x in ref),
+                angles,
+                rates,
+                *(np.ravel(x).tolist() for x in ref),
                 self._usde,
                 self._funnel,
                 self._params,
@@ -151,6 +154,9 @@ class UsdeFunnelLaw:
                 self.restarts = self.restarts + np.array(restarted)
             self._last = Command(np.array(torque), np.array(u))
         else:  # a batch: every axis of every vehicle at once
+            if not finite(state):
+                self.rejected += 1
+                return self._last
             trig = euler_trig(euler, self.pitch_limit_rad)  # Gamma and Gamma^-1 below are at the same attitude
             omega2 = body_to_euler_rates(euler, state.body_rates_rad_s, trig=trig)  # Omega2 = Gamma omega (3)
             u, e, theta_b, z, delta_hat, restarted, self._usde, self._funnel = axis_law(
