@@ -123,3 +123,24 @@ def test_an_unwritable_cache_only_costs_the_compile(monkeypatch, tmp_path):
     got = simulate_batch(cfg, 4, seed=2, engine="compiled")
     assert not blocker.is_dir() and got.compile_s > 0
     np.testing.assert_array_equal(got.max_ratio, want.max_ratio)
+
+
+def test_a_numba_that_does_not_import_counts_as_absent(monkeypatch):
+    """A numba built for another numpy raises ImportError on import: "auto" then runs the numpy batch, and
+    "compiled" says what is missing."""
+    import builtins
+
+    real_import = builtins.__import__
+
+    def refuse_numba(name, *args, **kwargs):
+        if name == "numba" or name.startswith("numba."):
+            raise ImportError("Numba needs NumPy 2.3 or less")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(compiled_batch, "_numba_ok", None)
+    monkeypatch.setattr(builtins, "__import__", refuse_numba)
+    monkeypatch.setattr(compiled_batch.importlib, "import_module", lambda name: refuse_numba(name))
+    cfg = _config("paper.yaml", 0.05)
+    assert simulate_batch(cfg, 2, engine="auto").engine == "numpy"
+    with pytest.raises(ValueError, match="numba is not installed"):
+        simulate_batch(cfg, 2, engine="compiled")

@@ -16,6 +16,7 @@ non-finite value; here each vehicle is judged alone (a vehicle that diverged sto
 from __future__ import annotations
 
 import hashlib
+import importlib
 import importlib.util
 import math
 import os
@@ -57,11 +58,19 @@ _SHARED = (
 )
 
 _kernel = None
+_numba_ok: bool | None = None
 
 
 def available() -> bool:
-    """True when numba is installed (it is imported only when a compiled batch runs: it takes 0.3 s)."""
-    return importlib.util.find_spec("numba") is not None
+    """True when numba is installed and imports (it is imported only here and when a compiled batch runs, not with
+    the package: it takes 0.3 s). A numba that refuses this numpy (its ImportError) counts as absent."""
+    global _numba_ok
+    if _numba_ok is None:
+        try:
+            _numba_ok = importlib.util.find_spec("numba") is not None and bool(importlib.import_module("numba"))
+        except ImportError:
+            _numba_ok = False
+    return _numba_ok
 
 
 def cache_dir() -> Path:

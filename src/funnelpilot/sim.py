@@ -253,7 +253,7 @@ def simulate_batch(
 def _compiled_unsupported(cfg: dict[str, Any], controller_name: str, ref: _OnGrid, dist: _OnGrid) -> str:
     """Why the compiled batch cannot run this scenario ("" if it can)."""
     if not compiled_batch.available():
-        return "numba is not installed (pip install 'funnelpilot[fast]')"
+        return "numba is not installed, or does not import (pip install 'funnelpilot[fast]')"
     if controller_name != "usde-funnel":
         return f"it runs the usde-funnel law only, not {controller_name!r}"
     if cfg["scenario"]["model"] != "rigid-body":
