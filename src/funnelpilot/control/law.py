@@ -112,8 +112,8 @@ class UsdeFunnelLaw:
             error = wrap_pi(state.euler_rad - reference.euler_rad)
             self._params = law_params(self.usde.k_s, *self._settings(like), self.cross_weight_rad_s2)
             self._usde = usde_start(float(t_s), omega2)
-            *self._funnel, self.widened_at_start = start_state(float(t_s), error, self._params[1], self._params[4])
-            self._funnel = tuple(self._funnel)
+            t0, alpha_eff, self.widened_at_start = start_state(float(t_s), error, self._params[1], self._params[4])
+            self._funnel = (t0, alpha_eff)
         self.restarts = np.asarray(self.widened_at_start, dtype=int) * 0
         self.rejected = 0
         self._last = zero_command(like)

@@ -46,6 +46,7 @@ Pure and array-generic: (3,) for one vehicle, (3, N) for a batch.
 from __future__ import annotations
 
 import math
+from typing import NoReturn
 
 import numpy as np
 
@@ -88,9 +89,7 @@ def body_rate_setpoint(
     t_r = per_axis(time_constant_s, u)
     limit = per_axis(rate_limit_rad_s, u)
     if not all_set((t_r > 0) & (limit > 0)):  # one check of both on the hot path (NaN fails it too)
-        if not (t_r > 0).all():
-            raise ValueError(f"rate-loop time constant must be > 0 s on every axis, got {time_constant_s!r}")
-        raise ValueError(f"rate limit must be > 0 on every axis, got {rate_limit_rad_s!r}")
+        _refuse(bool((t_r > 0).all()), time_constant_s, rate_limit_rad_s)
     trig = euler_trig(euler, pitch_limit_rad)  # Gamma^-1 of (M1) and Gamma of (M2) at the same attitude
     omega_sp = omega + t_r * euler_to_body_rates(euler, u, trig=trig)  # (M1)
     clipped = np.minimum(np.maximum(omega_sp, -limit), limit)  # np.clip, without its overhead on small arrays
@@ -106,9 +105,7 @@ def _setpoint_floats(euler_rad, body_rates_rad_s, u_rad_s2, time_constant_s, rat
     t_r = per_axis(time_constant_s, u).tolist()
     limit = per_axis(rate_limit_rad_s, u).tolist()
     if not all(t > 0 and lim > 0 for t, lim in zip(t_r, limit)):  # NaN fails it too
-        if not all(t > 0 for t in t_r):
-            raise ValueError(f"rate-loop time constant must be > 0 s on every axis, got {time_constant_s!r}")
-        raise ValueError(f"rate limit must be > 0 on every axis, got {rate_limit_rad_s!r}")
+        _refuse(all(t > 0 for t in t_r), time_constant_s, rate_limit_rad_s)
     phi, theta, _ = np.asarray(euler_rad, dtype=float).tolist()
     omega = np.asarray(body_rates_rad_s, dtype=float).tolist()
     limit_rad = math.inf if pitch_limit_rad is None else pitch_limit_rad
@@ -120,6 +117,13 @@ def _setpoint_floats(euler_rad, body_rates_rad_s, u_rad_s2, time_constant_s, rat
         return np.array(omega_sp), u
     u_applied = gamma_times(trig, *((c - w) / t for c, w, t in zip(clipped, omega, t_r)))  # (M2)
     return np.array(clipped), np.array(u_applied)
+
+
+def _refuse(time_constant_ok: bool, time_constant_s, rate_limit_rad_s) -> NoReturn:
+    """Raise ValueError naming the setting that is not > 0 on every axis: the time constant, else the limit."""
+    if not time_constant_ok:
+        raise ValueError(f"rate-loop time constant must be > 0 s on every axis, got {time_constant_s!r}")
+    raise ValueError(f"rate limit must be > 0 on every axis, got {rate_limit_rad_s!r}")
 
 
 def thrust_setpoint(euler_rad: np.ndarray, hover_thrust: float, tilt_compensation: bool = True) -> np.ndarray | float:
