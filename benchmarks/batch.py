@@ -52,7 +52,8 @@ def main() -> None:
     per = [a.runs // a.workers + (i < a.runs % a.workers) for i in range(a.workers)]
     jobs = [(a.duration, n, 1000 + i, a.cross_term_deg_s2, a.engine) for i, n in enumerate(per)]
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(a.workers, mp_context=multiprocessing.get_context("fork")) as pool:
+    fork = multiprocessing.get_context("fork") if "fork" in multiprocessing.get_all_start_methods() else None
+    with ProcessPoolExecutor(a.workers, mp_context=fork) as pool:  # without fork, each loads the kernel itself
         parts = list(pool.map(_chunk, jobs))
     wall = time.perf_counter() - t0
     ratio = np.concatenate([p[0] for p in parts])
