@@ -223,11 +223,8 @@ def _run(
         torque = (0.0, 0.0, 0.0)
         for k in range(steps):
             t = k * dt
-            for a in range(3):  # simulate_batch's funnel check, against the configured funnel
-                ratio = abs(kinematics.wrap_pi(x[a] - ref_r[k, a])) * inv_bound[k]
-                if ratio > worst[a, i] or ratio != ratio:  # a NaN stays, as in np.maximum
-                    worst[a, i] = ratio
-            if math.isfinite(x[0] + x[1] + x[2] + x[3] + x[4] + x[5]):  # the law's step (else: its last command)
+            error = (math.nan, math.nan, math.nan)  # a state holding NaN or inf: the law keeps its last command
+            if math.isfinite(x[0] + x[1] + x[2] + x[3] + x[4] + x[5]):  # the law's step
                 out = law.vehicle_law(
                     t,
                     (x[0], x[1], x[2]),
@@ -242,7 +239,13 @@ def _run(
                     limit,
                     pitch_limit,
                 )
-                torque, usde_s, funnel_s = out[1], out[8], out[9]
+                torque, error, usde_s, funnel_s = out[1], out[3], out[8], out[9]
+            for a in range(
+                3
+            ):  # simulate_batch's funnel check: the law's e = wrap(Theta - r), against the configured funnel
+                ratio = abs(error[a]) * inv_bound[k]
+                if ratio > worst[a, i] or ratio != ratio:  # a NaN stays, as in np.maximum
+                    worst[a, i] = ratio
             # the plant (RigidBody.step): F clipped at its limit and held, (F + d) / J at the start, middle and end
             f = law.tuple_clip(torque, plant_lim)
             force = (f[0] * inv_inertia[0, i], f[1] * inv_inertia[1, i], f[2] * inv_inertia[2, i])
