@@ -1,7 +1,8 @@
 """The offline simulator: a controller, a plant and a reference, stepped on the simulation clock.
 
 ``simulate`` runs one vehicle and returns a ``SimResult`` of time-first arrays; ``simulate_batch`` runs N vehicles
-at once, with the same controller and plant code on (3, N) arrays, and returns per-vehicle funnel ratios only.
+at once, with the same controller and plant code on (3, N) arrays or compiled for floats (``compiled_batch``), and
+returns per-vehicle funnel ratios and final states only.
 """
 
 from __future__ import annotations
