@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import hashlib
 import importlib
-import importlib.util
 import math
 import os
 import sys
@@ -67,7 +66,7 @@ def available() -> bool:
     global _numba_ok
     if _numba_ok is None:
         try:
-            _numba_ok = importlib.util.find_spec("numba") is not None and bool(importlib.import_module("numba"))
+            _numba_ok = bool(importlib.import_module("numba"))
         except ImportError:
             _numba_ok = False
     return _numba_ok
@@ -240,9 +239,8 @@ def _run(
                     pitch_limit,
                 )
                 torque, error, usde_s, funnel_s = out[1], out[3], out[8], out[9]
-            for a in range(
-                3
-            ):  # simulate_batch's funnel check: the law's e = wrap(Theta - r), against the configured funnel
+            # simulate_batch's funnel check: the law's e = wrap(Theta - r), against the configured funnel
+            for a in range(3):
                 ratio = abs(error[a]) * inv_bound[k]
                 if ratio > worst[a, i] or ratio != ratio:  # a NaN stays, as in np.maximum
                     worst[a, i] = ratio

@@ -53,7 +53,6 @@ import numpy as np
 from funnelpilot.control.contract import all_set, per_axis
 from funnelpilot.vehicle.kinematics import (
     PITCH_LIMIT_RAD,
-    attitude_trig,
     body_to_euler_rates,
     euler_to_body_rates,
     euler_trig,
@@ -106,10 +105,8 @@ def _setpoint_floats(euler_rad, body_rates_rad_s, u_rad_s2, time_constant_s, rat
     limit = per_axis(rate_limit_rad_s, u).tolist()
     if not all(t > 0 and lim > 0 for t, lim in zip(t_r, limit)):  # NaN fails it too
         _refuse(all(t > 0 for t in t_r), time_constant_s, rate_limit_rad_s)
-    phi, theta, _ = np.asarray(euler_rad, dtype=float).tolist()
     omega = np.asarray(body_rates_rad_s, dtype=float).tolist()
-    limit_rad = math.inf if pitch_limit_rad is None else pitch_limit_rad
-    trig = attitude_trig(phi, theta, limit_rad)  # Gamma^-1 of (M1) and Gamma of (M2) at the same attitude
+    trig = euler_trig(np.asarray(euler_rad, dtype=float), pitch_limit_rad)  # Gamma^-1 of (M1), Gamma of (M2)
     body = gamma_inv_times(trig, *u.tolist())
     omega_sp = [w + t * b for w, t, b in zip(omega, t_r, body)]  # (M1)
     clipped = [min(max(v, -lim), lim) for v, lim in zip(omega_sp, limit)]
