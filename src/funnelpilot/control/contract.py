@@ -6,6 +6,9 @@
   clock or the autopilot's ``time_boot_ms``), never from a wall clock. A step whose state holds a non-finite value
   is refused as a measurement: the previous command is returned and ``status()["rejected"]`` counts it.
 - ``status() -> dict``: the controller's internals after the last step, as arrays (3,) or (3, N), for logging.
+- optionally ``step_values() -> Mapping``: the last step's own values that ``status`` starts from (e, theta_b,
+  delta_hat, ... per axis), as the step made them, at no cost. The offboard client reads e, theta_b and delta_hat
+  there after each command (a controller without it: from ``status()``).
 
 Arrays are component-first, shape (3,) for one vehicle or (3, N) for a batch; the same code serves both.
 """

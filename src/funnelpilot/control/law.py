@@ -24,6 +24,7 @@ Defined everywhere (docs/derivation.md, "Where the law is defined"):
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -200,6 +201,12 @@ class UsdeFunnelLaw:
             return _running_bound(float(t_s), self._funnel, self._params)
         per_axis_bounds = (_running_bound(float(t_s), f, p) for f, p in zip(self._funnel, self._params))
         return tuple(np.array(v) for v in zip(*per_axis_bounds))
+
+    def step_values(self) -> Mapping[str, Sequence]:
+        """The last step's own values as it made them, per axis (floats for one vehicle, arrays for a batch):
+        e, theta_b [rad], z, omega2 (Omega2) [rad/s], delta_hat, u [rad/s^2]. Nothing is computed: ``status``
+        adds zeta, chi, margin and tau. Do not change them."""
+        return self._status
 
     def status(self) -> dict[str, np.ndarray]:
         """e, theta_b, zeta, chi, margin = 1 - |e|/theta_b, z, tau, delta_hat, u after the last step (SI units)."""

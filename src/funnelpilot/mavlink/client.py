@@ -92,6 +92,8 @@ LOG_FLUSH_INTERVAL_S = 0.5
 REBOOT_BACKSTEP_MS = 1000
 #: Re-engagements after autopilot reboots before the flight ends (``autopilot-reboot``).
 MAX_REENGAGEMENTS = 3
+#: A value (3,) a law's status lacks.
+NAN3 = (math.nan, math.nan, math.nan)
 #: Relative slack on the rate limit in the send guard (float32 rounding on the wire is applied after the guard).
 GUARD_RATE_SLACK = 1e-9
 
@@ -736,28 +738,30 @@ class OffboardClient:
     def _record(
         self, t_s: float, state: VehicleState, ref: Reference, omega_sp: np.ndarray, u_applied: np.ndarray, thrust
     ) -> None:
-        """After the command went out: feed the USDE the applied u, log the step, send the telemetry when due."""
+        """After the command went out: feed the USDE the applied u, log the step, send the telemetry when due.
+
+        The flight's row takes e, theta_b and delta_hat from the law's ``step_values`` (floats, as the step made
+        them); the law's ``status`` (arrays, with zeta) is made only for the CSV, or when the law has no
+        ``step_values``."""
         s = self.settings
-        hold_input = getattr(self._law, "hold_input", None)  # the law's USDE (baselines have none)
+        law = self._law
+        hold_input = getattr(law, "hold_input", None)  # the law's USDE (baselines have none)
         if hold_input is not None:
             hold_input(u_applied)  # the USDE must see the u the clipped setpoint realises
-        status = self._law.status()
-        nan3 = np.full(3, np.nan)
-        row = {k: np.asarray(status.get(k, nan3), dtype=float) for k in CSV_STATUS_KEYS}
+        status = None if self._step_values is not None and self._csv is None else law.status()
+        values = status if self._step_values is None else self._step_values()
+        e, theta_b, delta_hat = (values.get(k, NAN3) for k in ("e", "theta_b", "delta_hat"))
         self._track.append(
-            [t_s - self._t0, *state.euler_rad.tolist(), *np.asarray(ref.euler_rad, dtype=float).tolist()]
-            + row["e"].tolist()
-            + row["theta_b"].tolist()
-            + np.asarray(u_applied, dtype=float).tolist()
-            + row["delta_hat"].tolist()
-            + np.asarray(omega_sp, dtype=float).tolist()
-            + [float(thrust)]
+            [t_s - self._t0, *state.euler_rad.tolist(), *np.asarray(ref.euler_rad, dtype=float).tolist(), *e]
+            + [*theta_b, *np.asarray(u_applied, dtype=float).tolist(), *delta_hat]
+            + [*np.asarray(omega_sp, dtype=float).tolist(), float(thrust)]
         )
         if self._csv is not None:
+            row = {k: np.asarray(status.get(k, NAN3), dtype=float) for k in CSV_STATUS_KEYS}
             self._csv.write(t_s - self._t0, row, u_applied, omega_sp)
         if t_s >= self._telemetry_due:
             self._telemetry_due = t_s + 1.0 / s.telemetry_rate_hz
-            self._send_named_values(row)
+            self._send_named_values(t_s, e, theta_b, delta_hat)
         self._reference_ahead()
 
     def _reference_ahead(self) -> None:
@@ -773,11 +777,12 @@ class OffboardClient:
             except Exception as err:  # noqa: BLE001 - a failing reference is a law error
                 raise _LawError(err) from err
 
-    def _send_named_values(self, row: dict[str, np.ndarray]) -> None:
-        t_ms = int(round(self._attitude_t * 1000.0))
-        margin = float(np.min(1.0 - np.abs(row["e"]) / row["theta_b"]))
-        values = {f"dhat_{a}": float(v) for a, v in zip(AXES, row["delta_hat"], strict=True)}
-        values["fun_margin"] = margin
+    def _send_named_values(self, t_s: float, e, theta_b, delta_hat) -> None:
+        """delta_hat per axis [rad/s^2] and the funnel margin, min over the axes of 1 - |e|/theta_b, of the step at
+        ``t_s`` [s], as NAMED_VALUE_FLOAT (a non-finite value is not sent)."""
+        t_ms = int(round(t_s * 1000.0))
+        values = {f"dhat_{a}": float(v) for a, v in zip(AXES, delta_hat, strict=True)}
+        values["fun_margin"] = float(np.min(1.0 - np.abs(np.asarray(e, dtype=float)) / np.asarray(theta_b)))
         for name, value in values.items():
             if math.isfinite(value):
                 self._link.send(self._link.mav.named_value_float_encode(**codec.named_value_fields(t_ms, name, value)))
@@ -942,6 +947,7 @@ class OffboardClient:
         self._first_command_wall = self._last_command_wall = math.nan  #: perf_counter of engaged commands [s]
         capacity = min(int(duration_s * self.settings.attitude_rate_hz) + 64, 1 << 16)
         self._track = FlightTrack(capacity)  # grows if need be
+        self._step_values = getattr(law, "step_values", None)  #: the law's own values of its last step (optional)
         self._t0 = math.nan
         self._yaw0 = 0.0
         self._widened = np.zeros(3, dtype=bool)
