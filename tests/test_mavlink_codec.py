@@ -267,6 +267,10 @@ def test_mapping_clips_and_reports_the_applied_u():
     assert not np.allclose(u_applied, u)
     with pytest.raises(ValueError, match="time constant"):
         body_rate_setpoint(euler, omega, u, [0.07, 0.0, 0.3], limit)
+    with pytest.raises(ValueError, match="time constant"):
+        body_rate_setpoint(euler, omega, u, (0.07, math.nan, 0.3), tuple(limit.tolist()))
+    with pytest.raises(ValueError, match="rate limit"):
+        body_rate_setpoint(euler, omega, u, tuple(T_R.tolist()), (1.0, 1.0, -1.0))
 
 
 def test_mapping_is_array_generic():
@@ -282,6 +286,8 @@ def test_mapping_is_array_generic():
     for j in range(n):
         e, w, uj = euler[:, j], omega[:, j], u[:, j]
         sp1, ua1 = body_rate_setpoint(e, w, uj, T_R, 3.0)
+        sp2, ua2 = body_rate_setpoint(e, w, uj, tuple(T_R.tolist()), (3.0, 3.0, 3.0))  # the client's tuples
+        assert np.array_equal(sp2, sp1) and np.array_equal(ua2, ua1)
         np.testing.assert_allclose(sp1, sp[:, j], rtol=0, atol=1e-14)
         np.testing.assert_allclose(ua1, ua[:, j], rtol=1e-14, atol=1e-13)
         trig = euler_trig(e, PITCH_LIMIT_RAD)

@@ -142,7 +142,7 @@ class UsdeFunnelLaw:
                 float(t_s),
                 angles,
                 rates,
-                *(np.ravel(x).tolist() for x in ref),
+                *(x.tolist() if type(x) is np.ndarray and x.ndim == 1 else np.ravel(x).tolist() for x in ref),
                 self._usde,
                 self._funnel,
                 self._params,

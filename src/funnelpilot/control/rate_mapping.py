@@ -53,6 +53,7 @@ import numpy as np
 from funnelpilot.control.contract import all_set, per_axis
 from funnelpilot.vehicle.kinematics import (
     PITCH_LIMIT_RAD,
+    attitude_trig,
     body_to_euler_rates,
     euler_to_body_rates,
     euler_trig,
@@ -99,21 +100,26 @@ def body_rate_setpoint(
 
 
 def _setpoint_floats(euler_rad, body_rates_rad_s, u_rad_s2, time_constant_s, rate_limit_rad_s, pitch_limit_rad):
-    """``body_rate_setpoint`` of one vehicle, (M1), the clip and (M2) on Python floats."""
+    """``body_rate_setpoint`` of one vehicle, (M1), the clip and (M2) on Python floats. T_r and omega_max may come
+    as tuples of three floats (the offboard client's, made once), else as anything ``per_axis`` takes."""
     u = np.asarray(u_rad_s2, dtype=float)
-    t_r = per_axis(time_constant_s, u).tolist()
-    limit = per_axis(rate_limit_rad_s, u).tolist()
-    if not all(t > 0 and lim > 0 for t, lim in zip(t_r, limit)):  # NaN fails it too
-        _refuse(all(t > 0 for t in t_r), time_constant_s, rate_limit_rad_s)
-    omega = np.asarray(body_rates_rad_s, dtype=float).tolist()
-    trig = euler_trig(np.asarray(euler_rad, dtype=float), pitch_limit_rad)  # Gamma^-1 of (M1), Gamma of (M2)
-    body = gamma_inv_times(trig, *u.tolist())
-    omega_sp = [w + t * b for w, t, b in zip(omega, t_r, body)]  # (M1)
-    clipped = [min(max(v, -lim), lim) for v, lim in zip(omega_sp, limit)]
-    if all(c == v for c, v in zip(clipped, omega_sp)):  # nothing clipped (a NaN compares unequal: (M2) path)
-        return np.array(omega_sp), u
-    u_applied = gamma_times(trig, *((c - w) / t for c, w, t in zip(clipped, omega, t_r)))  # (M2)
-    return np.array(clipped), np.array(u_applied)
+    t_r = time_constant_s if type(time_constant_s) is tuple else tuple(per_axis(time_constant_s, u).tolist())
+    limit = rate_limit_rad_s if type(rate_limit_rad_s) is tuple else tuple(per_axis(rate_limit_rad_s, u).tolist())
+    t0, t1, t2 = t_r
+    l0, l1, l2 = limit
+    if not (t0 > 0 and t1 > 0 and t2 > 0 and l0 > 0 and l1 > 0 and l2 > 0):  # NaN fails it too
+        _refuse(t0 > 0 and t1 > 0 and t2 > 0, time_constant_s, rate_limit_rad_s)
+    w0, w1, w2 = np.asarray(body_rates_rad_s, dtype=float).tolist()
+    phi, pitch = np.asarray(euler_rad, dtype=float).tolist()[:2]
+    limit_rad = math.inf if pitch_limit_rad is None else pitch_limit_rad
+    trig = attitude_trig(phi, pitch, limit_rad)  # Gamma^-1 of (M1), Gamma of (M2) at the same attitude
+    b0, b1, b2 = gamma_inv_times(trig, *u.tolist())
+    v0, v1, v2 = w0 + t0 * b0, w1 + t1 * b1, w2 + t2 * b2  # (M1)
+    c0, c1, c2 = min(max(v0, -l0), l0), min(max(v1, -l1), l1), min(max(v2, -l2), l2)
+    if c0 == v0 and c1 == v1 and c2 == v2:  # nothing clipped (a NaN compares unequal: the (M2) path)
+        return np.array((v0, v1, v2)), u
+    u_applied = gamma_times(trig, (c0 - w0) / t0, (c1 - w1) / t1, (c2 - w2) / t2)  # (M2)
+    return np.array((c0, c1, c2)), np.array(u_applied)
 
 
 def _refuse(time_constant_ok: bool, time_constant_s, rate_limit_rad_s) -> NoReturn:

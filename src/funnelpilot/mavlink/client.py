@@ -906,8 +906,8 @@ class OffboardClient:
     def _start_run(self, law: Any, reference_fn: Callable, duration_s: float, autopilot: str, log_path) -> None:
         self._law, self._reference_fn, self._duration, self._want = law, reference_fn, float(duration_s), autopilot
         s = self.settings
-        self._time_constant = np.asarray(s.rate_loop_time_constant_s, dtype=float)
-        self._rate_limit = np.asarray(s.rate_limit_rad_s, dtype=float)
+        #: T_r [s] and omega_max [rad/s], three floats each (the settings' tuples: the rate mapping reads them as is)
+        self._time_constant, self._rate_limit = s.rate_loop_time_constant_s, s.rate_limit_rad_s
         self._guard_limit = tuple(float(v) for v in s.rate_limit_rad_s)  #: the send guard's rate limit [rad/s]
         self._gap_s = 3.0 / s.attitude_rate_hz  #: a longer step between two ATTITUDE is a gap [s]
         #: autopilot time [s] of the first ATTITUDE at the requested rate (None: the next one; inf: not asked yet)
