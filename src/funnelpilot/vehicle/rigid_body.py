@@ -177,9 +177,18 @@ class RigidBody:
         force = self.applied_torque(command) * column(self._inv_inertia, like)  # F / J [rad/s^2]
         gyro = components(column(self._gyro_coef, like))
         h = dt_s
+        times = (t_s, t_s + 0.5 * h, t_s + h)
+        if like.ndim == 1:  # one vehicle: (F + d) / J and x on floats (numpy costs about 0.3 us an operation)
+            f0, f1, f2 = force.tolist()
+            accel = []
+            for t in times:
+                d0, d1, d2 = self.disturbance_accel(t, like).tolist()
+                accel.append((f0 + d0, f1 + d1, f2 + d2))
+            x1 = rk4_step((*state.euler_rad.tolist(), *like.tolist()), *accel, gyro, h)
+            return VehicleState(np.array(x1[:3]), np.array(x1[3:]))
         x0 = np.concatenate((state.euler_rad, like))
-        accel = [components(force + self.disturbance_accel(t, like)) for t in (t_s, t_s + 0.5 * h, t_s + h)]
-        x1 = rk4_step(tuple(x0.tolist()) if like.ndim == 1 else x0, *accel, gyro, h)  # one vehicle: on floats
+        accel = [components(force + self.disturbance_accel(t, like)) for t in times]
+        x1 = rk4_step(x0, *accel, gyro, h)
         return VehicleState(np.asarray(x1[:3]), np.asarray(x1[3:]))
 
     def lumped_disturbance(
