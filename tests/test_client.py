@@ -320,10 +320,15 @@ def test_fake_flight_engages_and_tracks(flavor, tmp_path):
     # the .tlog reads back in pymavlink with both directions; the .csv has one row per step
     log = mavutil.mavlink_connection(str(tmp_path / "flight.tlog"))
     kinds: dict[str, int] = {}
+    sent: list[str] = []
     while (msg := log.recv_match()) is not None:
         kinds[msg.get_type()] = kinds.get(msg.get_type(), 0) + 1
+        if msg.get_srcSystem() == 245 and msg.get_type() in ("NAMED_VALUE_FLOAT", "SET_ATTITUDE_TARGET"):
+            sent.append(msg.get_type())
     assert kinds["ATTITUDE"] >= n and kinds["SET_ATTITUDE_TARGET"] >= n
     assert kinds.get("NAMED_VALUE_FLOAT", 0) >= 4 * 10  # 4 values at ~5 Hz for 3 s
+    # one NAMED_VALUE_FLOAT after a command at most: the four of a telemetry step are spread over four steps
+    assert not any(a == b == "NAMED_VALUE_FLOAT" for a, b in zip(sent, sent[1:]))
     assert kinds["COMMAND_ACK"] >= 2 and kinds["HEARTBEAT"] >= 2
     rows = (tmp_path / "flight.csv").read_text().splitlines()
     assert rows[0].split(",") == CSV_COLUMNS and len(rows) == n + 1

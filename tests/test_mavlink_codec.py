@@ -230,6 +230,21 @@ def test_named_value_round_trip():
         codec.named_value_fields(0, "much_too_long", 1.0)
 
 
+@pytest.mark.parametrize(
+    ("t_ms", "name", "value"),
+    [(77, "fun_margin", 0.25), (0, "dhat_roll", -1.5e-3), (2**32 + 5, "x", 0.0), (4000, "dhat_yaw", -0.0)],
+)
+def test_named_value_frame_is_pymavlinks_bytes(t_ms, name, value):
+    """The client's fast NAMED_VALUE_FLOAT frame: pymavlink's bytes, sequence number and ids included."""
+    mav, _ = _mav()
+    for seq in (0, 17, 255):
+        mav.seq = seq
+        expected = mav.named_value_float_encode(**codec.named_value_fields(t_ms, name, value)).pack(mav)
+        assert codec.named_value_frame(t_ms, name, value, seq, mav.srcSystem, mav.srcComponent) == expected
+    with pytest.raises(ValueError, match="at most 10"):
+        codec.named_value_frame(0, "much_too_long", 1.0, 0, 245, 191)
+
+
 def test_result_names():
     assert codec.result_name(codec.MAV_RESULT_TEMPORARILY_REJECTED) == "TEMPORARILY_REJECTED"
     assert codec.result_name(codec.MAV_RESULT_DENIED) == "DENIED"

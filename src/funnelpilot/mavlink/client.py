@@ -762,6 +762,8 @@ class OffboardClient:
         if t_s >= self._telemetry_due:
             self._telemetry_due = t_s + 1.0 / s.telemetry_rate_hz
             self._send_named_values(t_s, e, theta_b, delta_hat)
+        if self._named_values:  # one a step: four at once took the next ATTITUDE's answer into the p99 latency
+            self._send_named_value(*self._named_values.popleft())
         self._reference_ahead()
 
     def _reference_ahead(self) -> None:
@@ -778,14 +780,25 @@ class OffboardClient:
                 raise _LawError(err) from err
 
     def _send_named_values(self, t_s: float, e, theta_b, delta_hat) -> None:
-        """delta_hat per axis [rad/s^2] and the funnel margin, min over the axes of 1 - |e|/theta_b, of the step at
-        ``t_s`` [s], as NAMED_VALUE_FLOAT (a non-finite value is not sent)."""
+        """Queue delta_hat per axis [rad/s^2] and the funnel margin, min over the axes of 1 - |e|/theta_b, of the
+        step at ``t_s`` [s] as NAMED_VALUE_FLOAT (a non-finite value is left out); ``_record`` sends one a step."""
         t_ms = int(round(t_s * 1000.0))
         values = {f"dhat_{a}": float(v) for a, v in zip(AXES, delta_hat, strict=True)}
         values["fun_margin"] = float(np.min(1.0 - np.abs(np.asarray(e, dtype=float)) / np.asarray(theta_b)))
-        for name, value in values.items():
-            if math.isfinite(value):
-                self._link.send(self._link.mav.named_value_float_encode(**codec.named_value_fields(t_ms, name, value)))
+        self._named_values.extend((t_ms, name, value) for name, value in values.items() if math.isfinite(value))
+
+    def _send_named_value(self, t_ms: int, name: str, value: float) -> None:
+        link = self._link
+        mav = link.mav
+        if self._fast_frames():
+            link.send_frame(codec.named_value_frame(t_ms, name, value, mav.seq, mav.srcSystem, mav.srcComponent))
+        else:
+            link.send(mav.named_value_float_encode(**codec.named_value_fields(t_ms, name, value)))
+
+    def _fast_frames(self) -> bool:
+        """True when ``codec``'s frames may stand in for pymavlink's encoding: no signing, no send callback."""
+        mav = self._link.mav
+        return not mav.signing.sign_outgoing and mav.send_callback is None
 
     def _send_rates(self, time_boot_ms: int, rates: np.ndarray, thrust: float) -> None:
         """The one send point of SET_ATTITUDE_TARGET: an unsafe setpoint (non-finite, beyond the rate limit, thrust
@@ -798,7 +811,7 @@ class OffboardClient:
             rates, thrust = np.zeros(3), self.settings.hover_thrust
         link = self._link
         mav = link.mav
-        if mav.signing.sign_outgoing or mav.send_callback is not None:
+        if not self._fast_frames():
             fields_ = codec.rates_command_fields(
                 time_boot_ms, rates, thrust, target_system=self.target_system, target_component=self.target_component
             )
@@ -947,6 +960,7 @@ class OffboardClient:
         self._first_command_wall = self._last_command_wall = math.nan  #: perf_counter of engaged commands [s]
         capacity = min(int(duration_s * self.settings.attitude_rate_hz) + 64, 1 << 16)
         self._track = FlightTrack(capacity)  # grows if need be
+        self._named_values: deque[tuple[int, str, float]] = deque()  #: NAMED_VALUE_FLOAT to send, one a step
         self._step_values = getattr(law, "step_values", None)  #: the law's own values of its last step (optional)
         self._t0 = math.nan
         self._yaw0 = 0.0

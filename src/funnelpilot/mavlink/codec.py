@@ -340,6 +340,9 @@ _ATTITUDE_CRC_EXTRA = bytes((_ATTITUDE.crc_extra,))
 _SET_ATTITUDE_TARGET = mavlink2.MAVLink_set_attitude_target_message
 _SET_ATTITUDE_TARGET_ID = mavlink2.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET  # 82
 _SET_ATTITUDE_TARGET_CRC_EXTRA = bytes((_SET_ATTITUDE_TARGET.crc_extra,))
+_NAMED_VALUE_FLOAT = mavlink2.MAVLink_named_value_float_message
+_NAMED_VALUE_FLOAT_ID = mavlink2.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT  # 251
+_NAMED_VALUE_FLOAT_CRC_EXTRA = bytes((_NAMED_VALUE_FLOAT.crc_extra,))
 
 
 class AttitudeMessage:
@@ -479,6 +482,16 @@ def rates_command_frame(
     return mavframe.frame(
         _SET_ATTITUDE_TARGET_ID, payload, seq, src_system, src_component, _SET_ATTITUDE_TARGET_CRC_EXTRA
     )
+
+
+def named_value_frame(
+    time_boot_ms: int, name: str, value: float, seq: int, src_system: int, src_component: int
+) -> bytes:
+    """The wire bytes of the ``NAMED_VALUE_FLOAT`` of ``named_value_fields(time_boot_ms, name, value)`` (the same
+    checks): unsigned MAVLink 2, byte for byte what pymavlink packs."""
+    fields = named_value_fields(time_boot_ms, name, value)
+    payload = _NAMED_VALUE_FLOAT.unpacker.pack(fields["time_boot_ms"], fields["value"], fields["name"])
+    return mavframe.frame(_NAMED_VALUE_FLOAT_ID, payload, seq, src_system, src_component, _NAMED_VALUE_FLOAT_CRC_EXTRA)
 
 
 # --------------------------------------------------------------------------------------------------------- modes
