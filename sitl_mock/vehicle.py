@@ -244,9 +244,9 @@ def default_params(settings: MockSettings) -> dict[str, tuple[float, int]]:
 class DisturbanceSignal:
     """d(t) of the scenario's three expressions, as the plant asks for it; the last few values are kept per time.
 
-    ``RigidBody.step`` asks for d at t, t + dt/2 and t + dt, the log's truth again at t: ``prepare`` evaluates the
-    next step's d(t + dt/2) and d(t + dt) while the vehicle waits for its client, so the step only looks them up.
-    The arrays returned are read-only (shared between those callers).
+    ``RigidBody.step`` asks for d at t, t + dt/2 and t + dt (``RigidBody.prepare_disturbance`` asks for the next
+    step's two while the vehicle waits for its client), the log's truth again at t. The arrays returned are
+    read-only (shared between those callers).
     """
 
     def __init__(self, exprs) -> None:
@@ -265,12 +265,6 @@ class DisturbanceSignal:
                 del self._values[next(iter(self._values))]  # the oldest
             self._values[t_s] = d
         return d
-
-    def prepare(self, t_s: float, dt_s: float) -> None:
-        """Evaluate d at t + dt/2 and t + dt of the step starting at ``t_s`` (the floats ``RigidBody.step``
-        computes; d(t) is the previous step's d(t + dt), which the plant keeps)."""
-        self(t_s + 0.5 * dt_s)
-        self(t_s + dt_s)
 
 
 # ------------------------------------------------------------------------------------------------------ values
@@ -735,8 +729,7 @@ class MockVehicle:
         """Work of the next ``step`` that does not depend on the client (the rate loop's integral, the disturbance
         within the step); call it while waiting for a setpoint. Optional: ``step`` gives the same result without it."""
         self.rate_loop.settle()  # the integral after the last step's torque
-        if isinstance(self._disturbance, DisturbanceSignal):
-            self._disturbance.prepare(self.t_s, self.dt_s)
+        self.plant.prepare_disturbance(self.t_s, self.dt_s, self.state.body_rates_rad_s)  # d/J within the step
 
     def due_messages(self) -> list[int]:
         """Message ids due at the current step (HEARTBEAT and SYS_STATUS at 1 Hz sim time, then the streams)."""

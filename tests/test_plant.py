@@ -110,3 +110,29 @@ def test_batch_step_equals_single_steps_and_the_unfused_equations():
     w, j = s.body_rates_rad_s, plant.inertia
     by_hand = (tq + d - np.cross(w.T, (j * w).T).T) / j  # J omega_dot = -omega x J omega + F + d
     np.testing.assert_allclose(fused[3:], by_hand, atol=1e-12)
+
+
+def test_disturbance_prepared_ahead_gives_the_same_steps():
+    """The mock computes d/J of the next step while it waits for its client (``prepare_disturbance``): the states
+    are those of a plant that computes it in the step, to the bit; a preparation for other times changes nothing."""
+
+    calls = [0]
+
+    def d(t):
+        calls[0] += 1
+        return np.array([0.05 * np.sin(1.3 * t), 0.04 * np.cos(0.9 * t) + 0.02, 0.01 * np.sin(0.7 * t)])
+
+    plain, ahead = (RigidBody(J, 0.1 * J, d, torque_limit_nm=np.array([3.0, 3.0, 1.0])) for _ in range(2))
+    a = b = VehicleState(np.array([0.1, -0.2, 0.3]), np.array([0.5, -0.4, 0.2]))
+    dt = 0.004
+    in_steps = 0
+    for k in range(300):
+        t = k * dt
+        cmd = Command(np.array([0.2 * np.sin(t), -0.1, 0.05]), np.zeros(3))
+        ahead.prepare_disturbance(t + (7.0 if k % 50 == 0 else 0.0), dt, b.body_rates_rad_s)  # sometimes stale
+        a = plain.step(a, cmd, t, dt)
+        before = calls[0]
+        b = ahead.step(b, cmd, t, dt)
+        in_steps += calls[0] - before
+        assert np.array_equal(a.euler_rad, b.euler_rad) and np.array_equal(a.body_rates_rad_s, b.body_rates_rad_s)
+    assert in_steps == 2 * 6 + 1  # only the six stale preparations (and the first step's d(0)) left work to the step

@@ -148,14 +148,30 @@ class RigidBody:
 
     def disturbance_accel(self, t_s: float, like: np.ndarray) -> np.ndarray:
         """d(t) / J [rad/s^2], broadcast like ``like``; the last value is kept: RK4's d(t + h) is the next step's
-        d(t). An acceleration disturbance is used as given (no J a / J round trip)."""
+        d(t). Values computed ahead by ``prepare_disturbance`` are looked up."""
+        prepared = self.__dict__.get("_prepared_accel")
+        a = None if prepared is None else prepared.get(t_s)
+        if a is not None and a.ndim == like.ndim:
+            self._last_disturbance = (t_s, a)
+            return a
         cached = self.__dict__.get("_last_disturbance")
         if cached is not None and abs(cached[0] - t_s) < 1e-12 and cached[1].ndim == like.ndim:
             return cached[1]
-        a = column(np.asarray(self.disturbance(t_s), dtype=float), like)
-        a = a if self.disturbance_kind == "acceleration" else a * column(self._inv_inertia, like)
+        a = self._accel_of_disturbance(t_s, like)
         self._last_disturbance = (t_s, a)
         return a
+
+    def _accel_of_disturbance(self, t_s: float, like: np.ndarray) -> np.ndarray:
+        """d(t) / J [rad/s^2]; an acceleration disturbance is used as given (no J a / J round trip)."""
+        a = column(np.asarray(self.disturbance(t_s), dtype=float), like)
+        return a if self.disturbance_kind == "acceleration" else a * column(self._inv_inertia, like)
+
+    def prepare_disturbance(self, t_s: float, dt_s: float, like: np.ndarray) -> None:
+        """d / J at t + dt/2 and t + dt of the step from ``t_s`` [s] (the floats ``step`` computes), computed ahead,
+        e.g. while the mock autopilot waits for its client: ``step`` then looks them up. d depends on time alone,
+        so a value computed ahead is the value ``step`` would compute."""
+        times = (t_s + 0.5 * dt_s, t_s + dt_s)
+        self._prepared_accel = {t: self._accel_of_disturbance(t, like) for t in times}
 
     def applied_torque(self, command: Command) -> np.ndarray:
         """F after the plant's own saturation [N m]."""
