@@ -728,7 +728,7 @@ class MockVehicle:
     def prepare_step(self) -> None:
         """Work of the next ``step`` that does not depend on the client (the rate loop's integral, the disturbance
         within the step); call it while waiting for a setpoint. Optional: ``step`` gives the same result without it."""
-        self.rate_loop.settle()  # the integral after the last step's torque
+        self.rate_loop.prepare(self.state.body_rates_rad_s, self.dt_s)  # the integral, the next D term
         self.plant.prepare_disturbance(self.t_s, self.dt_s, self.state.body_rates_rad_s)  # d/J within the step
 
     def due_messages(self) -> list[int]:

@@ -60,6 +60,27 @@ def test_the_rate_loop_keeps_its_integral_over_a_non_finite_sample():
         assert loop.integral[1] != integral[1]
 
 
+def test_the_rate_loop_prepared_ahead_gives_the_same_torques():
+    """The mock computes the next sample's D term while it waits for its client (``prepare``): the torques and
+    integrals are those of ``update``, to the bit, with a repeated sample (dt 0) and a stale preparation among them."""
+    rng = np.random.default_rng(3)
+    plain, ahead = RateLoop(d=0.01, ff=0.05), RateLoop(d=0.01, ff=0.05)
+    rate = np.zeros(3)
+    for k in range(200):
+        dt = 0.0 if k % 37 == 5 else 0.004
+        setpoint = rng.uniform(-3.0, 3.0, 3)
+        if k % 29 == 3:
+            ahead.prepare(rate + 1.0, dt)  # another sample than the one flown: not used
+        else:
+            ahead.prepare(rate, dt)
+        a = plain.update(setpoint, rate, dt)
+        b = ahead.torque(setpoint, rate, dt)
+        assert np.array_equal(a, b) and np.array_equal(plain.angular_accel, ahead.angular_accel)
+        ahead.settle()
+        assert np.array_equal(plain.integral, ahead.integral)
+        rate = rate + rng.normal(0.0, 0.2, 3)
+
+
 def test_the_rate_mapping_on_a_nan_command_and_the_thrust_clip():
     euler, omega = np.array([0.1, -0.2, 0.3]), np.zeros(3)
     limit = np.deg2rad([220.0, 220.0, 200.0])

@@ -86,6 +86,8 @@ class RateLoop:
         self._error_min: np.ndarray | None = None
         #: (rate error, unclipped torque, rate sample or None, dt) of a ``torque`` not yet settled
         self._pending: tuple | None = None
+        #: (rate sample, dt, angular acceleration, D term) of the next sample, computed ahead by ``prepare``
+        self._prepared: tuple | None = None
 
     def _start(self, like: np.ndarray) -> None:
         k = _axis(self.k, like)
@@ -117,19 +119,38 @@ class RateLoop:
         """
         if self._pending is not None:
             self.settle()
+        prepared, self._prepared = self._prepared, None
         rate_sp = np.asarray(rate_sp_rad_s, dtype=float)
         rate = np.asarray(rate_rad_s, dtype=float)
         if self.integral is None:
             self._start(rate)
         advance = dt_s > 0.0
-        if advance and self._rate_prev is not None:
-            self.angular_accel = (rate - self._rate_prev) / dt_s
+        if prepared is not None and prepared[0] is rate_rad_s and prepared[1] == dt_s:
+            self.angular_accel, d_term = prepared[2], prepared[3]
+        else:
+            self.angular_accel, d_term = self._derivative(rate, dt_s)
         error = rate_sp - rate
-        raw = self._p * error + self.integral - self._d * self.angular_accel + self._ff * rate_sp
+        raw = self._p * error + self.integral - d_term + self._ff * rate_sp
         self.output = np.minimum(np.maximum(raw, _MINUS_ONE), _ONE)
         keep = rate.copy() if advance or self._rate_prev is None else None  #: the rate sample the next D term uses
         self._pending = (error, raw, keep, dt_s)
         return self.output
+
+    def _derivative(self, rate: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """(a, D a) of a sample: a = (w - w_prev) / dt [rad/s^2], the last a when the sample does not advance."""
+        accel = self.angular_accel
+        if dt_s > 0.0 and self._rate_prev is not None:
+            accel = (rate - self._rate_prev) / dt_s
+        return accel, self._d * accel
+
+    def prepare(self, rate_rad_s: np.ndarray, dt_s: float) -> None:
+        """``settle``, then the D term of the next sample, whose measurement ``rate_rad_s`` [rad/s] and step
+        ``dt_s`` [s] are known before its setpoint (the mock autopilot calls this while it waits for its client):
+        ``torque`` on that very array and step uses it. Optional: ``torque`` gives the same without it."""
+        self.settle()
+        if self.integral is not None:
+            rate = np.asarray(rate_rad_s, dtype=float)
+            self._prepared = (rate_rad_s, dt_s, *self._derivative(rate, dt_s))
 
     def settle(self) -> None:
         """Advance the integral with the last ``torque``'s sample (anti-windup, i_factor, the +-int_limit clip), keep
