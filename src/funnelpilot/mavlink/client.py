@@ -803,7 +803,7 @@ class OffboardClient:
     def _send_rates(self, time_boot_ms: int, rates: np.ndarray, thrust: float) -> None:
         """The one send point of SET_ATTITUDE_TARGET: an unsafe setpoint (non-finite, beyond the rate limit, thrust
         outside [0, 1]) is replaced by zero rates at hover thrust and counted (``guarded_commands``)."""
-        if not command_is_safe(rates, thrust, self._guard_limit):
+        if not command_is_safe(rates, thrust, self._rate_limit):
             self._guarded += 1
             self._reject("command-guard")
             if self._guarded <= 3:
@@ -919,9 +919,9 @@ class OffboardClient:
     def _start_run(self, law: Any, reference_fn: Callable, duration_s: float, autopilot: str, log_path) -> None:
         self._law, self._reference_fn, self._duration, self._want = law, reference_fn, float(duration_s), autopilot
         s = self.settings
-        #: T_r [s] and omega_max [rad/s], three floats each (the settings' tuples: the rate mapping reads them as is)
+        #: T_r [s] and omega_max [rad/s], three floats each (the settings' tuples, read as they are by the rate
+        #: mapping and by the send guard)
         self._time_constant, self._rate_limit = s.rate_loop_time_constant_s, s.rate_limit_rad_s
-        self._guard_limit = tuple(float(v) for v in s.rate_limit_rad_s)  #: the send guard's rate limit [rad/s]
         self._gap_s = 3.0 / s.attitude_rate_hz  #: a longer step between two ATTITUDE is a gap [s]
         #: autopilot time [s] of the first ATTITUDE at the requested rate (None: the next one; inf: not asked yet)
         self._gaps_from_t: float | None = math.inf
