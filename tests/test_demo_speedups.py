@@ -65,6 +65,7 @@ def test_the_rate_loop_prepared_ahead_gives_the_same_torques():
     integrals are those of ``update``, to the bit, with a repeated sample (dt 0) and a stale preparation among them."""
     rng = np.random.default_rng(3)
     plain, ahead = RateLoop(d=0.01, ff=0.05), RateLoop(d=0.01, ff=0.05)
+    derivative, in_torque = ahead._derivative, []
     rate = np.zeros(3)
     for k in range(200):
         dt = 0.0 if k % 37 == 5 else 0.004
@@ -74,11 +75,14 @@ def test_the_rate_loop_prepared_ahead_gives_the_same_torques():
         else:
             ahead.prepare(rate, dt)
         a = plain.update(setpoint, rate, dt)
+        ahead._derivative = lambda *args, k=k: in_torque.append(k) or derivative(*args)
         b = ahead.torque(setpoint, rate, dt)
+        ahead._derivative = derivative
         assert np.array_equal(a, b) and np.array_equal(plain.angular_accel, ahead.angular_accel)
         ahead.settle()
         assert np.array_equal(plain.integral, ahead.integral)
         rate = rate + rng.normal(0.0, 0.2, 3)
+    assert in_torque == [0] + [k for k in range(200) if k % 29 == 3]  # the first sample, the stale preparations
 
 
 def test_the_rate_mapping_on_a_nan_command_and_the_thrust_clip():
