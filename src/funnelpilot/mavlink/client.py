@@ -322,6 +322,7 @@ class OffboardClient:
         self._attitude_in_run = 0
         self._attitude_ms = self._period_ms = 0
         self._ref_ahead = None
+        self._named_values.clear()  # stamped with the old clock
         self._mode_requested = self._seen_offboard = False
         self._offboard_now = False
         self._mode_acked, self._heartbeats_against_ack = False, 0
