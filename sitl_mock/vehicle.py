@@ -673,9 +673,8 @@ class MockVehicle:
         zero = np.zeros(3)
         if self.armed:
             unit = self.rate_loop.torque(rate_sp, state.body_rates_rad_s, self.dt_s)  # settled in prepare_step
-            command = Command(unit * self.torque_per_unit_nm, zero)
-            torque = self.plant.applied_torque(command)
-            self.state = self.plant.step(state, command, t, self.dt_s)  # the plant saturates it as above
+            torque = self.plant.applied_torque(Command(unit * self.torque_per_unit_nm, zero))
+            self.state = self.plant.step_applied(state, torque, t, self.dt_s)
         else:
             torque = zero
             self.state = VehicleState(state.euler_rad, np.zeros(3))  # on the ground: nothing moves

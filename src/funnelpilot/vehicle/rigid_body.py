@@ -189,8 +189,13 @@ class RigidBody:
     def step(self, state: VehicleState, command: Command, t_s: float, dt_s: float) -> VehicleState:
         """Advance by ``dt_s`` [s] with F held over the step (RK4 on x = [Theta; omega]): on floats for one vehicle,
         on (6, N) rows for a batch (the same ``_derivative``, the same arithmetic in the same order)."""
+        return self.step_applied(state, self.applied_torque(command), t_s, dt_s)
+
+    def step_applied(self, state: VehicleState, applied_nm: np.ndarray, t_s: float, dt_s: float) -> VehicleState:
+        """``step`` with F already through the plant's saturation (``applied_torque``) [N m]: for a caller that
+        keeps the applied torque too (the mock autopilot's log)."""
         like = state.body_rates_rad_s
-        force = self.applied_torque(command) * column(self._inv_inertia, like)  # F / J [rad/s^2]
+        force = applied_nm * column(self._inv_inertia, like)  # F / J [rad/s^2]
         gyro = components(column(self._gyro_coef, like))
         h = dt_s
         times = (t_s, t_s + 0.5 * h, t_s + h)
