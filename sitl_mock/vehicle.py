@@ -251,6 +251,7 @@ class DisturbanceSignal:
 
     def __init__(self, exprs) -> None:
         self._exprs = tuple(exprs)
+        self._scalar = tuple(e.scalar_function() for e in self._exprs)
         self._values: dict[float, np.ndarray] = {}
 
     def __call__(self, t_s: float | np.ndarray) -> np.ndarray:
@@ -259,7 +260,11 @@ class DisturbanceSignal:
             return np.array([e(t_s) + np.zeros_like(t_s) for e in self._exprs])
         d = self._values.get(t_s)
         if d is None:
-            d = np.array([e(t_s) for e in self._exprs])
+            try:
+                t = float(t_s)
+                d = np.array([f(t) for f in self._scalar])
+            except (ArithmeticError, ValueError):  # evaluated again, for the expression's own ExpressionError
+                d = np.array([e(t_s) for e in self._exprs])
             d.flags.writeable = False
             if len(self._values) >= 8:
                 del self._values[next(iter(self._values))]  # the oldest

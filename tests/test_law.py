@@ -343,3 +343,23 @@ def test_scenario_signals_on_the_grid_equal_direct_evaluation():
             strict=True,
         ):
             np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-15)
+
+
+def test_reference_at_a_float_equals_its_expressions_and_names_a_domain_error():
+    """The reference at a float time runs each expression's scalar function: the values of the expressions
+    themselves, to the bit, and a domain error is the expression's ExpressionError, naming its text."""
+    from funnelpilot.expressions import ExpressionError, parse_expression
+    from funnelpilot.scenario import ReferenceSignal
+
+    texts = ["10*sin(0.5*t) + sqrt(t)", "8*cos(0.4*t)**3 - 8", "20*sin(0.2*t)/(1 + t)"]
+    ref = ReferenceSignal(texts)
+    exprs = [parse_expression(x) for x in texts]
+    for t in (0.25, 1.234, 7.5):
+        r = ref(t)
+        levels = (exprs, [e.derivative() for e in exprs], [e.derivative().derivative() for e in exprs])
+        for got, level in zip((r.euler_rad, r.euler_rates_rad_s, r.euler_accel_rad_s2), levels, strict=True):
+            assert got.tolist() == [e(t) * (np.pi / 180) for e in level]
+        on_array = ref(np.array([t]))
+        assert np.allclose(on_array.euler_rad[:, 0], r.euler_rad, rtol=1e-14, atol=0)
+    with pytest.raises(ExpressionError, match=r"cannot evaluate '10\*sin\(0\.5\*t\) \+ sqrt\(t\)' at t=-1\.0"):
+        ref(-1.0)  # sqrt of a negative time

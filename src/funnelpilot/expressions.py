@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import ast
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -83,11 +84,13 @@ def _fmt(value: float) -> str:
 
 
 class _Node:
-    """Base class of the symbolic tree: ``evaluate`` (math), ``evaluate_array`` (numpy), ``diff``."""
+    """Base class of the symbolic tree: ``scalar`` (math), ``evaluate_array`` (numpy), ``diff``."""
 
     __slots__ = ()
 
-    def evaluate(self, t: float) -> float:
+    def scalar(self) -> Callable[[float], float]:
+        """The node's value as a function of a float ``t`` (with ``math``), made once of its children's: calling
+        it costs about a third of walking the tree at every call."""
         raise NotImplementedError
 
     def evaluate_array(self, t: np.ndarray) -> np.ndarray | float:
@@ -110,8 +113,9 @@ class Const(_Node):
     __slots__ = ("value",)
     value: float
 
-    def evaluate(self, t: float) -> float:
-        return self.value
+    def scalar(self) -> Callable[[float], float]:
+        value = self.value
+        return lambda t: value
 
     def evaluate_array(self, t: np.ndarray) -> float:
         return self.value
@@ -128,8 +132,8 @@ class Const(_Node):
 class Time(_Node):
     __slots__ = ()
 
-    def evaluate(self, t: float) -> float:
-        return t
+    def scalar(self) -> Callable[[float], float]:
+        return lambda t: t
 
     def evaluate_array(self, t: np.ndarray) -> np.ndarray:
         return t
@@ -147,8 +151,9 @@ class Add(_Node):
     a: _Node
     b: _Node
 
-    def evaluate(self, t: float) -> float:
-        return self.a.evaluate(t) + self.b.evaluate(t)
+    def scalar(self) -> Callable[[float], float]:
+        a, b = self.a.scalar(), self.b.scalar()
+        return lambda t: a(t) + b(t)
 
     def evaluate_array(self, t: np.ndarray) -> np.ndarray | float:
         return self.a.evaluate_array(t) + self.b.evaluate_array(t)
@@ -166,8 +171,9 @@ class Sub(_Node):
     a: _Node
     b: _Node
 
-    def evaluate(self, t: float) -> float:
-        return self.a.evaluate(t) - self.b.evaluate(t)
+    def scalar(self) -> Callable[[float], float]:
+        a, b = self.a.scalar(), self.b.scalar()
+        return lambda t: a(t) - b(t)
 
     def evaluate_array(self, t: np.ndarray) -> np.ndarray | float:
         return self.a.evaluate_array(t) - self.b.evaluate_array(t)
@@ -185,8 +191,13 @@ class Mul(_Node):
     a: _Node
     b: _Node
 
-    def evaluate(self, t: float) -> float:
-        return self.a.evaluate(t) * self.b.evaluate(t)
+    def scalar(self) -> Callable[[float], float]:
+        b = self.b.scalar()
+        if isinstance(self.a, Const):  # c * f(t), the commonest product
+            c = self.a.value
+            return lambda t: c * b(t)
+        a = self.a.scalar()
+        return lambda t: a(t) * b(t)
 
     def evaluate_array(self, t: np.ndarray) -> np.ndarray | float:
         return self.a.evaluate_array(t) * self.b.evaluate_array(t)
@@ -205,8 +216,9 @@ class Div(_Node):
     a: _Node
     b: _Node
 
-    def evaluate(self, t: float) -> float:
-        return self.a.evaluate(t) / self.b.evaluate(t)
+    def scalar(self) -> Callable[[float], float]:
+        a, b = self.a.scalar(), self.b.scalar()
+        return lambda t: a(t) / b(t)
 
     def evaluate_array(self, t: np.ndarray) -> np.ndarray | float:
         return self.a.evaluate_array(t) / self.b.evaluate_array(t)
@@ -228,8 +240,9 @@ class Pow(_Node):
     base: _Node
     exponent: float
 
-    def evaluate(self, t: float) -> float:
-        return math.pow(self.base.evaluate(t), self.exponent)
+    def scalar(self) -> Callable[[float], float]:
+        base, exponent, power = self.base.scalar(), self.exponent, math.pow
+        return lambda t: power(base(t), exponent)
 
     def evaluate_array(self, t: np.ndarray) -> np.ndarray | float:
         return np.power(self.base.evaluate_array(t), self.exponent)
@@ -250,8 +263,9 @@ class Neg(_Node):
     __slots__ = ("a",)
     a: _Node
 
-    def evaluate(self, t: float) -> float:
-        return -self.a.evaluate(t)
+    def scalar(self) -> Callable[[float], float]:
+        a = self.a.scalar()
+        return lambda t: -a(t)
 
     def evaluate_array(self, t: np.ndarray) -> np.ndarray | float:
         return -self.a.evaluate_array(t)
@@ -273,8 +287,9 @@ class Func(_Node):
     name: str
     arg: _Node
 
-    def evaluate(self, t: float) -> float:
-        return _MATH_FUNCS[self.name](self.arg.evaluate(t))
+    def scalar(self) -> Callable[[float], float]:
+        f, arg = _MATH_FUNCS[self.name], self.arg.scalar()
+        return lambda t: f(arg(t))
 
     def evaluate_array(self, t: np.ndarray) -> np.ndarray | float:
         return _NUMPY_FUNCS[self.name](self.arg.evaluate_array(t))
@@ -653,7 +668,7 @@ class Expression:
         """
         if isinstance(t, float | int):
             try:
-                return self._node.evaluate(float(t))
+                return self.scalar_function()(float(t))
             except (ArithmeticError, ValueError) as exc:
                 raise ExpressionError(f"cannot evaluate '{self.text}' at t={t!r}: {exc}") from None
         arr = np.asarray(t, dtype=float)
@@ -665,6 +680,15 @@ class Expression:
         if np.ndim(out) == 0:
             return np.full(arr.shape, out, dtype=float)
         return out
+
+    def scalar_function(self) -> Callable[[float], float]:
+        """The expression as a plain function of a float ``t``: ``self(t)`` without its checks, so a domain error
+        is math's own (``ValueError``, ``ZeroDivisionError``), not an ``ExpressionError``. Made once."""
+        scalar = self.__dict__.get("_scalar")
+        if scalar is None:
+            scalar = self._node.scalar()
+            object.__setattr__(self, "_scalar", scalar)
+        return scalar
 
     @property
     def is_constant(self) -> bool:

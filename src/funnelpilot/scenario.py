@@ -27,9 +27,18 @@ class ReferenceSignal:
         exprs = [parse_expression(x, f"{key}[{i}]") for i, x in enumerate(texts)]
         self._levels = [exprs, [e.derivative() for e in exprs]]
         self._levels.append([e.derivative() for e in self._levels[1]])
+        self._scalar = [[e.scalar_function() for e in level] for level in self._levels]
 
-    def __call__(self, t_s: float) -> Reference:
-        r, rd, rdd = (np.array([f(t_s) for f in level]) * DEG for level in self._levels)
+    def __call__(self, t_s: float | np.ndarray) -> Reference:
+        """At a time [s] (each expression's scalar function; a domain error is raised as the expression's, naming
+        its key) or at an array of times."""
+        if isinstance(t_s, float):
+            try:
+                r, rd, rdd = (np.array([f(t_s) * DEG for f in level]) for level in self._scalar)
+                return Reference(r, rd, rdd)
+            except (ArithmeticError, ValueError):
+                pass  # evaluated again below, where the expression raises its ExpressionError
+        r, rd, rdd = (np.array([f(t_s) * DEG for f in level]) for level in self._levels)
         return Reference(r, rd, rdd)
 
 
