@@ -90,7 +90,7 @@ class _Node:
 
     def scalar(self) -> Callable[[float], float]:
         """The node's value as a function of a float ``t`` (with ``math``), made once of its children's: calling
-        it costs about a third of walking the tree at every call."""
+        it costs about a quarter less than walking the tree at every call (no attribute lookups)."""
         raise NotImplementedError
 
     def evaluate_array(self, t: np.ndarray) -> np.ndarray | float:
