@@ -29,6 +29,7 @@ from typing import NamedTuple
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink  # the constants; wire.Codec speaks the flavour's dialect
 
+from funnelpilot.expressions import scalar_values
 from funnelpilot.types import Command, VehicleState
 from funnelpilot.vehicle.kinematics import euler_to_quaternion, quaternion_to_euler
 from funnelpilot.vehicle.rate_loop import RateLoop
@@ -260,11 +261,7 @@ class DisturbanceSignal:
             return np.array([e(t_s) + np.zeros_like(t_s) for e in self._exprs])
         d = self._values.get(t_s)
         if d is None:
-            try:
-                t = float(t_s)
-                d = np.array([f(t) for f in self._scalar])
-            except (ArithmeticError, ValueError):  # evaluated again, for the expression's own ExpressionError
-                d = np.array([e(t_s) for e in self._exprs])
+            d = np.array(scalar_values(self._exprs, self._scalar, float(t_s)))
             d.flags.writeable = False
             if len(self._values) >= 8:
                 del self._values[next(iter(self._values))]  # the oldest

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import ast
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -704,6 +704,18 @@ class Expression:
         except (ArithmeticError, ValueError) as exc:
             raise ExpressionError(f"cannot differentiate '{self.text}': {exc}") from None
         return Expression(node.render()[0], node)
+
+
+def scalar_values(
+    exprs: Sequence[Expression], functions: Sequence[Callable[[float], float]], t: float, scale: float = 1.0
+) -> list[float]:
+    """``[e(t) * scale for e in exprs]`` through their ``scalar_function()`` (``functions``, made once by the
+    caller: a call skips ``Expression.__call__``'s checks); a domain error is raised as the expression's
+    ``ExpressionError``, by evaluating them again."""
+    try:
+        return [f(t) * scale for f in functions]
+    except (ArithmeticError, ValueError):
+        return [e(t) * scale for e in exprs]
 
 
 def parse_expression(text: str, name: str = "expression") -> Expression:

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from funnelpilot.config import ConfigError
-from funnelpilot.expressions import parse_expression
+from funnelpilot.expressions import parse_expression, scalar_values
 from funnelpilot.types import Reference, VehicleState
 from funnelpilot.vehicle.rigid_body import EulerChain, RigidBody
 
@@ -30,15 +30,11 @@ class ReferenceSignal:
         self._scalar = [[e.scalar_function() for e in level] for level in self._levels]
 
     def __call__(self, t_s: float | np.ndarray) -> Reference:
-        """At a time [s] (each expression's scalar function; a domain error is raised as the expression's, naming
-        its key) or at an array of times."""
+        """At a time [s] (through each expression's scalar function, ``scalar_values``) or at an array of times."""
         if isinstance(t_s, float):
-            try:
-                r, rd, rdd = (np.array([f(t_s) * DEG for f in level]) for level in self._scalar)
-                return Reference(r, rd, rdd)
-            except (ArithmeticError, ValueError):
-                pass  # evaluated again below, where the expression raises its ExpressionError
-        r, rd, rdd = (np.array([f(t_s) * DEG for f in level]) for level in self._levels)
+            r, rd, rdd = [np.array(scalar_values(e, f, t_s, DEG)) for e, f in zip(self._levels, self._scalar)]
+        else:
+            r, rd, rdd = [np.array([f(t_s) * DEG for f in level]) for level in self._levels]
         return Reference(r, rd, rdd)
 
 
