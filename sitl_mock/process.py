@@ -92,6 +92,7 @@ class ForkedMock:
         os.close(err_w)
         self.pid = pid
         self.returncode: int | None = None
+        self._pidfd = _pidfd_open(pid)  #: readable once the child has exited (None: wait by polling)
         self._pipes = (out_r, err_r)
         self._fds = [out_r, err_r]  # the pipes not yet at their end
         self._read: dict[int, list[bytes]] = {out_r: [], err_r: []}
@@ -110,17 +111,29 @@ class ForkedMock:
         if self.returncode is None:
             pid, status = os.waitpid(self.pid, os.WNOHANG)
             if pid:
-                self.returncode = os.waitstatus_to_exitcode(status)
+                self._reaped(status)
         return self.returncode
 
+    def _reaped(self, status: int) -> None:
+        self.returncode = os.waitstatus_to_exitcode(status)
+        if self._pidfd is not None:
+            os.close(self._pidfd)
+            self._pidfd = None
+
     def wait(self, timeout: float | None = None) -> int:
+        """The exit status, once the child has exited; ``subprocess.TimeoutExpired`` after ``timeout`` [s]. Woken
+        by the child's pidfd at its exit where Linux has one (a 1 ms poll otherwise)."""
         if timeout is None and self.returncode is None:
-            self.returncode = os.waitstatus_to_exitcode(os.waitpid(self.pid, 0)[1])
+            self._reaped(os.waitpid(self.pid, 0)[1])
         end = None if timeout is None else time.monotonic() + timeout
         while self.poll() is None:
-            if end is not None and time.monotonic() >= end:
+            left = end - time.monotonic()
+            if left <= 0:
                 raise subprocess.TimeoutExpired(self.args, timeout)
-            time.sleep(0.001)
+            if self._pidfd is not None:
+                select.select([self._pidfd], (), (), left)
+            else:
+                time.sleep(min(0.001, left))
         return self.returncode
 
     def send_signal(self, sig: int) -> None:
@@ -150,6 +163,14 @@ class ForkedMock:
         return out, err
 
 
+def _pidfd_open(pid: int) -> int | None:
+    """A pidfd of ``pid`` (Linux 5.3 and later), or None."""
+    try:
+        return os.pidfd_open(pid)
+    except (AttributeError, OSError):
+        return None
+
+
 def _run_child(argv: list[str], out_w: int, err_w: int) -> None:
     """In the forked child: stdout and stderr to the pipes (fds 1 and 2, and new ``sys.stdout``/``sys.stderr`` on
     them: the parent's may be a capture that writes nowhere near fd 1), every other inherited fd closed (the
@@ -175,6 +196,8 @@ def _run_child(argv: list[str], out_w: int, err_w: int) -> None:
         try:
             sys.stdout.flush()
             sys.stderr.flush()
+            os.close(1)  # the parent reads to the end now, not after the kernel has freed this process's memory
+            os.close(2)
         finally:
             os._exit(code)
 

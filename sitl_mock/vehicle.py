@@ -76,6 +76,9 @@ MASK_YAW_RATE_IGNORE = mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE  # 
 MASK_THROTTLE_IGNORE = mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE  # 64
 MASK_ATTITUDE_IGNORE = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE  # 128
 RATE_IGNORE_BITS = (MASK_ROLL_RATE_IGNORE, MASK_PITCH_RATE_IGNORE, MASK_YAW_RATE_IGNORE)
+RATE_IGNORE_MASK = MASK_ROLL_RATE_IGNORE | MASK_PITCH_RATE_IGNORE | MASK_YAW_RATE_IGNORE
+#: (roll, pitch, yaw) rate ignored, per value of ``type_mask & RATE_IGNORE_MASK`` (the bits are 1, 2 and 4)
+RATE_IGNORED = tuple(tuple(bool(m & bit) for bit in RATE_IGNORE_BITS) for m in range(RATE_IGNORE_MASK + 1))
 
 #: COMPONENT_ARM_DISARM param2 that forces arming.
 FORCE_ARM_MAGIC = {PX4: 21196, ARDUPILOT: 2989}
@@ -476,7 +479,7 @@ class MockVehicle:
                 self.setpoints_rejected += 1
                 return False  # ill-defined quaternion: both autopilots drop the message
             attitude = q / norm
-        ignored = [bool(type_mask & bit) for bit in RATE_IGNORE_BITS]
+        ignored = RATE_IGNORED[type_mask & RATE_IGNORE_MASK]
         if self.flavor == PX4:
             return self._px4_setpoint(type_mask, attitude, rates, ignored, thrust)
         return self._ardupilot_setpoint(type_mask, attitude, rates, ignored, thrust)
@@ -675,7 +678,7 @@ class MockVehicle:
         zero = np.zeros(3)
         if self.armed:
             unit = self.rate_loop.torque(rate_sp, state.body_rates_rad_s, self.dt_s)  # settled in prepare_step
-            torque = self.plant.applied_torque(Command(unit * self.torque_per_unit_nm, zero))
+            torque = self.plant.saturate(unit * self.torque_per_unit_nm)
             self.state = self.plant.step_applied(state, torque, t, self.dt_s)
         else:
             torque = zero

@@ -167,12 +167,58 @@ def test_the_px4_mock_imports_neither_yaml_nor_ardupilots_dialect(tmp_path):
         "ServerOptions; from sitl_mock.settings import settings_from_config; from sitl_mock.vehicle import "
         f"MockVehicle; cfg = load_mock_config({str(cfg_path)!r}, {{}}); "
         "v = MockVehicle(settings_from_config(cfg, sys.argv[1])); "
-        "s = MockServer(v, ServerOptions(bind=('127.0.0.1', 0), target=None)); s.sock.close(); "
-        "print(s.codec.dialect.__name__, 'yaml' in sys.modules, 'pymavlink.dialects.v20.ardupilotmega' in sys.modules)"
+        "s = MockServer(v, ServerOptions(bind=('127.0.0.1', 0), target=('127.0.0.1', 14540))); s.sock.close(); "
+        "print(s.codec.dialect.__name__, 'yaml' in sys.modules, 'pymavlink.dialects.v20.ardupilotmega' in sys.modules, "
+        "'encodings.idna' in sys.modules)"
     )
     out = {
         f: subprocess.run([sys.executable, "-c", probe, f], capture_output=True, text=True, check=True).stdout.split()
         for f in ("px4", "ardupilot")
     }
-    assert out["px4"] == ["pymavlink.dialects.v20.common", "False", "False"]
-    assert out["ardupilot"] == ["pymavlink.dialects.v20.ardupilotmega", "False", "True"]
+    # a numeric target is not resolved: no gethostbyname, whose first call imports the IDNA codec (4-9 ms)
+    assert out["px4"] == ["pymavlink.dialects.v20.common", "False", "False", "False"]
+    assert out["ardupilot"] == ["pymavlink.dialects.v20.ardupilotmega", "False", "True", "False"]
+
+
+def test_a_numeric_host_is_not_resolved_and_a_name_is(monkeypatch):
+    import socket
+
+    from sitl_mock.server import resolve_host
+
+    asked = []
+    monkeypatch.setattr(socket, "gethostbyname", lambda host: asked.append(host) or "10.1.2.3")
+    assert resolve_host("127.0.0.1") == "127.0.0.1" and resolve_host("192.168.1.20") == "192.168.1.20"
+    assert asked == []
+    assert resolve_host("sitl.local") == "10.1.2.3" and asked == ["sitl.local"]
+
+
+def test_the_flight_tracks_columns_are_its_rows_unchanged_by_later_steps():
+    from funnelpilot.mavlink.flight import FlightTrack
+
+    track = FlightTrack(capacity=16)
+    rows = [[float(k * 100 + j) for j in range(FlightTrack.WIDTH)] for k in range(40)]
+    for row in rows[:20]:
+        track.append(row)
+    first = {name: col.copy() for name, col in track.columns().items()}
+    views = track.columns()
+    for row in rows[20:]:  # grows the buffer twice
+        track.append(row)
+    for name, col in views.items():
+        assert np.array_equal(col, first[name])
+    cols = track.columns()
+    assert cols["t"].shape == (40,) and cols["euler"].shape == (40, 3) and cols["thrust"].shape == (40,)
+    assert np.array_equal(np.column_stack([cols[n] for n, _ in FlightTrack.LAYOUT]), np.array(rows))
+
+
+def test_the_plants_saturation_is_a_clip_per_axis():
+    from funnelpilot.types import Command
+    from funnelpilot.vehicle.rigid_body import RigidBody
+
+    limit = np.array([0.5, 0.4, 0.1])
+    plant = RigidBody(np.array([0.01, 0.012, 0.02]), torque_limit_nm=limit)
+    rng = np.random.default_rng(5)
+    one, batch = rng.uniform(-1.0, 1.0, 3), rng.uniform(-1.0, 1.0, (3, 7))
+    assert np.array_equal(plant.saturate(one), np.clip(one, -limit, limit))
+    assert np.array_equal(plant.saturate(batch), np.clip(batch, -limit[:, None], limit[:, None]))
+    assert np.array_equal(plant.applied_torque(Command(one, one)), plant.saturate(one))
+    assert RigidBody(np.ones(3)).saturate(one) is one

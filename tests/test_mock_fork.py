@@ -81,6 +81,20 @@ def test_stop_kills_a_forked_mock_that_ignores_sigterm():
     assert mock.returncode == -signal.SIGKILL
 
 
+def test_waiting_for_a_forked_mock_times_out_while_it_runs_and_returns_at_its_exit():
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sink:
+        sink.bind(("127.0.0.1", 0))
+        mock = mock_process.start_forked("px4", sink.getsockname()[1], lockstep=False)
+        try:
+            with pytest.raises(subprocess.TimeoutExpired):
+                mock.wait(0.05)
+            assert mock.poll() is None
+        finally:
+            line = mock_process.stop(mock)
+    assert mock.returncode == 0 and "stopped (SIGTERM)" in line
+    assert mock.wait(0.01) == 0  # reaped once, asked again
+
+
 def test_demo_start_takes_a_new_interpreter_while_threads_run(tmp_path):
     cfg = load_config(None)
     release = threading.Event()

@@ -1028,7 +1028,7 @@ class OffboardClient:
     def _result(self) -> FlightResult:
         n = self._track.n
         track = self._track.columns()
-        latency_ms = sorted(x * 1e3 for x in self._latency)
+        latency_s = sorted(self._latency)
         restarts = self._law.status().get("restarts", np.zeros(3)) if n else np.zeros(3)
         return FlightResult(
             autopilot=self.autopilot or "unknown",
@@ -1045,8 +1045,8 @@ class OffboardClient:
             out_of_order=self._out_of_order,
             gaps=self._gaps,
             attitude_rate_hz=self._measured_rate(),
-            latency_ms_median=_median(latency_ms),
-            latency_ms_p99=_percentile(latency_ms, 99.0),
+            latency_ms_median=_median(latency_s) * 1e3,
+            latency_ms_p99=_percentile(latency_s, 99.0) * 1e3,
             engaged_wall_s=self._last_command_wall - self._first_command_wall if n > 1 else math.nan,
             handback=self._handback,
             warnings=list(self._warnings),

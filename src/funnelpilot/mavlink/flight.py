@@ -277,10 +277,11 @@ class FlightTrack:
         self.n += 1
 
     def columns(self) -> dict[str, np.ndarray]:
-        """Each field's array: (n,) for width 1, (n, width) otherwise."""
+        """Each field's array: (n,) for width 1, (n, width) otherwise; views of the rows appended so far (a row is
+        written once and never changed, so no copy: copying 5000 rows cost a millisecond at the end of a flight)."""
         out, col = {}, 0
+        rows = self._data[: self.n]
         for name, width in self.LAYOUT:
-            block = self._data[: self.n, col : col + width]
-            out[name] = block[:, 0].copy() if width == 1 else block.copy()
+            out[name] = rows[:, col] if width == 1 else rows[:, col : col + width]
             col += width
         return out

@@ -86,7 +86,8 @@ class RateLoop:
         self._error_min: np.ndarray | None = None
         #: (rate error, unclipped torque, rate sample or None, dt) of a ``torque`` not yet settled
         self._pending: tuple | None = None
-        #: (rate sample, dt, angular acceleration, D term) of the next sample, computed ahead by ``prepare``
+        #: (rate sample, dt, angular acceleration, D term, copy of the sample) of the next sample, computed ahead by
+        #: ``prepare``
         self._prepared: tuple | None = None
 
     def _start(self, like: np.ndarray) -> None:
@@ -128,11 +129,14 @@ class RateLoop:
         if prepared is not None and prepared[0] is rate_rad_s and prepared[1] == dt_s:
             self.angular_accel, d_term = prepared[2], prepared[3]
         else:
+            prepared = None
             self.angular_accel, d_term = self._derivative(rate, dt_s)
         error = rate_sp - rate
         raw = self._p * error + self.integral - d_term + self._ff * rate_sp
         self.output = np.minimum(np.maximum(raw, _MINUS_ONE), _ONE)
-        keep = rate.copy() if advance or self._rate_prev is None else None  #: the rate sample the next D term uses
+        keep = None  #: the rate sample the next D term uses
+        if advance or self._rate_prev is None:
+            keep = rate.copy() if prepared is None else prepared[4]
         self._pending = (error, raw, keep, dt_s)
         return self.output
 
@@ -150,7 +154,7 @@ class RateLoop:
         self.settle()
         if self.integral is not None:
             rate = np.asarray(rate_rad_s, dtype=float)
-            self._prepared = (rate_rad_s, dt_s, *self._derivative(rate, dt_s))
+            self._prepared = (rate_rad_s, dt_s, *self._derivative(rate, dt_s), rate.copy())
 
     def settle(self) -> None:
         """Advance the integral with the last ``torque``'s sample (anti-windup, i_factor, the +-int_limit clip), keep

@@ -140,6 +140,11 @@ class RigidBody:
         #: omega_dot = gyro_coef * (q r, r p, p q) + (F + d) / J is eq. (1) for a diagonal J
         self._gyro_coef = vec3((j[1] - j[2]) / j[0], (j[2] - j[0]) / j[1], (j[0] - j[1]) / j[2])
         self._inv_inertia = 1.0 / j
+        #: one vehicle's constants as floats, for ``step_applied`` (None for a batch)
+        self._floats = (tuple(self._gyro_coef.tolist()), tuple(self._inv_inertia.tolist())) if j.ndim == 1 else None
+        self._limits = None
+        if self.torque_limit_nm is not None:
+            self._limits = (self.torque_limit_nm, -self.torque_limit_nm)  #: (+F_max, -F_max), ``saturate``'s
 
     def disturbance_torque(self, t_s: float, like: np.ndarray) -> np.ndarray:
         """d(t) [N m], broadcast like ``like``."""
@@ -154,12 +159,19 @@ class RigidBody:
         if a is not None and a.ndim == like.ndim:
             self._last_disturbance = (t_s, a)
             return a
-        cached = self.__dict__.get("_last_disturbance")
-        if cached is not None and abs(cached[0] - t_s) < 1e-12 and cached[1].ndim == like.ndim:
-            return cached[1]
+        a = self._kept_accel(t_s, like)
+        if a is not None:
+            return a
         a = self._accel_of_disturbance(t_s, like)
         self._last_disturbance = (t_s, a)
         return a
+
+    def _kept_accel(self, t_s: float, like: np.ndarray) -> np.ndarray | None:
+        """The last d / J kept, if it is that of ``t_s`` and shaped like ``like``; else None."""
+        kept = self.__dict__.get("_last_disturbance")
+        if kept is not None and abs(kept[0] - t_s) < 1e-12 and kept[1].ndim == like.ndim:
+            return kept[1]
+        return None
 
     def _accel_of_disturbance(self, t_s: float, like: np.ndarray) -> np.ndarray:
         """d(t) / J [rad/s^2]; an acceleration disturbance is used as given (no J a / J round trip)."""
@@ -169,16 +181,42 @@ class RigidBody:
     def prepare_disturbance(self, t_s: float, dt_s: float, like: np.ndarray) -> None:
         """d / J at t + dt/2 and t + dt of the step from ``t_s`` [s] (the floats ``step`` computes), computed ahead,
         e.g. while the mock autopilot waits for its client: ``step`` then looks them up. d depends on time alone,
-        so a value computed ahead is the value ``step`` would compute."""
+        so a value computed ahead is the value ``step`` would compute. For one vehicle the three values of the
+        step (its start's too) are kept as floats as well, what the step's arithmetic reads."""
+        start = self._kept_accel(t_s, like)  # the last step's d(t + h), when it is this one's d(t)
         times = (t_s + 0.5 * dt_s, t_s + dt_s)
         self._prepared_accel = {t: self._accel_of_disturbance(t, like) for t in times}
+        if like.ndim == 1:
+            floats = {t: a.tolist() for t, a in self._prepared_accel.items()}
+            if start is not None:
+                floats[t_s] = start.tolist()
+            self._prepared_floats = floats
+
+    def _disturbance_floats(self, t_s: float, like: np.ndarray) -> list[float]:
+        """``disturbance_accel`` of one vehicle as three floats: prepared ones looked up (and kept for the next
+        step's start, as ``disturbance_accel`` keeps its last value)."""
+        prepared = self.__dict__.get("_prepared_floats")
+        floats = None if prepared is None else prepared.get(t_s)
+        if floats is None:
+            return self.disturbance_accel(t_s, like).tolist()
+        accel = self._prepared_accel.get(t_s)
+        if accel is not None:
+            self._last_disturbance = (t_s, accel)
+        return floats
 
     def applied_torque(self, command: Command) -> np.ndarray:
         """F after the plant's own saturation [N m]."""
-        if self.torque_limit_nm is None:
-            return command.torque_nm
-        lim = column(self.torque_limit_nm, command.torque_nm)
-        return np.minimum(np.maximum(command.torque_nm, -lim), lim)  # np.clip, without its overhead on small arrays
+        return self.saturate(command.torque_nm)
+
+    def saturate(self, torque_nm: np.ndarray) -> np.ndarray:
+        """``torque_nm`` clipped to the plant's +-torque_limit_nm per axis [N m] (as given without a limit)."""
+        if self._limits is None:
+            return torque_nm
+        lim, neg = self._limits
+        if lim.ndim != torque_nm.ndim:
+            lim = column(lim, torque_nm)
+            neg = -lim
+        return np.minimum(np.maximum(torque_nm, neg), lim)  # np.clip, without its overhead on small arrays
 
     def body_accel(self, body_rates: np.ndarray, torque_nm: np.ndarray, dist_nm: np.ndarray) -> np.ndarray:
         """omega_dot = J^-1 (-omega x J omega + F + d) [rad/s^2] (eq. 1), J diagonal."""
@@ -195,18 +233,20 @@ class RigidBody:
         """``step`` with F already through the plant's saturation (``applied_torque``) [N m]: for a caller that
         keeps the applied torque too (the mock autopilot's log)."""
         like = state.body_rates_rad_s
-        force = applied_nm * column(self._inv_inertia, like)  # F / J [rad/s^2]
-        gyro = components(column(self._gyro_coef, like))
         h = dt_s
         times = (t_s, t_s + 0.5 * h, t_s + h)
-        if like.ndim == 1:  # one vehicle: (F + d) / J and x on floats (numpy costs about 0.3 us an operation)
-            f0, f1, f2 = force.tolist()
+        if like.ndim == 1 and self._floats is not None:  # one vehicle: on floats (numpy costs 0.3 us an operation)
+            gyro, (i0, i1, i2) = self._floats
+            f0, f1, f2 = applied_nm.tolist()
+            f0, f1, f2 = f0 * i0, f1 * i1, f2 * i2  # F / J [rad/s^2]
             accel = []
             for t in times:
-                d0, d1, d2 = self.disturbance_accel(t, like).tolist()
+                d0, d1, d2 = self._disturbance_floats(t, like)
                 accel.append((f0 + d0, f1 + d1, f2 + d2))
             x1 = rk4_step((*state.euler_rad.tolist(), *like.tolist()), *accel, gyro, h)
             return VehicleState(np.array(x1[:3]), np.array(x1[3:]))
+        force = applied_nm * column(self._inv_inertia, like)  # F / J [rad/s^2]
+        gyro = components(column(self._gyro_coef, like))
         x0 = np.concatenate((state.euler_rad, like))
         accel = [components(force + self.disturbance_accel(t, like)) for t in times]
         x1 = rk4_step(x0, *accel, gyro, h)
