@@ -8,10 +8,14 @@ work); replies (COMMAND_ACK, PARAM_VALUE, ...) go to the sender. Clocks:
 - lockstep: once setpoints flow (one arrived within ``lockstep_timeout_s`` of wall time) and an attitude stream is on,
   the mock sends an ATTITUDE (or, if ATTITUDE is off, ATTITUDE_QUATERNION) and then waits until a SET_ATTITUDE_TARGET
   arrives before it steps on; if none comes within ``lockstep_timeout_s`` it falls back to the wall clock until the
-  next setpoint. While it waits it first does the work that does not need the answer (the CSV row of the step just
-  flown, the next step's disturbance), then polls the socket for up to ``LOCKSTEP_SPIN_S`` before sleeping in
-  ``select`` (a sleeping process takes tens of microseconds to wake; the client answers in about a hundred), as
-  long as the client's last answer came within that time (a slow client, or a busy machine, is waited for asleep).
+  next setpoint. While it waits it first does the work that does not need the answer (the next step's disturbance
+  and rate-loop terms), then polls the socket for up to ``LOCKSTEP_SPIN_S`` before sleeping in ``select`` (a
+  sleeping process takes tens of microseconds to wake; the client answers in about a hundred), as long as the
+  client's last answer came within that time (a slow client, or a busy machine, is waited for asleep). The CSV
+  rows of the steps flown wait in memory: for a client answering within the poll they are written
+  ``LOCKSTEP_LOG_ROWS`` at a time (their truth on arrays, then their formatting), in one pause; a slower client's
+  wait writes them a few at a time. Written a row per step between steps, they cost each step 8-16 us more (the
+  row's truth and formatting evict the step's own code from the caches: measured, docs/performance.md).
   In lockstep a new peer (the first datagram from an address) is greeted with a HEARTBEAT at once, as the boot
   HEARTBEAT greets the target, rather than at the next 1 Hz one.
 
@@ -68,11 +72,14 @@ MAX_BATCH = 64
 MAX_WAIT_S = 0.05
 #: When the wall clock runs this far [s of wall time] ahead of the sim, the sim gives up catching up.
 MAX_LAG_S = 0.25
-#: Most CSV rows left to write while the client computes before they are written whatever comes in.
+#: Most CSV rows left to write while a slow client computes before they are written whatever comes in.
 MAX_PENDING = 256
-#: Rows whose true d and Delta are computed at once, on (3, K) arrays, while the client computes: 32 rows cost
-#: about as much as 7 one by one (113 us against 15 each), and each row's formatting then fits the client's ~50 us.
+#: Rows whose true d and Delta are computed at once, on (3, K) arrays, while a slow client computes: 32 rows cost
+#: about as much as 7 one by one (113 us against 15 each).
 TRUTH_CHUNK = 32
+#: In lockstep with a client that answers within the poll, the CSV rows are written this many at a time (a pause
+#: of 5-7 ms every 4 s of sim at 250 Hz; at most this many rows are lost if the mock is killed).
+LOCKSTEP_LOG_ROWS = 1024
 #: In lockstep, poll the socket this long [s] for the client's answer before sleeping (0 with a single CPU).
 _CPUS = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 LOCKSTEP_SPIN_S = 1e-3 if _CPUS > 1 else 0.0
@@ -399,14 +406,17 @@ class MockServer:
     def _wait(self, timeout_s: float, spin_s: float = 0.0) -> None:
         """Until a datagram arrives or ``timeout_s`` [s] passes: the idle work, a poll for ``spin_s``, then sleep.
 
-        The idle work yields to the client: CSV rows are written one by one while nothing has arrived, their truth
-        computed ``TRUTH_CHUNK`` rows at a time (the rest waits for the next idle moment, at most ``MAX_PENDING``
-        rows)."""
+        The CSV rows: with a poll (a client that answers within it) ``LOCKSTEP_LOG_ROWS`` at once; without, they
+        yield to the client: written one by one while nothing has arrived, their truth computed ``TRUTH_CHUNK``
+        rows at a time (the rest waits for the next idle moment, at most ``MAX_PENDING`` rows)."""
         if not self._prepared:
             self.vehicle.prepare_step()
             self._prepared = True
         pending, truthful = self._pending, self._truthful
-        if pending or truthful:
+        if spin_s > 0.0:
+            if len(pending) + len(truthful) >= LOCKSTEP_LOG_ROWS:
+                self._flush_log()
+        elif pending or truthful:
             if len(pending) + len(truthful) > MAX_PENDING:
                 self._flush_log()
             while not select.select(self._rlist, (), (), 0.0)[0]:

@@ -513,3 +513,46 @@ def test_log_truth_of_many_rows_at_once_equals_row_by_row(demo_cfg, kind):
         np.testing.assert_allclose(b.delta_rad_s2, a.delta_rad_s2, rtol=1e-12, atol=1e-12)
     deltas = np.array([r.delta_rad_s2 for r in together])
     assert np.ptp(deltas, axis=0).min() > 0.0 and np.abs(np.array([r.torque_nm for r in records])).max() > 0.1
+
+
+def test_lockstep_log_rows_wait_for_a_batch_with_a_fast_client_and_trickle_out_for_a_slow_one(demo_cfg, tmp_path):
+    """With a client answering within the poll the CSV rows are written ``LOCKSTEP_LOG_ROWS`` at a time (between
+    steps, a row each cost every step 8-16 us); a slow client's waits write them as they go; the exit writes the
+    rest. Every row reaches the file, in order, with its truth."""
+    import io
+
+    from sitl_mock import server as mock_server
+
+    def server_with_rows(n: int, path: Path) -> mock_server.MockServer:
+        v = make_vehicle(demo_cfg, PX4, armed_at_boot=True)
+        options = mock_server.ServerOptions(bind=("127.0.0.1", 0), target=None, lockstep=True, log_path=str(path))
+        srv = mock_server.MockServer(v, options, err=io.StringIO())
+        srv._pending.extend(v.step() for _ in range(n))
+        return srv
+
+    def rows_in(path: Path) -> int:
+        srv_log._log._file.flush()
+        return len(path.read_text().splitlines()) - 1
+
+    batch = mock_server.LOCKSTEP_LOG_ROWS
+    path = tmp_path / "fast.csv"
+    srv_log = server_with_rows(batch - 1, path)
+    srv_log._wait(0.0, spin_s=1e-3)  # a fast client: not yet a batch
+    assert rows_in(path) == 0
+    srv_log._pending.append(srv_log.vehicle.step())
+    srv_log._wait(0.0, spin_s=1e-3)
+    assert rows_in(path) == batch and not srv_log._pending
+    path = tmp_path / "slow.csv"
+    srv_log = server_with_rows(mock_server.TRUTH_CHUNK - 1, path)
+    srv_log._wait(0.0, spin_s=0.0)  # a slow client: rows go out a chunk at a time while it computes
+    assert rows_in(path) == 0
+    srv_log._pending.extend(srv_log.vehicle.step() for _ in range(2))
+    srv_log._wait(0.0, spin_s=0.0)
+    assert rows_in(path) == mock_server.TRUTH_CHUNK + 1
+    srv_log._pending.extend(srv_log.vehicle.step() for _ in range(3))
+    srv_log._flush_log()  # what the exit does
+    srv_log._log.close()
+    lines = path.read_text().splitlines()
+    assert len(lines) == 1 + mock_server.TRUTH_CHUNK + 4
+    t = [float(line.split(",")[0]) for line in lines[1:]]
+    assert t == sorted(t) and all("nan" not in line for line in lines[1:])
