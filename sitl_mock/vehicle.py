@@ -632,11 +632,11 @@ class MockVehicle:
         if -HALF_PI <= pitch <= HALF_PI:  # roll and yaw are 2 pi periodic: wrap them (what the quaternion gives)
             if not (-math.pi <= roll <= math.pi and -math.pi <= yaw <= math.pi):
                 euler = np.array((math.remainder(roll, TWO_PI), pitch, math.remainder(yaw, TWO_PI)))
-            else:
-                euler = euler.copy()  # already canonical (the quaternion round trip would only add rounding)
+            elif euler is old.euler_rad:
+                return old  # already canonical, no noise: the state itself (frozen; its arrays are never written)
         else:
             euler = canonical_euler(euler)
-        return VehicleState(euler, old.body_rates_rad_s.copy())
+        return VehicleState(euler, old.body_rates_rad_s)
 
     # ------------------------------------------------------------------ stepping
 
@@ -675,13 +675,12 @@ class MockVehicle:
         t = self.t_s
         state = self.state
         rate_sp, thrust = self.flown_setpoint()
-        zero = np.zeros(3)
         if self.armed:
             unit = self.rate_loop.torque(rate_sp, state.body_rates_rad_s, self.dt_s)  # settled in prepare_step
             torque = self.plant.saturate(unit * self.torque_per_unit_nm)
             self.state = self.plant.step_applied(state, torque, t, self.dt_s)
         else:
-            torque = zero
+            torque = np.zeros(3)
             self.state = VehicleState(state.euler_rad, np.zeros(3))  # on the ground: nothing moves
         self.rate_sp_rad_s, self.thrust, self.torque_nm = rate_sp, thrust, torque
         self.step_index += 1

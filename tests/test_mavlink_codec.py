@@ -327,3 +327,13 @@ def test_thrust_setpoint():
     assert thrust_setpoint(np.zeros((3, 4)), 0.5).shape == (4,)
     with pytest.raises(ValueError):
         thrust_setpoint(np.zeros(3), 1.2)
+
+
+def test_three_floats_passes_three_floats_through_and_converts_the_rest():
+    rates = [0.1, -0.2, 0.3]
+    assert codec.three_floats(rates) is rates and codec.three_floats((1.0, 2.0, 3.0)) == (1.0, 2.0, 3.0)
+    assert codec.three_floats(np.array([[0.5], [0.25], [-1.0]])) == [0.5, 0.25, -1.0]
+    with pytest.raises(ValueError):
+        codec.three_floats([0.1, 0.2])
+    frames = {codec.rates_command_frame(7, r, 0.5, 3, 245, 191) for r in (rates, tuple(rates), np.array(rates))}
+    assert len(frames) == 1

@@ -101,7 +101,7 @@ GUARD_RATE_SLACK = 1e-9
 def command_is_safe(rates, thrust: float, rate_limit) -> bool:
     """True when a body-rate [rad/s] (3,) + thrust [0..1] setpoint is finite and within ``rate_limit`` [rad/s] (3,)
     (NaN fails every comparison, so the bounds checks refuse it too)."""
-    r0, r1, r2 = np.asarray(rates, dtype=float).reshape(3).tolist()
+    r0, r1, r2 = codec.three_floats(rates)
     l0, l1, l2 = rate_limit
     slack = 1.0 + GUARD_RATE_SLACK
     return abs(r0) <= l0 * slack and abs(r1) <= l1 * slack and abs(r2) <= l2 * slack and 0.0 <= float(thrust) <= 1.0
@@ -804,6 +804,7 @@ class OffboardClient:
     def _send_rates(self, time_boot_ms: int, rates: np.ndarray, thrust: float) -> None:
         """The one send point of SET_ATTITUDE_TARGET: an unsafe setpoint (non-finite, beyond the rate limit, thrust
         outside [0, 1]) is replaced by zero rates at hover thrust and counted (``guarded_commands``)."""
+        rates = codec.three_floats(rates)  # once, for the guard and the frame
         if not command_is_safe(rates, thrust, self._rate_limit):
             self._guarded += 1
             self._reject("command-guard")

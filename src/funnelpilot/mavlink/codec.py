@@ -446,6 +446,14 @@ def set_attitude_target_frame(fields: dict[str, Any], seq: int, src_system: int,
     )
 
 
+def three_floats(values) -> list | tuple:
+    """Three body-rate components as Python floats: a list or tuple of three as given, else through numpy (an
+    array (3,), anything ``np.asarray(...).reshape(3)`` takes; ValueError otherwise)."""
+    if type(values) in (list, tuple) and len(values) == 3:
+        return values
+    return np.asarray(values, dtype=float).reshape(3).tolist()
+
+
 def rates_command_frame(
     time_boot_ms: int,
     rates_rad_s,
@@ -458,8 +466,8 @@ def rates_command_frame(
     target_component: int = MAV_COMP_ID_AUTOPILOT1,
 ) -> bytes:
     """``set_attitude_target_frame(rates_command_fields(...), seq, src_system, src_component)`` in one go: the
-    same checks (``ValueError``), the same bytes."""
-    r0, r1, r2 = np.asarray(rates_rad_s, dtype=float).reshape(3).tolist()
+    same checks (``ValueError``), the same bytes. ``rates_rad_s``: anything ``three_floats`` takes."""
+    r0, r1, r2 = three_floats(rates_rad_s)
     if not (math.isfinite(r0) and math.isfinite(r1) and math.isfinite(r2)):
         raise ValueError(f"body-rate setpoint must be finite, got {[r0, r1, r2]!r}")
     thrust = float(thrust)
