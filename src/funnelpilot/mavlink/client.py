@@ -524,16 +524,24 @@ class OffboardClient:
             if msg is None:
                 return
             arrival = time.perf_counter()
-            kind = msg.get_type()
-            if kind == "BAD_DATA":
-                self._reject(bad_data_category(str(getattr(msg, "reason", ""))))
-                continue
-            if kind.startswith("UNKNOWN_"):  # pymavlink's message of an id outside the dialect
-                self._reject("unknown-id")
-                continue
-            if link.tlog is not None:
-                link.tlog.write(msg.get_msgbuf())
-            self._handle(msg, arrival)
+            if type(msg) is codec.AttitudeMessage:  # the hot path: one valid ATTITUDE frame (``Link.recv``)
+                if link.tlog is not None:
+                    link.tlog.write(msg.get_msgbuf())
+                if msg.get_srcSystem() == self.target_system and msg.get_srcComponent() == self.target_component:
+                    self._on_attitude(msg, arrival)
+                else:
+                    self._handle(msg, arrival)  # another sender's, or no autopilot yet: as any message
+            else:
+                kind = msg.get_type()
+                if kind == "BAD_DATA":
+                    self._reject(bad_data_category(str(getattr(msg, "reason", ""))))
+                    continue
+                if kind.startswith("UNKNOWN_"):  # pymavlink's message of an id outside the dialect
+                    self._reject("unknown-id")
+                    continue
+                if link.tlog is not None:
+                    link.tlog.write(msg.get_msgbuf())
+                self._handle(msg, arrival)
             if self._pending_stop is not None:
                 stop, self._pending_stop = self._pending_stop, None
                 raise stop
