@@ -65,7 +65,7 @@ def test_the_rate_loop_prepared_ahead_gives_the_same_torques():
     integrals are those of ``update``, to the bit, with a repeated sample (dt 0) and a stale preparation among them."""
     rng = np.random.default_rng(3)
     plain, ahead = RateLoop(d=0.01, ff=0.05), RateLoop(d=0.01, ff=0.05)
-    derivative, in_torque = ahead._derivative, []
+    derivative, in_torque = ahead._derivative_floats, []  # one vehicle: the loop runs on floats
     rate = np.zeros(3)
     for k in range(200):
         dt = 0.0 if k % 37 == 5 else 0.004
@@ -75,9 +75,9 @@ def test_the_rate_loop_prepared_ahead_gives_the_same_torques():
         else:
             ahead.prepare(rate, dt)
         a = plain.update(setpoint, rate, dt)
-        ahead._derivative = lambda *args, k=k: in_torque.append(k) or derivative(*args)
+        ahead._derivative_floats = lambda *args, k=k: in_torque.append(k) or derivative(*args)
         b = ahead.torque(setpoint, rate, dt)
-        ahead._derivative = derivative
+        ahead._derivative_floats = derivative
         assert np.array_equal(a, b) and np.array_equal(plain.angular_accel, ahead.angular_accel)
         ahead.settle()
         assert np.array_equal(plain.integral, ahead.integral)
@@ -222,3 +222,30 @@ def test_the_plants_saturation_is_a_clip_per_axis():
     assert np.array_equal(plant.saturate(batch), np.clip(batch, -limit[:, None], limit[:, None]))
     assert np.array_equal(plant.applied_torque(Command(one, one)), plant.saturate(one))
     assert RigidBody(np.ones(3)).saturate(one) is one
+
+
+def test_one_vehicles_rate_loop_on_floats_is_the_batch_loop_to_the_bit():
+    """A (3,) loop runs on floats, a (3, N) batch on arrays: the same torques, integrals and derivatives, to the
+    bit, through saturation, the anti-windup, repeated samples (dt 0), prepared D terms, NaN and inf."""
+    rng = np.random.default_rng(11)
+    gains = dict(p=(0.15, 0.2, 0.3), i=(0.2, 0.4, 0.1), d=(0.003, 0.01, 0.0), ff=(0.0, 0.05, 0.1), int_limit=0.3)
+    one, batch = RateLoop(**gains), RateLoop(**gains)
+    rate, most = np.zeros(3), 0.0
+    for k in range(400):
+        dt = 0.0 if k % 41 == 7 else 0.004
+        setpoint = rng.uniform(-40.0, 40.0, 3) if k % 13 == 0 else rng.uniform(-2.0, 2.0, 3)
+        if k in (100, 250):
+            setpoint[k % 3] = np.nan if k == 100 else np.inf
+        if k >= 150:
+            setpoint[1] = 3.0  # a lasting pitch error: the integral runs into its limit
+        if k % 3 == 0:
+            one.prepare(rate, dt)
+        with np.errstate(invalid="ignore"):
+            a = one.update(setpoint, rate, dt)
+            b = batch.update(setpoint[:, None], rate[:, None], dt)
+        for x, y in ((a, b), (one.integral, batch.integral), (one.angular_accel, batch.angular_accel)):
+            assert x.shape == (3,) and np.array_equal(x, y[:, 0], equal_nan=True)
+        assert np.array_equal(one.output, a, equal_nan=True) and one.output is not one.output  # a copy each time
+        most = max(most, float(np.nanmax(np.abs(one.integral))))
+        rate = 0.8 * rate + rng.normal(0.0, 0.3, 3)
+    assert most == 0.3  # the integrator limit was reached

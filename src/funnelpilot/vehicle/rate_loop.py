@@ -26,6 +26,8 @@ rate loop.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 #: Rate error at which PX4's i_factor reaches zero [rad/s] (``math::radians(400.f)`` in ``updateIntegral``).
@@ -76,19 +78,37 @@ class RateLoop:
 
     def reset(self) -> None:
         """Forget the integral, the previous rate sample and the saturation flags; shapes are set by the next update."""
-        self.integral: np.ndarray | None = None  #: I state [normalized torque]
-        self.angular_accel: np.ndarray | None = None  #: the last measured dw/dt used by the D term [rad/s^2]
-        self.output: np.ndarray | None = None  #: the last (clipped) normalized torque
-        self._rate_prev: np.ndarray | None = None
+        self._integral: np.ndarray | tuple | None = None  #: I state [normalized torque]
+        self._angular_accel: np.ndarray | tuple | None = None  #: the last measured dw/dt of the D term [rad/s^2]
+        self._output: np.ndarray | tuple | None = None  #: the last (clipped) normalized torque
+        self._rate_prev: np.ndarray | tuple | None = None
         #: bounds of the rate error fed to the integral: 0 above (below) while the last output was saturated at +1
         #: (-1), unbounded otherwise (the anti-windup)
-        self._error_max: np.ndarray | None = None
-        self._error_min: np.ndarray | None = None
+        self._error_max: np.ndarray | tuple | None = None
+        self._error_min: np.ndarray | tuple | None = None
         #: (rate error, unclipped torque, rate sample or None, dt) of a ``torque`` not yet settled
         self._pending: tuple | None = None
         #: (rate sample, dt, angular acceleration, D term, copy of the sample) of the next sample, computed ahead by
         #: ``prepare``
         self._prepared: tuple | None = None
+        #: one vehicle, (3,): the state and the gains are tuples of three floats and the arithmetic runs on them,
+        #: the same operations in the same order as on arrays (numpy costs about 0.3 us an operation on (3,))
+        self._one = False
+
+    @property
+    def integral(self) -> np.ndarray | None:
+        """The I state [normalized torque], (3,) or (3, N); None before the first sample."""
+        return _as_array(self._integral)
+
+    @property
+    def angular_accel(self) -> np.ndarray | None:
+        """The last measured dw/dt used by the D term [rad/s^2]; None before the first sample."""
+        return _as_array(self._angular_accel)
+
+    @property
+    def output(self) -> np.ndarray | None:
+        """The last (clipped) normalized torque; None before the first sample."""
+        return _as_array(self._output)
 
     def _start(self, like: np.ndarray) -> None:
         k = _axis(self.k, like)
@@ -96,10 +116,16 @@ class RateLoop:
         self._ff = _axis(self.ff, like)
         self._lim = _axis(self.int_limit, like)
         self._neg_lim = -self._lim
-        self.integral = np.zeros_like(like, dtype=float)
-        self.angular_accel = np.zeros_like(like, dtype=float)
+        self._integral = np.zeros_like(like, dtype=float)
+        self._angular_accel = np.zeros_like(like, dtype=float)
         self._error_max = np.full(like.shape, np.inf)
         self._error_min = np.full(like.shape, -np.inf)
+        self._one = like.ndim == 1
+        if self._one:
+            arrays = (self._p, self._i, self._d, self._ff, self._lim, self._neg_lim)
+            self._p, self._i, self._d, self._ff, self._lim, self._neg_lim = (tuple(a.tolist()) for a in arrays)
+            self._integral, self._angular_accel = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+            self._error_max, self._error_min = (_INF_F,) * 3, (-_INF_F,) * 3
 
     def update(self, rate_sp_rad_s: np.ndarray, rate_rad_s: np.ndarray, dt_s: float) -> np.ndarray:
         """One sample: body-rate setpoint and measurement [rad/s], time since the previous sample [s].
@@ -123,38 +149,76 @@ class RateLoop:
         prepared, self._prepared = self._prepared, None
         rate_sp = np.asarray(rate_sp_rad_s, dtype=float)
         rate = np.asarray(rate_rad_s, dtype=float)
-        if self.integral is None:
+        if self._integral is None:
             self._start(rate)
         advance = dt_s > 0.0
-        if prepared is not None and prepared[0] is rate_rad_s and prepared[1] == dt_s:
-            self.angular_accel, d_term = prepared[2], prepared[3]
-        else:
+        if prepared is None or prepared[0] is not rate_rad_s or prepared[1] != dt_s:
             prepared = None
-            self.angular_accel, d_term = self._derivative(rate, dt_s)
+        if self._one:
+            return np.array(self._torque_floats(rate_sp.tolist(), rate, dt_s, advance, prepared))
+        if prepared is not None:
+            self._angular_accel, d_term = prepared[2], prepared[3]
+        else:
+            self._angular_accel, d_term = self._derivative(rate, dt_s)
         error = rate_sp - rate
-        raw = self._p * error + self.integral - d_term + self._ff * rate_sp
-        self.output = np.minimum(np.maximum(raw, _MINUS_ONE), _ONE)
+        raw = self._p * error + self._integral - d_term + self._ff * rate_sp
+        self._output = np.minimum(np.maximum(raw, _MINUS_ONE), _ONE)
         keep = None  #: the rate sample the next D term uses
         if advance or self._rate_prev is None:
             keep = rate.copy() if prepared is None else prepared[4]
         self._pending = (error, raw, keep, dt_s)
-        return self.output
+        return self._output
+
+    def _torque_floats(self, sp: list, rate: np.ndarray, dt_s: float, advance: bool, prepared: tuple | None) -> tuple:
+        """``torque`` of one vehicle on floats: the arithmetic of the array path, axis by axis."""
+        w = rate.tolist() if prepared is None else prepared[4]
+        if prepared is not None:
+            self._angular_accel, d_term = prepared[2], prepared[3]
+        else:
+            self._angular_accel, d_term = self._derivative_floats(w, dt_s)
+        p, ff, i_state = self._p, self._ff, self._integral
+        e0, e1, e2 = sp[0] - w[0], sp[1] - w[1], sp[2] - w[2]
+        r0 = p[0] * e0 + i_state[0] - d_term[0] + ff[0] * sp[0]
+        r1 = p[1] * e1 + i_state[1] - d_term[1] + ff[1] * sp[1]
+        r2 = p[2] * e2 + i_state[2] - d_term[2] + ff[2] * sp[2]
+        # np.minimum(np.maximum(raw, -1), 1) per axis, NaN kept
+        out = (
+            r0 if r0 != r0 else (1.0 if r0 > 1.0 else (-1.0 if r0 < -1.0 else r0)),
+            r1 if r1 != r1 else (1.0 if r1 > 1.0 else (-1.0 if r1 < -1.0 else r1)),
+            r2 if r2 != r2 else (1.0 if r2 > 1.0 else (-1.0 if r2 < -1.0 else r2)),
+        )
+        self._output = out
+        keep = tuple(w) if advance or self._rate_prev is None else None
+        self._pending = ((e0, e1, e2), (r0, r1, r2), keep, dt_s)
+        return out
 
     def _derivative(self, rate: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
         """(a, D a) of a sample: a = (w - w_prev) / dt [rad/s^2], the last a when the sample does not advance."""
-        accel = self.angular_accel
+        accel = self._angular_accel
         if dt_s > 0.0 and self._rate_prev is not None:
             accel = (rate - self._rate_prev) / dt_s
         return accel, self._d * accel
+
+    def _derivative_floats(self, w: list | tuple, dt_s: float) -> tuple[tuple, tuple]:
+        """``_derivative`` of one vehicle on floats."""
+        accel, prev = self._angular_accel, self._rate_prev
+        if dt_s > 0.0 and prev is not None:
+            accel = ((w[0] - prev[0]) / dt_s, (w[1] - prev[1]) / dt_s, (w[2] - prev[2]) / dt_s)
+        d = self._d
+        return accel, (d[0] * accel[0], d[1] * accel[1], d[2] * accel[2])
 
     def prepare(self, rate_rad_s: np.ndarray, dt_s: float) -> None:
         """``settle``, then the D term of the next sample, whose measurement ``rate_rad_s`` [rad/s] and step
         ``dt_s`` [s] are known before its setpoint (the mock autopilot calls this while it waits for its client):
         ``torque`` on that very array and step uses it. Optional: ``torque`` gives the same without it."""
         self.settle()
-        if self.integral is not None:
+        if self._integral is not None:
             rate = np.asarray(rate_rad_s, dtype=float)
-            self._prepared = (rate_rad_s, dt_s, *self._derivative(rate, dt_s), rate.copy())
+            if self._one:
+                w = tuple(rate.tolist())
+                self._prepared = (rate_rad_s, dt_s, *self._derivative_floats(w, dt_s), w)
+            else:
+                self._prepared = (rate_rad_s, dt_s, *self._derivative(rate, dt_s), rate.copy())
 
     def settle(self) -> None:
         """Advance the integral with the last ``torque``'s sample (anti-windup, i_factor, the +-int_limit clip), keep
@@ -162,14 +226,64 @@ class RateLoop:
         pending, self._pending = self._pending, None
         if pending is None:
             return
+        if self._one:
+            self._settle_floats(*pending)
+            return
         error, raw, rate, dt_s = pending
         if dt_s > 0.0:
             e_i = np.maximum(np.minimum(error, self._error_max), self._error_min)  # anti-windup
             i_factor = np.maximum(_ZERO, _ONE - np.square(e_i / _I_FACTOR_RATE))
-            candidate = self.integral + i_factor * self._i * e_i * dt_s
+            candidate = self._integral + i_factor * self._i * e_i * dt_s
             clipped = np.minimum(np.maximum(candidate, self._neg_lim), self._lim)
-            self.integral = np.where(np.isfinite(candidate), clipped, self.integral)
+            self._integral = np.where(np.isfinite(candidate), clipped, self._integral)
         if rate is not None:
             self._rate_prev = rate
         self._error_max = np.where(raw >= _ONE, _ZERO, _INF)
         self._error_min = np.where(raw <= _MINUS_ONE, _ZERO, _MINUS_INF)
+
+    def _settle_floats(self, error: tuple, raw: tuple, rate: tuple | None, dt_s: float) -> None:
+        """``settle`` of one vehicle on floats (``_minimum``/``_maximum`` are numpy's, NaN included)."""
+        if dt_s > 0.0:
+            integral, gain, lim, neg = self._integral, self._i, self._lim, self._neg_lim
+            err_max, err_min = self._error_max, self._error_min
+            self._integral = (
+                _integrate(integral[0], error[0], err_max[0], err_min[0], gain[0], lim[0], neg[0], dt_s),
+                _integrate(integral[1], error[1], err_max[1], err_min[1], gain[1], lim[1], neg[1], dt_s),
+                _integrate(integral[2], error[2], err_max[2], err_min[2], gain[2], lim[2], neg[2], dt_s),
+            )
+        if rate is not None:
+            self._rate_prev = rate
+        r0, r1, r2 = raw
+        self._error_max = (0.0 if r0 >= 1.0 else _INF_F, 0.0 if r1 >= 1.0 else _INF_F, 0.0 if r2 >= 1.0 else _INF_F)
+        self._error_min = (
+            0.0 if r0 <= -1.0 else -_INF_F,
+            0.0 if r1 <= -1.0 else -_INF_F,
+            0.0 if r2 <= -1.0 else -_INF_F,
+        )
+
+
+_INF_F = math.inf
+
+
+def _integrate(integral, error, err_max, err_min, gain, lim, neg_lim, dt_s) -> float:
+    """One axis of ``settle``'s integral update on floats: the anti-windup bounds, i_factor, the +-limit clip; a
+    non-finite candidate leaves the integral as it was (``np.where(np.isfinite(...))``)."""
+    e_i = _maximum(_minimum(error, err_max), err_min)
+    q = e_i / I_FACTOR_RATE_RAD_S
+    candidate = integral + _maximum(0.0, 1.0 - q * q) * gain * e_i * dt_s
+    return _minimum(_maximum(candidate, neg_lim), lim) if math.isfinite(candidate) else integral
+
+
+def _maximum(a: float, b: float) -> float:
+    """``np.maximum`` of two floats: NaN if either is NaN, else a if a >= b else b."""
+    return a if a >= b or a != a else b
+
+
+def _minimum(a: float, b: float) -> float:
+    """``np.minimum`` of two floats: NaN if either is NaN, else a if a <= b else b."""
+    return a if a <= b or a != a else b
+
+
+def _as_array(values: np.ndarray | tuple | None) -> np.ndarray | None:
+    """One vehicle's tuple of floats as an array (a new one); an array or None as it is."""
+    return np.array(values) if type(values) is tuple else values
