@@ -738,9 +738,11 @@ class MockVehicle:
         """Message ids due at the current step (HEARTBEAT and SYS_STATUS at 1 Hz sim time, then the streams)."""
         k = self.step_index - self._boot_step
         due = [MSG_HEARTBEAT, MSG_SYS_STATUS] if k % self._heartbeat_steps == 0 else []
-        due += [
-            msg_id for msg_id in STREAMABLE if msg_id in self.intervals_steps and k % self.intervals_steps[msg_id] == 0
-        ]
+        intervals = self.intervals_steps
+        for msg_id in STREAMABLE:  # a loop, not a comprehension: this runs before every ATTITUDE
+            n = intervals.get(msg_id)
+            if n is not None and k % n == 0:
+                due.append(msg_id)
         return due
 
     @property

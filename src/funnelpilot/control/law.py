@@ -142,7 +142,9 @@ class UsdeFunnelLaw:
                 float(t_s),
                 angles,
                 rates,
-                *(x.tolist() if type(x) is np.ndarray and x.ndim == 1 else np.ravel(x).tolist() for x in ref),
+                _floats(ref[0]),
+                _floats(ref[1]),
+                _floats(ref[2]),
                 self._usde,
                 self._funnel,
                 self._params,
@@ -218,6 +220,11 @@ class UsdeFunnelLaw:
         s["restarts"] = self.restarts
         s["rejected"] = np.asarray(self.rejected)
         return s
+
+
+def _floats(values) -> list:
+    """A reference's (3,) values as floats (an array's ``tolist``; anything else through ``np.ravel``)."""
+    return values.tolist() if type(values) is np.ndarray and values.ndim == 1 else np.ravel(values).tolist()
 
 
 def law_params(k_s, alpha, l_per_s, gamma, k_theta, k_omega, cross_weight) -> tuple:

@@ -759,7 +759,7 @@ class OffboardClient:
             hold_input(u_applied)  # the USDE must see the u the clipped setpoint realises
         status = None if self._step_values is not None and self._csv is None else law.status()
         values = status if self._step_values is None else self._step_values()
-        e, theta_b, delta_hat = (values.get(k, NAN3) for k in ("e", "theta_b", "delta_hat"))
+        e, theta_b, delta_hat = values.get("e", NAN3), values.get("theta_b", NAN3), values.get("delta_hat", NAN3)
         self._track.append(
             [t_s - self._t0, *state.euler_rad.tolist(), *np.asarray(ref.euler_rad, dtype=float).tolist(), *e]
             + [*theta_b, *np.asarray(u_applied, dtype=float).tolist(), *delta_hat]
