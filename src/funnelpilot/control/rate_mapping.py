@@ -79,7 +79,8 @@ def body_rate_setpoint(
     ``time_constant_s`` T_r [s] and ``rate_limit_rad_s`` omega_max [rad/s] per body axis (scalar, (3,) or (3, N)).
     Returns ``(omega_sp [rad/s], u_applied [rad/s^2])``, both shaped like ``u_rad_s2``.
     """
-    if np.ndim(u_rad_s2) == 1:  # one vehicle: on floats (numpy costs about 0.3 us per operation on (3,))
+    ndim = u_rad_s2.ndim if type(u_rad_s2) is np.ndarray else np.ndim(u_rad_s2)  # np.ndim costs 0.3 us
+    if ndim == 1:  # one vehicle: on floats (numpy costs about 0.3 us per operation on (3,))
         return _setpoint_floats(
             euler_rad, body_rates_rad_s, u_rad_s2, time_constant_s, rate_limit_rad_s, pitch_limit_rad
         )
