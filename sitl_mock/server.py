@@ -78,7 +78,7 @@ MAX_PENDING = 256
 #: about as much as 7 one by one (113 us against 15 each).
 TRUTH_CHUNK = 32
 #: In lockstep with a client that answers within the poll, the CSV rows are written this many at a time (a pause
-#: of 5-7 ms every 4 s of sim at 250 Hz; at most this many rows are lost if the mock is killed).
+#: of 5-14 ms every 4 s of sim at 250 Hz; at most this many rows are lost if the mock is killed).
 LOCKSTEP_LOG_ROWS = 1024
 #: In lockstep, poll the socket this long [s] for the client's answer before sleeping (0 with a single CPU).
 _CPUS = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)

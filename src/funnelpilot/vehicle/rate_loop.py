@@ -20,6 +20,8 @@ PX4 defaults (``px4_default()``): roll/pitch P=0.15 I=0.2 D=0.003 FF=0, yaw P=0.
 integrator limit 0.3.
 
 Pure and array-generic: rates of shape (3,) for one vehicle or (3, N) for a batch; gains scalar, (3,) or (3, N).
+One vehicle's state and arithmetic are Python floats (the array path's operations in the same order, numpy's NaN
+rules for minimum and maximum: the same values to the bit, tested): numpy costs about 0.3 us an operation on (3,).
 This module imports nothing from ``funnelpilot.control`` so that the mock autopilot can use it as its plant-side
 rate loop.
 """
@@ -181,13 +183,7 @@ class RateLoop:
         r0 = p[0] * e0 + i_state[0] - d_term[0] + ff[0] * sp[0]
         r1 = p[1] * e1 + i_state[1] - d_term[1] + ff[1] * sp[1]
         r2 = p[2] * e2 + i_state[2] - d_term[2] + ff[2] * sp[2]
-        # np.minimum(np.maximum(raw, -1), 1) per axis, NaN kept
-        out = (
-            r0 if r0 != r0 else (1.0 if r0 > 1.0 else (-1.0 if r0 < -1.0 else r0)),
-            r1 if r1 != r1 else (1.0 if r1 > 1.0 else (-1.0 if r1 < -1.0 else r1)),
-            r2 if r2 != r2 else (1.0 if r2 > 1.0 else (-1.0 if r2 < -1.0 else r2)),
-        )
-        self._output = out
+        self._output = out = (_clip_unit(r0), _clip_unit(r1), _clip_unit(r2))
         keep = tuple(w) if advance or self._rate_prev is None else None
         self._pending = ((e0, e1, e2), (r0, r1, r2), keep, dt_s)
         return out
@@ -272,6 +268,11 @@ def _integrate(integral, error, err_max, err_min, gain, lim, neg_lim, dt_s) -> f
     q = e_i / I_FACTOR_RATE_RAD_S
     candidate = integral + _maximum(0.0, 1.0 - q * q) * gain * e_i * dt_s
     return _minimum(_maximum(candidate, neg_lim), lim) if math.isfinite(candidate) else integral
+
+
+def _clip_unit(x: float) -> float:
+    """``np.minimum(np.maximum(x, -1), 1)`` of a float (NaN stays NaN)."""
+    return x if x != x else (1.0 if x > 1.0 else (-1.0 if x < -1.0 else x))
 
 
 def _maximum(a: float, b: float) -> float:
