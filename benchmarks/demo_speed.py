@@ -11,6 +11,11 @@ medians over the runs.
 ``--mock-start both`` alternates the demo's two ways of starting the mock (``fork``, its default on Linux, and
 ``exec``, a new ``python -m sitl_mock``) run by run, and prints the medians of each.
 
+For scale, each run is followed by a bare loopback ping-pong in this process (two processes, each polling its
+UDP socket and answering at once: the lockstep's round trip without MAVLink, the law or the physics), and the
+demo's engaged step is printed as a multiple of it: this VM's speed swings by 1.5-2x within minutes, and the
+ratio moves much less than either figure.
+
 Run: ``.venv/bin/python benchmarks/demo_speed.py [--runs 5] [--flavor px4] [--mock-start fork|exec|both]``.
 """
 
@@ -18,6 +23,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import select
+import socket
 import statistics
 import subprocess
 import sys
@@ -42,6 +50,37 @@ def run_demo(flavor: str, mock_start: str) -> tuple[dict, float]:
     return json.loads(out.stdout)["flight"], total
 
 
+def ping_pong_us(rounds: int = 3000) -> float:
+    """Median round trip [us] of a datagram between this process and a forked one, both polling (``select`` with a
+    zero timeout, as the client and the mock wait in lockstep) and answering at once."""
+    a, b = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2))
+    for s in (a, b):
+        s.bind(("127.0.0.1", 0))
+        s.setblocking(False)
+    pid = os.fork()
+    if pid == 0:  # the echo
+        try:
+            for _ in range(rounds):
+                while not select.select([b], (), (), 0.0)[0]:
+                    pass
+                data, _ = b.recvfrom(512)
+                b.sendto(data, a.getsockname())
+        finally:
+            os._exit(0)
+    times, payload, peer = [], bytes(40), b.getsockname()
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        a.sendto(payload, peer)
+        while not select.select([a], (), (), 0.0)[0]:
+            pass
+        a.recvfrom(512)
+        times.append(time.perf_counter() - t0)
+    os.waitpid(pid, 0)
+    a.close()
+    b.close()
+    return statistics.median(times) * 1e6
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--runs", type=int, default=5)  # this VM stalls for 2-65 ms now and then: a median of 3 moves
@@ -55,6 +94,9 @@ def main() -> None:
         for way in ways if i % 2 == 0 else ways[::-1]:
             flight, total = run_demo(args.flavor, way)
             flight["whole_command_s"] = total
+            flight["ping_pong_us"] = ping_pong_us()
+            step_us = flight["engaged_wall_s"] / max(flight["steps"] - 1, 1) * 1e6
+            flight["step_over_ping_pong"] = step_us / flight["ping_pong_us"]
             runs[way].append(flight)
             link = flight["link"]
             print(
@@ -63,17 +105,20 @@ def main() -> None:
                 f"{flight['engaged_speedup_vs_realtime']:5.1f}x while engaged ({flight['engaged_wall_s']:.3f} s); "
                 f"loop latency median {link['latency_ms_median'] * 1e3:.0f} us, "
                 f"p99 {link['latency_ms_p99'] * 1e3:.0f} us; {flight['stop_reason']}, funnel held "
-                f"{flight['funnel_held']}; whole command {total:.2f} s"
+                f"{flight['funnel_held']}; whole command {total:.2f} s; engaged step {step_us:.0f} us = "
+                f"{flight['step_over_ping_pong']:.1f}x a bare loopback round trip ({flight['ping_pong_us']:.1f} us)"
             )
     for way, flights in runs.items():
         walls = [f["wall_s"] for f in flights]
         factors = [f["speedup_vs_realtime"] for f in flights]
         engaged = [f["engaged_speedup_vs_realtime"] for f in flights]
         whole = [f["whole_command_s"] for f in flights]
+        scale = [f["step_over_ping_pong"] for f in flights]
         print(
             f"  median ({way}): wall {statistics.median(walls):.3f} s, {statistics.median(factors):.1f}x real time, "
             f"{statistics.median(engaged):.1f}x while engaged, whole command {statistics.median(whole):.2f} s; "
-            f"best {min(walls):.3f} s, {max(factors):.1f}x, {max(engaged):.1f}x while engaged"
+            f"best {min(walls):.3f} s, {max(factors):.1f}x, {max(engaged):.1f}x while engaged; "
+            f"engaged step {statistics.median(scale):.1f}x a bare loopback round trip"
         )
 
 
