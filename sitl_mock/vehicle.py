@@ -507,9 +507,9 @@ class MockVehicle:
         rates = np.zeros(3) if all(ignored) else rates
         climb = None
         if int(self.param("GUID_OPTIONS")) & GUID_OPTIONS_THRUST:
-            thrust = float(np.clip(thrust, -1.0, 1.0))
+            thrust = min(max(float(thrust), -1.0), 1.0)  # finite (checked above); np.clip costs 4 us on a float
         else:
-            x = float(np.clip(thrust, 0.0, 1.0))
+            x = min(max(float(thrust), 0.0), 1.0)
             climb = (x - 0.5) * 2.0 * (AP_SPEED_UP_M_S if x > 0.5 else AP_SPEED_DN_M_S)
             thrust = self.param("MOT_THST_HOVER")  # no vertical model: the climb-rate loop holds hover thrust
         self.target = Target(rates, thrust, attitude, self.t_s, climb)
