@@ -143,9 +143,14 @@ def test_ardupilot_guided_rules(demo_cfg):
     assert v.rate_sp_rad_s[0] == pytest.approx(0.5)  # GUID_TIMEOUT is 3 s: still within it
     run_for(v, 0.02)
     assert np.all(v.rate_sp_rad_s == 0.0) and v.custom_mode == 20  # timed out: hold, mode kept
+    for sent, flown in ((1.5, 1.0), (-1.5, -1.0), (-0.25, -0.25)):  # thrust semantics: clipped to [-1, 1]
+        assert v.set_attitude_target(RATES_ONLY, [1, 0, 0, 0], [0.5, 0, 0], sent) is True
+        assert v.target.thrust == flown and v.target.climb_rate_m_s is None
     v.set_param("GUID_OPTIONS", 0)
     v.set_attitude_target(RATES_ONLY, [1, 0, 0, 0], [0.1, 0.1, 0.1], 1.0)
     assert v.target.climb_rate_m_s == pytest.approx(2.5) and v.target.thrust == pytest.approx(0.5)
+    v.set_attitude_target(RATES_ONLY, [1, 0, 0, 0], [0.1, 0.1, 0.1], 7.0)  # climb-rate semantics: [0, 1] first
+    assert v.target.climb_rate_m_s == pytest.approx(2.5)
     assert v.command(176, (1, 99, 0)) != MAV_RESULT_ACCEPTED  # no such mode
 
 
