@@ -150,11 +150,22 @@ def test_scalar_domain_errors_are_clear():
         assert np.isnan(parse_expression("sqrt(t - 3)")(np.array([1.0, 4.0]))[0])
 
 
-def test_scalar_evaluation_is_fast():
+def test_scalar_evaluation_runs_closures_made_once_at_a_few_times_a_hand_written_function():
+    """A float goes through the closures ``scalar_function`` made once from the tree (not a walk of the tree), and
+    costs a few times the same formula written by hand in Python: a ratio in this process, not a wall time."""
     expr = parse_expression("15*sin(0.25*t)")
-    n = 20000
-    per_call = min(timeit.repeat(lambda: expr(1.234), number=n, repeat=5)) / n
-    assert per_call < 10e-6, f"{per_call * 1e6:.2f} us per call"
+    scalar = expr.scalar_function()
+    assert expr.scalar_function() is scalar and expr(1.234) == scalar(1.234) == 15 * math.sin(0.25 * 1.234)
+
+    def by_hand(t: float) -> float:
+        return 15 * math.sin(0.25 * t)
+
+    n, ours, theirs = 20000, [], []
+    for _ in range(5):  # alternating rounds, the best of each: a slow spell of the machine lands on both
+        ours.append(min(timeit.repeat(lambda: expr(1.234), number=n, repeat=1)))
+        theirs.append(min(timeit.repeat(lambda: by_hand(1.234), number=n, repeat=1)))
+    ratio = min(ours) / min(theirs)
+    assert ratio < 10.0, f"{ratio:.1f}x a hand-written function (4.5x when written)"
 
 
 def test_long_but_valid_expression():
