@@ -9,6 +9,7 @@ import signal
 import sys
 
 from funnelpilot.config import ConfigError, load_config, parse_yaml, validate
+from funnelpilot.expressions import ExpressionError
 from sitl_mock.server import MockServer, ServerOptions, parse_address, read_signing_key
 from sitl_mock.settings import ARDUPILOT, FLAVORS, PX4, settings_from_config
 from sitl_mock.vehicle import MockVehicle
@@ -139,7 +140,11 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(sig, lambda signum, frame: server.request_stop(signal.Signals(signum).name))
     gc.freeze()  # what start-up built lives until the end: keep the collector off it while the loop runs
     print(server.start_line(), flush=True)
-    print(server.run(), flush=True)
+    try:
+        print(server.run(), flush=True)  # the log is complete either way: run() writes it out before it returns
+    except ExpressionError as exc:  # a disturbance that cannot be evaluated at some time, e.g. sqrt(t - 5) at t < 5
+        print(f"sitl_mock: error at t={vehicle.t_s:.3f} s: {exc}", file=sys.stderr)
+        return 2
     gc.freeze()  # and at exit (a final collection over everything costs ~25 ms; the OS frees it anyway)
     return 0
 

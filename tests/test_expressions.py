@@ -134,6 +134,17 @@ def test_array_input_is_not_aliased_or_modified():
     np.testing.assert_array_equal(t, before)
 
 
+def test_an_evaluation_error_names_the_config_key_and_a_derivatives_too():
+    expr = parse_expression("sqrt(t - 3)", "scenario.disturbance[2]")
+    with pytest.raises(
+        ExpressionError, match=r"^scenario\.disturbance\[2\]: cannot evaluate 'sqrt\(t - 3\)' at t=1\.0"
+    ):
+        expr(1.0)
+    with pytest.raises(ExpressionError, match=r"^d/dt of scenario\.disturbance\[2\]: cannot evaluate"):
+        expr.derivative()(1.0)
+    assert expr == parse_expression("sqrt(t - 3)", "another.key")  # the key is not part of its identity
+
+
 def test_list_input_is_treated_as_array():
     np.testing.assert_allclose(parse_expression("2*t")([0.0, 1.0, 2.0]), [0.0, 2.0, 4.0])
 

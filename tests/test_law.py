@@ -361,5 +361,8 @@ def test_reference_at_a_float_equals_its_expressions_and_names_a_domain_error():
             assert got.tolist() == [e(t) * (np.pi / 180) for e in level]
         on_array = ref(np.array([t]))
         assert np.allclose(on_array.euler_rad[:, 0], r.euler_rad, rtol=1e-14, atol=0)
-    with pytest.raises(ExpressionError, match=r"cannot evaluate '10\*sin\(0\.5\*t\) \+ sqrt\(t\)' at t=-1\.0"):
-        ref(-1.0)  # sqrt of a negative time
+    with pytest.raises(
+        ExpressionError,
+        match=r"^scenario\.reference_deg\[0\]: cannot evaluate '10\*sin\(0\.5\*t\) \+ sqrt\(t\)' at t=-1\.0",
+    ):
+        ref(-1.0)  # sqrt of a negative time: the config key, the text and the time

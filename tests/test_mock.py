@@ -561,3 +561,31 @@ def test_lockstep_log_rows_wait_for_a_batch_with_a_fast_client_and_trickle_out_f
     assert len(lines) == 1 + mock_server.TRUTH_CHUNK + 4
     t = [float(line.split(",")[0]) for line in lines[1:]]
     assert t == sorted(t) and all("nan" not in line for line in lines[1:])
+
+
+def test_a_disturbance_that_fails_in_flight_stops_the_mock_naming_its_key(demo_cfg, tmp_path):
+    """A disturbance valid at t = 0 that cannot be evaluated later (sqrt of a negative number from t = 0.5 s) ends
+    the mock with status 2 and a message naming the config key, the text and the time; the log holds every step
+    flown before it."""
+    import copy
+    import json
+
+    cfg = copy.deepcopy(demo_cfg)
+    cfg["scenario"]["disturbance"] = ["0.05*sqrt(0.5 - t)", "0.0", "0.0"]
+    (tmp_path / "c.json").write_text(json.dumps(cfg))
+    log = tmp_path / "m.csv"
+    out = subprocess.run(
+        [sys.executable, "-m", "sitl_mock", "--config", str(tmp_path / "c.json"), "--duration", "2"]
+        + ["--speed", "20", "--bind", "127.0.0.1:0", "--target", "none", "--log", str(log)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=ROOT,
+    )
+    assert out.returncode == 2
+    assert re.search(
+        r"sitl_mock: error at t=0\.50\d s: scenario\.disturbance\[0\]: cannot evaluate '0\.05\*sqrt\(0\.5 - t\)'",
+        out.stderr,
+    ), out.stderr
+    times = [float(line.split(",")[0]) for line in log.read_text().splitlines()[1:]]
+    assert times[0] == 0.0 and 0.49 <= times[-1] < 0.5 and len(times) == round(times[-1] / 0.004) + 1

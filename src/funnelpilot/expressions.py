@@ -647,12 +647,13 @@ class Expression:
     """A validated expression in time ``t``; call it with a float or a numpy array.
 
     ``Expression(text)`` parses ``text`` (raising :class:`ExpressionError` when it is refused); prefer
-    :func:`parse_expression`, which names the config key in its error messages.  Equality and hashing use
-    ``text`` only.
+    :func:`parse_expression`, which names the config key in its error messages, at parsing and at evaluation
+    (``name``).  Equality and hashing use ``text`` only.
     """
 
     text: str
     _node: _Node | None = field(default=None, repr=False, compare=False)
+    name: str = field(default="expression", repr=False, compare=False)  #: the config key, for error messages
 
     def __post_init__(self) -> None:
         if self._node is None:
@@ -670,7 +671,7 @@ class Expression:
             try:
                 return self.scalar_function()(float(t))
             except (ArithmeticError, ValueError) as exc:
-                raise ExpressionError(f"cannot evaluate '{self.text}' at t={t!r}: {exc}") from None
+                raise ExpressionError(f"{self.name}: cannot evaluate '{self.text}' at t={t!r}: {exc}") from None
         arr = np.asarray(t, dtype=float)
         if arr.ndim == 0:
             return self(float(arr))
@@ -703,7 +704,7 @@ class Expression:
             raise ExpressionError(f"expression '{self.text}' is nested too deeply to differentiate") from None
         except (ArithmeticError, ValueError) as exc:
             raise ExpressionError(f"cannot differentiate '{self.text}': {exc}") from None
-        return Expression(node.render()[0], node)
+        return Expression(node.render()[0], node, f"d/dt of {self.name}")
 
 
 def scalar_values(
@@ -729,4 +730,4 @@ def parse_expression(text: str, name: str = "expression") -> Expression:
     if not isinstance(text, str):
         raise ExpressionError(f"{name}: expected an expression string, got {type(text).__name__} {text!r}")
     node = _Compiler(text, name, _FUNCTIONS).compile()
-    return Expression(text, node)
+    return Expression(text, node, name)
