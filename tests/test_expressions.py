@@ -408,3 +408,24 @@ def test_non_string_refused(value):
 def test_deep_nesting_refused_cleanly():
     with pytest.raises(ExpressionError, match=re.escape(KEY)):
         parse_expression("(" * 240 + "t" + ")" * 240, KEY)
+
+
+def test_an_expression_pickles_and_copies_to_the_same_values():
+    """Copied or pickled (a parsed one and its derivatives), an expression keeps its text, its key and its values to
+    the bit: its tree goes through the nodes' constructors, its closures are made again."""
+    import copy
+    import pickle
+
+    t = np.linspace(0.1, 7.0, 50)
+    for text in ("0.05*sin(1.3*t) + 0.02", "15*sin(0.25*t)**3 - abs(t - 2)/(1 + t**2)", "exp(-t)*sqrt(t)", "5"):
+        expr = parse_expression(text, "scenario.disturbance[1]")
+        expr(1.0)  # its scalar function made (closures, which pickle refuses)
+        for level in (expr, expr.derivative(), expr.derivative().derivative()):
+            for clone in (copy.deepcopy(level), pickle.loads(pickle.dumps(level)), copy.copy(level)):
+                assert clone == level and clone.name == level.name
+                assert [clone(x) for x in t.tolist()] == [level(x) for x in t.tolist()]
+                assert np.array_equal(clone(t), level(t))
+    from funnelpilot.scenario import ReferenceSignal
+
+    ref = ReferenceSignal(["10*sin(0.5*t)", "0", "t/2"])
+    assert copy.deepcopy(ref)(1.5).euler_rad.tolist() == ref(1.5).euler_rad.tolist()

@@ -107,6 +107,11 @@ class _Node:
         text, prec = self.render()
         return text if prec >= min_prec else f"({text})"
 
+    def __reduce__(self) -> tuple:
+        """Pickled and copied through its constructor (a frozen slotted dataclass refuses ``copy``'s setattr):
+        the same tree, so the same values to the bit."""
+        return (type(self), tuple(getattr(self, name) for name in self.__slots__))
+
 
 @dataclass(frozen=True)
 class Const(_Node):
@@ -659,6 +664,11 @@ class Expression:
         if self._node is None:
             node = _Compiler(self.text, "expression", _INTERNAL_FUNCTIONS).compile()
             object.__setattr__(self, "_node", node)
+
+    def __reduce__(self) -> tuple:
+        """Pickled and copied as its text, tree and name; the scalar function (closures, which do not pickle) is
+        made again at the first call."""
+        return (Expression, (self.text, self._node, self.name))
 
     def __call__(self, t: float | np.ndarray) -> float | np.ndarray:
         """Evaluate at ``t``: a float for scalar ``t``, else an array of ``t``'s shape.
