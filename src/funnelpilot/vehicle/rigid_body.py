@@ -155,10 +155,10 @@ class RigidBody:
         """d(t) / J [rad/s^2], broadcast like ``like``; the last value is kept: RK4's d(t + h) is the next step's
         d(t). Values computed ahead by ``prepare_disturbance`` are looked up."""
         prepared = self.__dict__.get("_prepared_accel")
-        a = None if prepared is None else prepared.get(t_s)
-        if a is not None and a.ndim == like.ndim:
-            self._last_disturbance = (t_s, a)
-            return a
+        entry = None if prepared is None else prepared.get(t_s)
+        if entry is not None and entry[0].ndim == like.ndim:
+            self._last_disturbance = (t_s, entry[0])
+            return entry[0]
         a = self._kept_accel(t_s, like)
         if a is not None:
             return a
@@ -181,28 +181,23 @@ class RigidBody:
     def prepare_disturbance(self, t_s: float, dt_s: float, like: np.ndarray) -> None:
         """d / J at t + dt/2 and t + dt of the step from ``t_s`` [s] (the floats ``step`` computes), computed ahead,
         e.g. while the mock autopilot waits for its client: ``step`` then looks them up. d depends on time alone,
-        so a value computed ahead is the value ``step`` would compute. For one vehicle the three values of the
-        step (its start's too) are kept as floats as well, what the step's arithmetic reads."""
-        start = self._kept_accel(t_s, like)  # the last step's d(t + h), when it is this one's d(t)
-        times = (t_s + 0.5 * dt_s, t_s + dt_s)
-        self._prepared_accel = {t: self._accel_of_disturbance(t, like) for t in times}
-        if like.ndim == 1:
-            floats = {t: a.tolist() for t, a in self._prepared_accel.items()}
-            if start is not None:
-                floats[t_s] = start.tolist()
-            self._prepared_floats = floats
+        so a value computed ahead is the value ``step`` would compute. Each is kept as (array, floats or None): one
+        vehicle's step reads the floats, and its start's value (the last step's d(t + h)) is among them."""
+        accel = {t: self._accel_of_disturbance(t, like) for t in (t_s + 0.5 * dt_s, t_s + dt_s)}
+        start = self._kept_accel(t_s, like)
+        if start is not None:
+            accel[t_s] = start
+        self._prepared_accel = {t: (a, a.tolist() if like.ndim == 1 else None) for t, a in accel.items()}
 
     def _disturbance_floats(self, t_s: float, like: np.ndarray) -> list[float]:
-        """``disturbance_accel`` of one vehicle as three floats: prepared ones looked up (and kept for the next
+        """``disturbance_accel`` of one vehicle as three floats, prepared ones looked up (and kept for the next
         step's start, as ``disturbance_accel`` keeps its last value)."""
-        prepared = self.__dict__.get("_prepared_floats")
-        floats = None if prepared is None else prepared.get(t_s)
-        if floats is None:
+        prepared = self.__dict__.get("_prepared_accel")
+        entry = None if prepared is None else prepared.get(t_s)
+        if entry is None or entry[1] is None:
             return self.disturbance_accel(t_s, like).tolist()
-        accel = self._prepared_accel.get(t_s)
-        if accel is not None:
-            self._last_disturbance = (t_s, accel)
-        return floats
+        self._last_disturbance = (t_s, entry[0])
+        return entry[1]
 
     def applied_torque(self, command: Command) -> np.ndarray:
         """F after the plant's own saturation [N m]."""
