@@ -4,15 +4,16 @@ from __future__ import annotations
 
 import argparse
 import copy
+import dataclasses
 import gc
 import signal
 import sys
 
 from funnelpilot.config import ConfigError, load_config, parse_yaml, validate
 from funnelpilot.expressions import ExpressionError
-from sitl_mock.server import MockServer, ServerOptions, parse_address, read_signing_key
+from sitl_mock.server import Address, MockServer, ServerOptions, parse_address, read_signing_key
 from sitl_mock.settings import ARDUPILOT, FLAVORS, PX4, settings_from_config
-from sitl_mock.vehicle import MockVehicle
+from sitl_mock.vehicle import MockVehicle, default_params, param_problem
 
 #: Default (bind, target) per flavour: PX4 SITL's offboard/API link; ArduPilot SITL's usual GCS output.
 DEFAULT_ADDRESSES = {
@@ -68,15 +69,37 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def parse_params(items: list[str]) -> dict[str, float]:
-    """["NAME=VALUE", ...] -> {NAME: VALUE}; raises ValueError."""
+def parse_params(
+    items: list[str], known: dict[str, tuple[float, int]] | None = None, flavor: str = ""
+) -> dict[str, float]:
+    """["NAME=VALUE", ...] -> {NAME: VALUE} (names upper-cased, the last of a name kept); with ``known`` (as
+    ``default_params`` returns) the names and values are checked against it. ValueError naming the item."""
     out = {}
     for item in items:
-        name, sep, value = item.partition("=")
+        name, sep, text = item.partition("=")
+        name = name.strip().upper()
         if not sep or not name:
             raise ValueError(f"--param expects NAME=VALUE, got {item!r}")
-        out[name.strip().upper()] = float(value)
+        try:
+            value = float(text)
+        except ValueError:
+            raise ValueError(f"--param {item}: {text.strip()!r} is not a number") from None
+        if known is not None:
+            if name not in known:
+                raise ValueError(f"--param {item}: unknown {flavor} parameter {name!r} (known: {', '.join(known)})")
+            problem = param_problem(name, value, known[name][1])
+            if problem is not None:
+                raise ValueError(f"--param {item}: {problem}")
+        out[name] = value
     return out
+
+
+def parse_cli_address(option: str, text: str) -> Address:
+    """``parse_address`` of an option's HOST:PORT; ValueError naming the option."""
+    try:
+        return parse_address(text)
+    except ValueError:
+        raise ValueError(f"{option}: expected HOST:PORT, got {text!r}") from None
 
 
 def parse_mock_overrides(items: list[str]) -> dict[str, object]:
@@ -113,11 +136,13 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"--duration must be > 0, got {args.duration}")
         if not 1 <= args.sysid <= 255:
             raise ValueError(f"--sysid must be 1..255, got {args.sysid}")
-        bind = parse_address(args.bind or bind_text)
+        bind = parse_cli_address("--bind", args.bind or bind_text)
         target_text = args.target or target_text
-        target = None if target_text.lower() == "none" else parse_address(target_text)
+        target = None if target_text.lower() == "none" else parse_cli_address("--target", target_text)
         cfg = load_mock_config(args.config, parse_mock_overrides(args.mock))
-        settings = settings_from_config(cfg, args.flavor, params=parse_params(args.param), armed_at_boot=args.armed)
+        settings = settings_from_config(cfg, args.flavor, armed_at_boot=args.armed)
+        params = parse_params(args.param, default_params(settings), args.flavor)
+        settings = dataclasses.replace(settings, params=params)
         key = read_signing_key(args.signing_key) if args.signing_key else None
         vehicle = MockVehicle(settings)
         options = ServerOptions(

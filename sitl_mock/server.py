@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import errno
 import os
 import select
 import socket
@@ -154,6 +155,36 @@ def format_address(address: Address) -> str:
     return f"{address[0]}:{address[1]}"
 
 
+#: What a failed ``bind`` means, by errno (others: the system's own words).
+_BIND_ERRORS = {
+    errno.EADDRINUSE: "address already in use",
+    errno.EADDRNOTAVAIL: "not an address of this machine",
+    errno.EACCES: "permission denied",
+}
+
+
+def bind_socket(sock: socket.socket, address: Address) -> None:
+    """``sock.bind(address)`` with its host resolved first; ValueError naming ``--bind`` and the address."""
+    where = f"--bind {format_address(address)}"
+    try:
+        host = resolve_host(address[0])
+    except OSError:
+        raise ValueError(f"{where}: cannot resolve host {address[0]!r}") from None
+    try:
+        sock.bind((host, address[1]))
+    except OSError as exc:
+        reason = _BIND_ERRORS.get(exc.errno or 0) or (exc.strerror or str(exc)).lower()
+        raise ValueError(f"{where}: {reason}") from None
+
+
+def open_output(option: str, path: str) -> IO[str]:
+    """``path`` opened for writing (created or truncated) at start-up; ValueError naming ``option`` and the path."""
+    try:
+        return open(path, "w", newline="")  # noqa: SIM115 - the caller closes it
+    except OSError as exc:
+        raise ValueError(f"{option} {path}: cannot create the file ({exc.strerror or exc})") from None
+
+
 @dataclass
 class ServerOptions:
     """The shell's settings: addresses, clock, stop condition, log."""
@@ -201,7 +232,7 @@ class CsvLog:
     ROW = "{:.6f}," + ",".join(["{:.9g}"] * 18) + ",{:d},{:d}\r\n"
 
     def __init__(self, path: str) -> None:
-        self._file: IO[str] = open(path, "w", newline="")  # noqa: SIM115 - closed in close()
+        self._file: IO[str] = open_output("--log", path)
         csv.writer(self._file).writerow(LOG_COLUMNS)
 
     def write(self, rec: StepRecord) -> None:
@@ -250,10 +281,24 @@ class MockServer:
         if options.target is not None:
             try:
                 self.target = (resolve_host(options.target[0]), options.target[1])
-            except OSError as exc:
-                raise ValueError(f"cannot resolve the target host {options.target[0]!r} ({exc})") from None
+            except OSError:
+                where = f"--target {format_address(options.target)}"
+                raise ValueError(f"{where}: cannot resolve host {options.target[0]!r}") from None
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(options.bind)
+        self._log: CsvLog | None = None
+        self._latency_file: IO[str] | None = None  #: the latency CSV, created at start-up, its rows written at the end
+        try:
+            bind_socket(self.sock, options.bind)
+            # the outputs after the bind (a port in use leaves no file truncated) and before the run (nothing lost)
+            self._log = CsvLog(options.log_path) if options.log_path else None
+            if options.latency_log:
+                self._latency_file = open_output("--latency-log", options.latency_log)
+                self._latency_file.write("time_boot_ms,latency_us,mock_us\n")
+        except BaseException:
+            self.sock.close()
+            if self._log is not None:
+                self._log.close()
+            raise
         self.sock.setblocking(False)
         self.address: Address = self.sock.getsockname()[:2]
         self.peer: Address | None = None  #: who last sent us a datagram
@@ -267,7 +312,6 @@ class MockServer:
         self._await_count = 0
         self._wall0 = self._sim0 = 0.0
         self._events_shown = 0
-        self._log = CsvLog(options.log_path) if options.log_path else None
         self._pending: list[StepRecord] = []  #: steps flown whose CSV row is written while the client computes
         self._truthful: deque[StepRecord] = deque()  #: of those, the ones with their true d and Delta
         self._prepared = False  #: the next step's client-independent work is done
@@ -324,10 +368,11 @@ class MockServer:
         return self.summary(time.monotonic() - wall_start)
 
     def _write_latency_log(self) -> None:
-        if not self.options.latency_log:
+        """The latency rows into the file opened at start-up (its header already there), then close it."""
+        f, self._latency_file = self._latency_file, None
+        if f is None:
             return
-        with open(self.options.latency_log, "w", newline="") as f:
-            f.write("time_boot_ms,latency_us,mock_us\n")
+        with f:
             f.writelines(
                 f"{t_ms},{ns / 1000.0:.3f},{mock / 1000.0 if mock >= 0 else -1:.3f}\n"
                 for t_ms, ns, mock in self._latency

@@ -172,6 +172,24 @@ def param_int(value: float) -> int:
     return int(value) if np.isfinite(value) else 0
 
 
+def _number(x: float) -> str:
+    """``x`` as written on a command line: 1800, 0.5, 2147483647."""
+    return str(int(x)) if math.isfinite(x) and x == int(x) else f"{x:g}"
+
+
+def param_problem(name: str, value: float, kind: int) -> str | None:
+    """What is wrong with ``value`` as the boot value of parameter ``name`` of MAV_PARAM_TYPE ``kind`` (not finite,
+    outside ``PARAM_RANGES``, a fraction for an INT32), or None."""
+    if not math.isfinite(value):
+        return "must be a finite number"
+    low, high = PARAM_RANGES.get(name, (-math.inf, math.inf))
+    if not low <= value <= high:
+        return f"must be in {_number(low)}..{_number(high)}"
+    if kind == PARAM_INT32 and value != round(value):
+        return "must be an integer"
+    return None
+
+
 def px4_custom_mode(main: int, sub: int = 0) -> int:
     """PX4 custom_mode of a main and sub mode."""
     return (int(main) << 16) | (int(sub) << 24)
@@ -219,7 +237,8 @@ def canonical_euler(euler_rad: np.ndarray) -> np.ndarray:
 
 
 def default_params(settings: MockSettings) -> dict[str, tuple[float, int]]:
-    """The parameters the flavour answers: name -> (value, MAV_PARAM_TYPE)."""
+    """The parameters the flavour answers: name -> (value, MAV_PARAM_TYPE), ``settings.params`` applied; ValueError
+    for an unknown name or a value ``param_problem`` refuses."""
     rl = settings.rate_limit_deg_s
     if settings.flavor == PX4:
         params = {
@@ -241,7 +260,11 @@ def default_params(settings: MockSettings) -> dict[str, tuple[float, int]]:
     for name, value in settings.params.items():
         if name not in params:
             raise ValueError(f"unknown {settings.flavor} parameter {name!r} (known: {', '.join(params)})")
-        params[name] = (float(value), params[name][1])
+        kind = params[name][1]
+        problem = param_problem(name, float(value), kind)
+        if problem is not None:
+            raise ValueError(f"parameter {name}={_number(float(value))}: {problem}")
+        params[name] = (float(value), kind)
     return params
 
 
