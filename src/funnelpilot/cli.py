@@ -6,13 +6,14 @@ Exit status: 0 success, 1 a run that failed (the funnel did not hold is not a fa
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
 
+from funnelpilot import jsonout
 from funnelpilot.config import ConfigError, load_config
 from funnelpilot.metrics import AXES
+from funnelpilot.plots import PlotError, checked_plot_dir, write_plots
 from funnelpilot.scenario import CONTROLLERS, build_controller
 
 
@@ -54,21 +55,28 @@ def cmd_sim(args: argparse.Namespace) -> int:
     from funnelpilot import sim
 
     cfg = load_config(args.config)
+    checked_plot_dir(args.plot)
     names = list(CONTROLLERS) if args.compare else [args.controller]
     for name in names:  # refuse bad gains of any controller before anything runs
         build_controller(name, cfg)
     results = [sim.simulate(cfg, n, progress=not args.no_progress) for n in names]
     summary = sim.summary(cfg, results)
-    if args.plot:
+
+    def figures() -> list[Path]:
         from funnelpilot.plots import sim_figures
 
-        paths = sim_figures(results, Path(args.plot))
-        if not args.json:
-            print(f"wrote {len(paths)} figures to {args.plot}")
+        return sim_figures(results, Path(args.plot))
+
+    paths, plot_error = write_plots(figures, args.plot)
+    if paths and not args.json:
+        print(f"wrote {len(paths)} figures to {args.plot}")
     if args.json:
-        print(json.dumps(summary))
+        print(jsonout.dumps(summary))
     else:
         print(comparison_table(summary))
+    if plot_error:
+        print(f"funnelpilot sim: {plot_error}", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -109,6 +117,9 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except ConfigError as exc:
         print(f"funnelpilot: config error: {exc}", file=sys.stderr)
+        return 2
+    except PlotError as exc:
+        print(f"funnelpilot {args.command}: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("funnelpilot: interrupted", file=sys.stderr)

@@ -122,6 +122,49 @@ SCHEMA: dict[str, dict[str, Any]] = {
         "attitude_rate_hz": Param("float", 250.0, "Hz", "ATTITUDE rate asked of the autopilot", low=1.0, high=2000.0),
         "stale_timeout_s": Param("float", 0.5, "s", "stop when no ATTITUDE for this long", low=0.0, low_open=True),
         "on_exit": Param("enum", "hold", "", "hand-back on exit", choices=("hold", "zero-rates")),
+        "heartbeat_timeout_s": Param(
+            "float",
+            10.0,
+            "s",
+            "wait this long for the autopilot's HEARTBEAT (--heartbeat-timeout)",
+            low=0.0,
+            low_open=True,
+        ),
+        "first_attitude_timeout_s": Param(
+            "float", 3.0, "s", "wait this long for the first ATTITUDE once asked for", low=0.0, low_open=True
+        ),
+        "command_timeout_s": Param(
+            "float", 1.0, "s", "wait this long for one COMMAND_ACK or PARAM_VALUE", low=0.0, low_open=True
+        ),
+        "command_retries": Param("int", 3, "", "re-sends of a command that got no answer", low=0, high=100),
+        "mode_retries": Param("int", 5, "", "re-sends of a mode change after TEMPORARILY_REJECTED", low=0, high=100),
+        "mode_retry_delay_s": Param("float", 0.5, "s", "wait between those re-sends", low=0.0, high=60.0),
+        "prestream_s": Param(
+            "float", 0.5, "s", "setpoints streamed (autopilot clock) before the mode request", low=0.0, high=60.0
+        ),
+        "engage_timeout_s": Param(
+            "float", 5.0, "s", "from the accepted mode change to control engaged", low=0.0, low_open=True
+        ),
+        "ardupilot_mode": Param(
+            "enum", "guided-nogps", "", "ArduPilot mode flown (--ardupilot-mode)", choices=("guided-nogps", "guided")
+        ),
+        "allow_climb_rate_thrust": Param(
+            "bool", False, "", "fly ArduPilot even when GUID_OPTIONS bit 3 is clear (thrust read as climb rate; warns)"
+        ),
+        "force_arm": Param("bool", False, "", "arm with the autopilot's force code, skipping checks (--force-arm)"),
+        "relative_yaw": Param("bool", True, "", "reference yaw relative to the heading at engagement"),
+        "telemetry_rate_hz": Param(
+            "float", 5.0, "Hz", "NAMED_VALUE_FLOAT rate (Delta_hat, funnel margin)", low=0.0, low_open=True, high=100.0
+        ),
+        "exit_setpoints": Param("int", 10, "", "zero-rate setpoints sent on exit with on_exit zero-rates", low=0),
+        "reboot_wait_s": Param(
+            "float", 0.0, "s", "after lost telemetry, wait this long for a rebooted autopilot (--reboot-wait)", low=0.0
+        ),
+        "source_system": Param("int", 245, "", "the client's MAVLink system id", low=1, high=255),
+        "source_component": Param("int", 191, "", "the client's MAVLink component id", low=1, high=255),
+        "target_system": Param(
+            "int", None, "", "the autopilot's system id (null: the first heard)", low=1, high=255, nullable=True
+        ),
     },
     "mock": {
         "rate_gains": Param("dict", {}, "", "the mock autopilot's rate loop gains p, i, d, ff (3 each)"),

@@ -19,11 +19,12 @@ from typing import Any
 
 import numpy as np
 
-from funnelpilot import metrics
+from funnelpilot import jsonout, metrics
 from funnelpilot.config import load_config
 from funnelpilot.mavlink import ClientError, FlightResult, OffboardClient, OffboardSettings, StopReason
-from funnelpilot.mavlink.flight import LinkError, Terminated
+from funnelpilot.mavlink.flight import LinkError, Terminated, log_paths
 from funnelpilot.mavlink.signing import read_signing_key
+from funnelpilot.plots import checked_plot_dir, write_plots
 from funnelpilot.scenario import DEG, FunnelSpec, ReferenceSignal, build_law
 from funnelpilot.vehicle.kinematics import body_to_euler_rates
 from sitl_mock import process as mock_process
@@ -81,6 +82,30 @@ EXIT_USAGE = 2
 EXIT_FAILED = 1
 
 
+def seconds(text: str, *, zero: bool = False, infinite: bool = False) -> float:
+    """A number of seconds from the command line: > 0 (>= 0 with ``zero``), finite unless ``infinite``;
+    argparse turns the ValueError into a usage error (exit status 2) naming the option."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if math.isnan(value) or (value == math.inf and not infinite) or value < 0 or (value == 0 and not zero):
+        bound = ">= 0" if zero else "> 0"
+        kind = "a number" if infinite else "a finite number"
+        raise argparse.ArgumentTypeError(f"must be {kind} of seconds {bound}, got {text!r}")
+    return value
+
+
+def duration_s(text: str) -> float:
+    """``--duration``: seconds > 0, or ``inf`` (until stopped)."""
+    return seconds(text, infinite=True)
+
+
+def wait_s(text: str) -> float:
+    """``--reboot-wait``: seconds >= 0."""
+    return seconds(text, zero=True)
+
+
 def _raise_terminated(signum: int, _frame: Any) -> None:
     """SIGTERM handler: end the flight like Ctrl-C (hand back, summary, exit)."""
     raise Terminated(f"signal {signum}")
@@ -105,17 +130,19 @@ def cmd_fly(args: argparse.Namespace) -> int:
         logging.basicConfig(level=logging.DEBUG, format="%(name)s: %(message)s")
     cfg = load_config(args.config)
     duration = args.duration if args.duration is not None else cfg["scenario"]["duration_s"]
+    overrides = {  # the options given override the config's offboard section
+        "heartbeat_timeout_s": args.heartbeat_timeout,
+        "ardupilot_mode": args.ardupilot_mode,
+        "reboot_wait_s": args.reboot_wait,
+        "force_arm": args.force_arm or None,
+    }
     try:
+        if args.log is not None:
+            log_paths(args.log)  # refused now, before anything is sent
         key = read_signing_key(args.signing_key) if args.signing_key is not None else None
         law = build_law(cfg)
         ref = ReferenceSignal(cfg["scenario"]["reference_deg"])
-        settings = OffboardSettings.from_config(
-            cfg,
-            heartbeat_timeout_s=args.heartbeat_timeout,
-            force_arm=args.force_arm,
-            ardupilot_mode=args.ardupilot_mode.upper().replace("-", "_"),
-            **({} if args.reboot_wait is None else {"reboot_wait_s": args.reboot_wait}),
-        )
+        settings = OffboardSettings.from_config(cfg, **{k: v for k, v in overrides.items() if v is not None})
         client = OffboardClient(args.url, settings, signing_key=key).open()
     except (ClientError, ValueError, TypeError) as exc:
         print(f"funnelpilot fly: {exc}", file=sys.stderr)
@@ -138,7 +165,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
     finally:
         client.close()
     if args.json:
-        print(json.dumps({"flight": flight_summary(result, cfg)}))
+        print(jsonout.dumps({"flight": flight_summary(result, cfg)}))
     else:
         print(result.summary())
     if result.stop_reason is StopReason.LAW_ERROR:
@@ -253,6 +280,13 @@ def cmd_demo(args: argparse.Namespace) -> int:
         return 2
     cfg = load_config(args.config)
     duration = args.duration if args.duration is not None else cfg["scenario"]["duration_s"]
+    checked_plot_dir(args.plot)  # PlotError: refused by main, status 2
+    try:
+        if args.log is not None:
+            log_paths(args.log)
+    except ClientError as exc:
+        print(f"funnelpilot demo: {exc}", file=sys.stderr)
+        return EXIT_USAGE
     with sigterm_ends_flight(), tempfile.TemporaryDirectory(prefix="funnelpilot-demo-") as tmp:
         mock_csv = Path(tmp) / "mock.csv"
         client = OffboardClient("udpin:127.0.0.1:0", cfg).open()
@@ -284,9 +318,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
         tail = result.t > 1.0
         err = delta[tail] - result.delta_hat[tail]
         flight["delta_estimation_rms_deg_s2"] = [float(x) for x in np.sqrt(np.mean(err**2, axis=0)) / DEG]
-    paths = demo_figures(result, delta, cfg, Path(args.plot)) if args.plot else []
+    paths, plot_error = write_plots(lambda: demo_figures(result, delta, cfg, Path(args.plot)), args.plot)
     if args.json:
-        print(json.dumps({"flight": flight, "offline": offline}))
+        print(jsonout.dumps({"flight": flight, "offline": offline}))
     else:
         print(f"funnelpilot demo: the USDE-funnel law flew the {args.flavor} mock over loopback UDP (lockstep)")
         print(result.summary())
@@ -301,7 +335,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
             print(f"USDE: RMS of Delta - Delta_hat after 1 s (roll, pitch, yaw) [deg/s^2]: {rms}")
         if paths:
             print(f"wrote {len(paths)} figures to {args.plot}")
-    return 0 if result.stop_reason in CLEAN_STOPS and result.engaged else 1
+    if plot_error:
+        print(f"funnelpilot demo: {plot_error}", file=sys.stderr)
+    return 0 if result.stop_reason in CLEAN_STOPS and result.engaged and not plot_error else 1
 
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
@@ -316,17 +352,33 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     f.add_argument("--url", required=True, help="pymavlink URL, e.g. udpin:0.0.0.0:14540 (PX4 offboard port)")
     f.add_argument("--autopilot", default="auto", choices=("auto", "px4", "ardupilot"))
     f.add_argument("--config", default=None, help="scenario YAML (default: the bundled demo scenario)")
-    f.add_argument("--duration", type=float, default=None, help="seconds of control (default: scenario.duration_s)")
-    f.add_argument("--log", default=None, metavar="FILE", help="write a .tlog of all traffic and FILE.csv internals")
+    f.add_argument(
+        "--duration",
+        type=duration_s,
+        default=None,
+        metavar="S",
+        help="seconds of control, or inf: until stopped (default: scenario.duration_s)",
+    )
+    f.add_argument(
+        "--log",
+        default=None,
+        metavar="FILE",
+        help="write a .tlog of all traffic to FILE and the controller's internals beside it (f.tlog: f.csv)",
+    )
     f.add_argument("--arm", action="store_true", help="arm the vehicle before engaging (props spin!)")
     f.add_argument("--force-arm", action="store_true", help="arm with the autopilot's force code (skips checks)")
-    f.add_argument("--ardupilot-mode", default="guided-nogps", choices=("guided-nogps", "guided"))
+    f.add_argument(
+        "--ardupilot-mode",
+        default=None,
+        choices=("guided-nogps", "guided"),
+        help="ArduPilot mode to fly in (default: offboard.ardupilot_mode, guided-nogps)",
+    )
     f.add_argument(
         "--heartbeat-timeout",
-        type=float,
-        default=10.0,
+        type=seconds,
+        default=None,
         metavar="S",
-        help="wait this long for the autopilot's HEARTBEAT (default: %(default)s s)",
+        help="wait this long for the autopilot's HEARTBEAT (default: offboard.heartbeat_timeout_s, 10 s)",
     )
     f.add_argument("--json", action="store_true", help="print the flight's figures as one JSON object")
     f.add_argument(
@@ -338,7 +390,7 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     f.add_argument("--debug", action="store_true", help="debug logging; show tracebacks of internal errors")
     f.add_argument(
         "--reboot-wait",
-        type=float,
+        type=wait_s,
         default=None,
         metavar="S",
         help="after telemetry is lost, wait S seconds (silent) for the autopilot to come back rebooted and engage "
@@ -353,9 +405,11 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     )
     d.add_argument("--flavor", default="px4", choices=("px4", "ardupilot"))
     d.add_argument("--config", default=None, help="scenario YAML (default: the bundled demo scenario)")
-    d.add_argument("--duration", type=float, default=None, help="seconds (default: scenario.duration_s)")
+    d.add_argument("--duration", type=seconds, default=None, metavar="S", help="seconds (default: scenario.duration_s)")
     d.add_argument("--plot", metavar="DIR", default=None, help="write the demo's figures as PNG into DIR")
-    d.add_argument("--log", default=None, metavar="FILE", help="also write the flight's .tlog and CSV")
+    d.add_argument(
+        "--log", default=None, metavar="FILE", help="also write the flight's .tlog to FILE and its CSV (f.tlog: f.csv)"
+    )
     d.add_argument("--json", action="store_true", help="print {flight, offline} as one JSON object")
     d.add_argument(
         "--mock-start",

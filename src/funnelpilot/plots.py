@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -9,6 +10,29 @@ import numpy as np
 from funnelpilot.metrics import AXES
 
 DEG = np.pi / 180.0
+
+
+class PlotError(ValueError):
+    """A ``--plot`` directory that cannot hold the figures."""
+
+
+def checked_plot_dir(path: str | None) -> str | None:
+    """``--plot DIR``, or ``PlotError`` when DIR is an existing file: refused before the run, whose figures would
+    otherwise be lost after it."""
+    if path is not None and Path(path).exists() and not Path(path).is_dir():
+        raise PlotError(f"--plot {path}: is a file, not a directory")
+    return path
+
+
+def write_plots(write: Callable[[], list[Path]], plot_dir: str | None) -> tuple[list[Path], str | None]:
+    """(the figures ``write`` wrote into ``plot_dir``, None) or ([], the error) when they could not be written, so
+    that the run's figures are still printed; nothing without ``plot_dir``."""
+    if not plot_dir:
+        return [], None
+    try:
+        return write(), None
+    except OSError as exc:
+        return [], f"--plot {plot_dir}: cannot write the figures: {exc.strerror or exc} ({exc.filename})"
 
 
 def _plt():

@@ -66,6 +66,7 @@ from funnelpilot.mavlink.flight import (
     StopReason,
     Terminated,
     TlogWriter,
+    log_paths,
 )
 from funnelpilot.mavlink.link import Link
 from funnelpilot.mavlink.rate_watch import RATE_WINDOW_S, RESEND, STOP, StreamRateWatch
@@ -400,11 +401,15 @@ class OffboardClient:
     def _wait_heartbeat(self) -> None:
         s = self.settings
         if not self._pump_until(lambda: self.autopilot is not None, s.heartbeat_timeout_s):
-            seen = ", ".join(self._other_heartbeats) or "none"
+            seen = ", ".join(sorted(self._other_heartbeats)) or "none"
+            hint = "check the URL and that the autopilot streams to this port"
+            if self._other_flavors:  # e.g. --autopilot px4 against an ArduPilot
+                found = sorted(self._other_flavors)
+                names = " and ".join({"px4": "a PX4", "ardupilot": "an ArduPilot"}[f] for f in found)
+                hint = f"{names} autopilot answered: fly it with --autopilot {' or '.join(found)}, or auto"
             raise AutopilotNotFoundError(
                 f"no {'autopilot' if self._want == 'auto' else self._want} HEARTBEAT on {self.url} within "
-                f"{s.heartbeat_timeout_s:g} s (other heartbeats seen: {seen}); check the URL and that the "
-                "autopilot streams to this port"
+                f"{s.heartbeat_timeout_s:g} s (other heartbeats seen: {seen}); {hint}"
             )
         log.info("autopilot %s, system %d, mode %s", self.autopilot, self.target_system, self._mode_name())
 
@@ -416,7 +421,8 @@ class OffboardClient:
         what = "could not read GUID_OPTIONS" if value is None else f"GUID_OPTIONS = {int(round(value))}"
         text = (
             f"{what}: without bit 3 (value 8, 'SetAttitudeTarget interprets Thrust As Thrust') ArduPilot takes the "
-            "thrust field as a climb rate; set GUID_OPTIONS bit 3, or allow_climb_rate_thrust to fly anyway"
+            "thrust field as a climb rate; set GUID_OPTIONS bit 3, or offboard.allow_climb_rate_thrust: true in the "
+            "config to fly anyway"
         )
         if not s.allow_climb_rate_thrust:
             raise _Stop(StopReason.UNSAFE_CONFIG, text)
@@ -597,7 +603,12 @@ class OffboardClient:
         wanted = self.settings.target_system
         if flavor is None or (wanted is not None and src != wanted) or self._want not in ("auto", flavor):
             if src != self.settings.source_system:
-                self._other_heartbeats.add(f"sys {src} comp {msg.get_srcComponent()} type {msg.type}")
+                name = f" ({flavor})" if flavor is not None else ""
+                self._other_heartbeats.add(
+                    f"sys {src} comp {msg.get_srcComponent()} type {msg.type} autopilot {msg.autopilot}{name}"
+                )
+                if flavor is not None and (wanted is None or src == wanted):
+                    self._other_flavors.add(flavor)
                 if self.target_system is not None:
                     self._ignore(msg)
             return
@@ -952,6 +963,7 @@ class OffboardClient:
         self._params: dict[str, float] = {}
         self._statustext: deque[str] = deque(maxlen=5)
         self._other_heartbeats: set[str] = set()
+        self._other_flavors: set[str] = set()  #: autopilots heard that ``autopilot`` ruled out
         self._heartbeat_sent = -math.inf
         self._unwrap = codec.BootTimeUnwrapper()
         self._attitude_t: float | None = None
@@ -968,8 +980,8 @@ class OffboardClient:
         self._commands_out = self._neutral_sent = 0
         self._latency: list[float] = []
         self._first_command_wall = self._last_command_wall = math.nan  #: perf_counter of engaged commands [s]
-        capacity = min(int(duration_s * self.settings.attitude_rate_hz) + 64, 1 << 16)
-        self._track = FlightTrack(capacity)  # grows if need be
+        capacity = min(duration_s * self.settings.attitude_rate_hz + 64, 1 << 16)  # duration inf: until stopped
+        self._track = FlightTrack(int(capacity))  # grows if need be
         self._named_values: deque[tuple[int, str, float]] = deque()  #: NAMED_VALUE_FLOAT to send, one a step
         self._step_values = getattr(law, "step_values", None)  #: the law's own values of its last step (optional)
         self._t0 = math.nan
@@ -981,9 +993,15 @@ class OffboardClient:
         self._warnings: list[str] = []
         self._csv: InternalsCsv | None = None
         if log_path is not None:
-            path = Path(log_path)
-            self._link.tlog = TlogWriter(path)
-            self._csv = InternalsCsv(path.with_suffix(".csv"))
+            tlog, csv_path = log_paths(log_path)
+            try:
+                self._link.tlog = TlogWriter(tlog)
+                self._csv = InternalsCsv(csv_path)
+            except OSError as exc:
+                if self._link.tlog is not None:
+                    self._link.tlog.close()
+                    self._link.tlog = None
+                raise ClientError(f"--log {log_path}: cannot write {exc.filename} ({exc.strerror})") from None
 
     def _flush_logs(self) -> None:
         if self._link.tlog is not None:

@@ -8,6 +8,7 @@ Values only: no socket and no clock here but the wall-clock stamps of the ``.tlo
 from __future__ import annotations
 
 import csv
+import math
 import struct
 import time
 from collections.abc import Mapping
@@ -96,9 +97,17 @@ class OffboardSettings:
             object.__setattr__(self, name, tuple(float(v) for v in value))
         if not 0.0 <= self.hover_thrust <= 1.0:
             raise ClientError(f"offboard.hover_thrust must lie in [0, 1], got {self.hover_thrust!r}")
-        for name in ("attitude_rate_hz", "stale_timeout_s", "heartbeat_timeout_s", "command_timeout_s"):
-            if not getattr(self, name) > 0:
-                raise ClientError(f"offboard.{name} must be > 0, got {getattr(self, name)!r}")
+        positive = ("attitude_rate_hz", "stale_timeout_s", "heartbeat_timeout_s", "command_timeout_s")
+        for name in (*positive, "first_attitude_timeout_s", "engage_timeout_s", "telemetry_rate_hz"):
+            if not 0 < getattr(self, name) < math.inf:
+                raise ClientError(f"offboard.{name} must be a finite number > 0, got {getattr(self, name)!r}")
+        for name in ("mode_retry_delay_s", "prestream_s", "reboot_wait_s"):
+            if not 0 <= getattr(self, name) < math.inf:
+                raise ClientError(f"offboard.{name} must be a finite number >= 0, got {getattr(self, name)!r}")
+        for name in ("command_retries", "mode_retries", "exit_setpoints"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ClientError(f"offboard.{name} must be an integer >= 0, got {value!r}")
         if self.on_exit not in ("hold", "zero-rates"):
             raise ClientError(f"offboard.on_exit must be 'hold' or 'zero-rates', got {self.on_exit!r}")
         if self.ardupilot_mode not in ("GUIDED_NOGPS", "GUIDED"):
@@ -108,12 +117,15 @@ class OffboardSettings:
     def from_config(cls, config: Mapping[str, Any], **overrides: Any) -> OffboardSettings:
         """Settings from a config dict (the whole config or its ``offboard`` section) plus keyword overrides.
 
-        Reads rate_loop_time_constant_s, rate_limit_deg_s, hover_thrust, tilt_compensation, attitude_rate_hz,
-        stale_timeout_s, on_exit and, when present, any other field of this class by its name.
+        Reads rate_loop_time_constant_s, rate_limit_deg_s and every other field of this class by its name (the
+        config's ``offboard`` keys, docs/parameters.md); ``ardupilot_mode`` as the config spells it ("guided-nogps")
+        or as this class does ("GUIDED_NOGPS").
         """
         section = config.get("offboard", config)
         known = {f.name for f in fields(cls)}
         values: dict[str, Any] = {k: v for k, v in section.items() if k in known}
+        if isinstance(values.get("ardupilot_mode"), str):
+            values["ardupilot_mode"] = values["ardupilot_mode"].upper().replace("-", "_")
         if "rate_limit_deg_s" in section:
             values["rate_limit_rad_s"] = tuple(np.deg2rad(np.broadcast_to(section["rate_limit_deg_s"], (3,))))
         for key, value in list(values.items()):
@@ -198,6 +210,21 @@ class FlightResult:
             lines.append(f"max |e|/theta_b: {ratio}; widened at start: {self.widened_axes or 'none'}")
         lines += [f"warning: {w}" for w in self.warnings]
         return "\n".join(lines)
+
+
+def log_paths(path: str | Path) -> tuple[Path, Path]:
+    """(the .tlog, the CSV of the internals) of ``--log FILE``: FILE itself and FILE with the suffix .csv (f.tlog:
+    f.csv). ``ClientError`` naming FILE when the two would be one file, FILE is a directory, or its directory is
+    missing; nothing is created."""
+    tlog = Path(path)
+    csv_path = tlog.with_suffix(".csv")
+    if tlog.suffix.lower() == ".csv":
+        raise ClientError(f"--log {path}: the internals' CSV would overwrite it; give the .tlog's name (f.tlog: f.csv)")
+    if tlog.is_dir():
+        raise ClientError(f"--log {path}: is a directory; give a file name such as {tlog / 'flight.tlog'}")
+    if not tlog.parent.is_dir():
+        raise ClientError(f"--log {path}: no such directory {str(tlog.parent)!r}")
+    return tlog, csv_path
 
 
 class TlogWriter:

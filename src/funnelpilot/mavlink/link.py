@@ -9,6 +9,7 @@ I/O only: what the frames mean, and when to send what, is the client's (``client
 
 from __future__ import annotations
 
+import socket
 from typing import Any
 
 from pymavlink import mavutil
@@ -43,6 +44,10 @@ def check_url(url: str) -> None:
     host, sep, port = rest.rpartition(":")
     if not sep or not port.isdigit() or not 0 <= int(port) <= 65535:
         raise LinkError(f"cannot open {url!r}: expected {scheme}:HOST:PORT with a port in 0..65535")
+    try:  # pymavlink would send to an unresolvable udpout host without a word, and never hear back
+        socket.getaddrinfo(host, int(port), socket.AF_INET, socket.SOCK_DGRAM)
+    except (socket.gaierror, UnicodeError) as exc:
+        raise LinkError(f"cannot open {url!r}: cannot resolve host {host!r} ({exc})") from None
 
 
 class Link:

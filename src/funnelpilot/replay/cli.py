@@ -8,12 +8,11 @@ one line on stderr; the others are still replayed and summarised.
 from __future__ import annotations
 
 import argparse
-import json
-import math
 import sys
 from pathlib import Path
 from typing import Any
 
+from funnelpilot import jsonout
 from funnelpilot.config import ConfigError, load_config
 from funnelpilot.replay.estimate import DEFAULT_TARGET_ERROR, Settings, estimate
 from funnelpilot.replay.output import UNITS, out_stem, summary_entry, summary_table, write_csv, write_figures
@@ -62,17 +61,6 @@ def add_command(subparsers: Any) -> argparse.ArgumentParser:
 def _fail(message: str, status: int = 2) -> int:
     print(f"{PROG}: {message}", file=sys.stderr)
     return status
-
-
-def _clean(x: Any) -> Any:
-    """NaN and inf to None, recursively, so that the JSON is strict."""
-    if isinstance(x, float):
-        return x if math.isfinite(x) else None
-    if isinstance(x, dict):
-        return {k: _clean(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
-    return x
 
 
 def _progress_bar(name: str, disabled: bool):
@@ -139,7 +127,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
             errors.append({"path": path, "error": f"{type(exc).__name__}: {exc}"})
             _fail(f"{path}: cannot replay this log ({type(exc).__name__}: {exc})")
     if args.json:
-        print(json.dumps(_clean({"logs": entries, "errors": errors, "units": UNITS})))
+        print(jsonout.dumps({"logs": entries, "errors": errors, "units": UNITS}))
     elif entries:
         print(summary_table(entries))
         for e in entries:
