@@ -233,3 +233,30 @@ def test_duration_inf_flies_until_stopped(tmp_path):
 def _rows(log) -> int:
     with open(log.with_suffix(".csv")) as f:
         return sum(1 for _ in f) - 1
+
+
+def test_plot_without_matplotlib_is_refused_before_the_run(tmp_path, monkeypatch, capsys):
+    import importlib.util
+
+    from funnelpilot import cli
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "matplotlib" else real(name, *a))
+    status = cli.main(["sim", "--config", "demo", "--plot", str(tmp_path / "figs"), "--json", "--no-progress"])
+    captured = capsys.readouterr()
+    assert status == 2 and captured.out == ""
+    assert "the figures need matplotlib, not installed: pip install 'funnelpilot[plots]'" in captured.err
+    assert not (tmp_path / "figs").exists()
+
+
+def test_replay_plot_without_matplotlib_is_refused(tmp_path, monkeypatch, capsys):
+    import importlib.util
+
+    from funnelpilot.replay.cli import main as replay_main
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "matplotlib" else real(name, *a))
+    status = replay_main([str(tmp_path / "any.tlog"), "--plot", "--out", str(tmp_path / "out")])
+    assert status == 2
+    assert "--plot: the figures need matplotlib, not installed" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()

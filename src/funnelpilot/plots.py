@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 from collections.abc import Callable
 from pathlib import Path
 
@@ -17,10 +18,14 @@ class PlotError(ValueError):
 
 
 def checked_plot_dir(path: str | None) -> str | None:
-    """``--plot DIR``, or ``PlotError`` when DIR is an existing file: refused before the run, whose figures would
-    otherwise be lost after it."""
-    if path is not None and Path(path).exists() and not Path(path).is_dir():
+    """``--plot DIR``, or ``PlotError`` when DIR is an existing file or matplotlib is missing: refused before the
+    run, whose figures would otherwise be lost after it."""
+    if path is None:
+        return None
+    if Path(path).exists() and not Path(path).is_dir():
         raise PlotError(f"--plot {path}: is a file, not a directory")
+    if importlib.util.find_spec("matplotlib") is None:
+        raise PlotError(f"--plot {path}: the figures need matplotlib, not installed: pip install 'funnelpilot[plots]'")
     return path
 
 

@@ -8,6 +8,7 @@ one line on stderr; the others are still replayed and summarised.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import sys
 from pathlib import Path
 from typing import Any
@@ -107,6 +108,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
         cfg = load_config(args.config)
     except ConfigError as exc:
         return _fail(f"config error: {exc}")
+    if args.plot and importlib.util.find_spec("matplotlib") is None:
+        return _fail("--plot: the figures need matplotlib, not installed: pip install 'funnelpilot[plots]'")
     lo, hi = RATE_RANGE_HZ
     if not (lo <= args.rate <= hi):
         return _fail(f"--rate must lie in [{lo:g}, {hi:g}] Hz, got {args.rate:g}")

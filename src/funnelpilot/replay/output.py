@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from funnelpilot.plots import _plt
 from funnelpilot.replay.estimate import DELTA_DOT_PERCENTILE, K_MAX_S, K_MIN_S, Estimate
 from funnelpilot.replay.record import AXES, LogRecord
 
@@ -150,15 +151,6 @@ def summary_table(entries: list[dict[str, Any]]) -> str:
         for note in e["notes"]:
             lines.append(f"  - {note}")
     return "\n".join(lines)
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def write_figures(record: LogRecord, est: Estimate, out: Path) -> list[Path]:
