@@ -366,3 +366,38 @@ def test_reference_at_a_float_equals_its_expressions_and_names_a_domain_error():
         match=r"^scenario\.reference_deg\[0\]: cannot evaluate '10\*sin\(0\.5\*t\) \+ sqrt\(t\)' at t=-1\.0",
     ):
         ref(-1.0)  # sqrt of a negative time: the config key, the text and the time
+
+
+@pytest.mark.parametrize("ratio", [0.5, 2.0])
+def test_a_wrong_rate_loop_time_constant_scales_the_usde_rate(ratio):
+    """docs/derivation.md, section 6: with a real first-order rate loop of time constant T and the nominal T_r in
+    (M1), Delta = K u with K = T_r/T - 1 (at level attitude, Gamma = I), and the estimation error decays as
+    exp(-(T_r/T) t/k) instead of exp(-t/k). Simulated with the real USDE and the real (M1)/(M2)."""
+    from funnelpilot.control.rate_mapping import body_rate_setpoint
+    from funnelpilot.control.usde import USDE
+
+    k, t_r, dt = 0.02, 0.07, 1e-4
+    t_true = t_r / ratio
+    v = np.array([0.0, 0.0, 2.0])  # the rest of (24): constant, so v_dot = 0 and Delta_ext = 0 (yaw axis only)
+    level = np.zeros(3)
+    omega = np.zeros(3)
+    usde = USDE(k)
+    usde.reset(0.0, omega.copy())
+    errors, times = [], []
+    for i in range(int(6 * k / ratio / dt)):
+        t = i * dt
+        delta_hat = usde.update(t, omega.copy())
+        u = v - delta_hat
+        omega_sp, u_applied = body_rate_setpoint(level, omega, u, t_r, 100.0)
+        omega_next = omega_sp + (omega - omega_sp) * np.exp(-dt / t_true)  # the real loop, exact over dt
+        delta = (omega_next - omega) / dt - u_applied  # Delta := Omega2_dot - u_applied (Gamma = I)
+        usde.hold_input(u_applied)
+        errors.append(delta[2] - delta_hat[2])
+        times.append(t)
+        omega = omega_next
+    errors, times = np.abs(np.array(errors)), np.array(times)
+    window = (times > 0.5 * k / ratio) & (times < 4 * k / ratio)
+    rate = -np.polyfit(times[window], np.log(errors[window]), 1)[0]
+    assert rate == pytest.approx(ratio / k, rel=0.03)  # T_r/(k T), not 1/k
+    u_final = v[2] - delta_hat[2]
+    assert u_final == pytest.approx(v[2] / ratio, rel=0.02)  # u -> v/(1 + K): the loop's gain error compensated
