@@ -426,13 +426,6 @@ def test_ardupilot_mode_taken_by_a_gcs_stops_commanding(tmp_path):
     assert flight.result.engaged and 1.2 <= flight.result.t[-1] < 1.2 + 1.05  # the next 1 Hz HEARTBEAT
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="bug in client.py _on_heartbeat: after the mode's ACK it lets pass one HEARTBEAT showing any mode but "
-    "the offboard one, not only one still showing the mode before the request (the module's docstring, step 7); a "
-    "HEARTBEAT showing LOITER when the vehicle was in STABILIZE cannot predate the switch, yet the client commands "
-    "on for another HEARTBEAT period (about 270 frames, 1 s of autopilot time) after the pilot took over",
-)
 def test_ardupilot_mode_taken_before_a_heartbeat_showed_guided_stops_at_once(tmp_path):
     """The GCS takes the mode at the engagement, before any HEARTBEAT has shown GUIDED_NOGPS: the first HEARTBEAT
     after the ACK shows LOITER, a mode the vehicle was never in before the request. It must end the flight."""

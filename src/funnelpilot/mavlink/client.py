@@ -350,6 +350,7 @@ class OffboardClient:
             self._check_guid_options()
         self._prestream()
         if not codec.is_offboard_mode(self.autopilot, self._custom_mode):
+            self._mode_before = self._custom_mode  # the one mode a HEARTBEAT built before the switch can show
             self._set_mode(self._offboard_mode(), "offboard")
             # accepted: the autopilot is in the mode now (its next HEARTBEAT, up to 1 s away, will say so)
             self._mode_acked = self._offboard_now = True
@@ -628,9 +629,10 @@ class OffboardClient:
             self._mode_left(f"the autopilot switched to {self._mode_name()}")
         elif self._mode_acked and flying:
             # the mode change was accepted, but no HEARTBEAT has shown it yet: the first one may have been sent
-            # before the switch; a second is a mode the pilot or the autopilot chose since
+            # before the switch, showing the mode from before the request; a second, or any other mode, is a mode
+            # the pilot or the autopilot chose since
             self._heartbeats_against_ack += 1
-            if self._heartbeats_against_ack > 1:
+            if self._heartbeats_against_ack > 1 or self._custom_mode != self._mode_before:
                 self._mode_left(f"the mode change was accepted, but the autopilot is in {self._mode_name()}")
         else:
             self._offboard_now = False
@@ -957,6 +959,7 @@ class OffboardClient:
         self._mode_requested = self._seen_offboard = False
         self._offboard_now = self.autopilot is not None and codec.is_offboard_mode(self.autopilot, self._custom_mode)
         self._mode_acked, self._heartbeats_against_ack = False, 0  #: DO_SET_MODE accepted; HEARTBEATs since not in it
+        self._mode_before: int | None = None  #: custom_mode when the offboard mode was asked for
         self._pending_stop: _Stop | None = None
         self._stop_reason, self._stop_message = StopReason.INTERRUPTED, ""
         self._acks: dict[int, int] = {}
