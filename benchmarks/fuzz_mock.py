@@ -4,8 +4,8 @@ Feeds ``MockServer.receive_unguarded`` (the datagram handler without its excepti
 bytes, truncated and oversized frames, bad CRCs, MAVLink 1 and 2 frames, unknown message ids, SET_ATTITUDE_TARGET
 with NaN / inf / huge rates and quaternions, COMMAND_LONG / PARAM_SET with NaN and huge params, from several
 senders, with a physics step after every few inputs. Prints inputs tried, rejected, crashes (exceptions out of the
-handler) and non-finite setpoints (a flown body-rate setpoint or thrust that is non-finite or beyond the rate
-limits); exits 1 unless both are 0.
+handler) and non-finite setpoints (a flown body-rate setpoint, thrust or state that is non-finite, or a thrust
+outside [-1, 1]); exits 1 unless both are 0.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 from funnelpilot.config import load_config  # noqa: E402
 from sitl_mock.server import MockServer, ServerOptions  # noqa: E402
 from sitl_mock.settings import settings_from_config  # noqa: E402
-from sitl_mock.vehicle import HARD_RATE_LIMIT_DEG_S, MockVehicle  # noqa: E402
+from sitl_mock.vehicle import MockVehicle  # noqa: E402
 
 #: Physics steps between two bursts of inputs.
 INPUTS_PER_STEP = 4
@@ -191,11 +191,11 @@ def new_server(flavor: str = "px4", seed: int = 0) -> MockServer:
 
 
 def setpoint_ok(v: MockVehicle) -> bool:
-    """The flown setpoint is finite, within the rate limits (the hard ceiling at most) and thrust in [-1, 1]."""
+    """The flown setpoint is finite and thrust in [-1, 1], the state finite. (Body-rate setpoints are flown as sent,
+    as PX4 and ArduPilot fly them: finite, but not limited; the rate loop's output is, to [-1, 1].)"""
     rates = v.rate_sp_rad_s
-    limit = np.minimum(v.rate_limit_rad_s, math.radians(HARD_RATE_LIMIT_DEG_S)) * (1 + 1e-9)
     finite = bool(np.isfinite(rates).all() and math.isfinite(v.thrust) and np.isfinite(v.state.euler_rad).all())
-    return finite and bool(np.all(np.abs(rates) <= limit)) and -1.0 <= v.thrust <= 1.0
+    return finite and bool(np.isfinite(v.state.body_rates_rad_s).all()) and -1.0 <= v.thrust <= 1.0
 
 
 def run_fuzz(n_inputs: int, seed: int = 0, flavor: str = "px4") -> dict[str, int]:

@@ -52,6 +52,8 @@ from sitl_mock.vehicle import (
     MockVehicle,
     StepRecord,
     param_int,
+    px4_mode_of,
+    px4_requested_mode,
 )
 from sitl_mock.wire import (
     MAV_CMD_GET_MESSAGE_INTERVAL,
@@ -61,6 +63,7 @@ from sitl_mock.wire import (
     Codec,
     Setpoint,
     command_params,
+    param_from_wire,
     param_name,
     setpoint_fields,
 )
@@ -764,9 +767,13 @@ class MockServer:
             self._send(reply, [sender])
 
     def _commanded_mode(self, params: tuple[float, ...]) -> int:
-        """The custom_mode a DO_SET_MODE asks for (PX4 main << 16 | sub << 24, ArduPilot the mode number)."""
-        main, sub = param_int(params[1]), param_int(params[2])
-        return ((main & 0xFF) << 16 | (sub & 0xFF) << 24) if self.vehicle.flavor == "px4" else main
+        """The custom_mode a DO_SET_MODE asks for (PX4 main << 16 | sub << 24 as Commander reads it, the current
+        mode if it names none; ArduPilot the mode number)."""
+        base, main, sub = param_int(params[0]), param_int(params[1]), param_int(params[2])
+        if self.vehicle.flavor != "px4":
+            return main
+        custom_mode = px4_requested_mode(base, main, sub)
+        return self.vehicle.custom_mode if custom_mode is None or custom_mode < 0 else custom_mode
 
     def _mode_allowed(self, msg: Any, custom_mode: int) -> bool:
         """A mode change that leaves (or avoids) the offboard mode is obeyed from anyone, as a pilot or GCS takes
@@ -781,9 +788,15 @@ class MockServer:
 
     def _on_set_mode(self, msg: Any, sender: Address) -> None:
         v = self.vehicle
-        if not self._mode_allowed(msg, int(msg.custom_mode)):
+        if v.flavor == "px4":  # PX4 turns SET_MODE into DO_SET_MODE (base_mode, main, sub)
+            main, sub = px4_mode_of(msg.custom_mode)
+            params = (float(msg.base_mode), float(main), float(sub))
+            if not self._mode_allowed(msg, self._commanded_mode(params)):
+                return
+            result = v.px4_set_mode(int(msg.base_mode), main, sub)
+        elif not self._mode_allowed(msg, int(msg.custom_mode)):
             return
-        if msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        elif msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             result = v.set_custom_mode(msg.custom_mode)
         else:
             result = mavlink.MAV_RESULT_DENIED
@@ -810,7 +823,9 @@ class MockServer:
 
     def _on_param_set(self, msg: Any, sender: Address) -> None:
         name = param_name(msg)
-        if self.vehicle.set_param(name, msg.param_value):
+        known = self.vehicle.params.get(name)
+        value = msg.param_value if known is None else param_from_wire(self.vehicle.flavor, msg.param_value, known[1])
+        if self.vehicle.set_param(name, value):
             self._param_reply(name, sender)
 
     def _on_data_stream(self, msg: Any, sender: Address) -> None:

@@ -6,17 +6,21 @@ physics step; after each step ``due_messages()`` says which telemetry is due and
 report (delayed by ``latency_s`` and noisy by ``noise_deg``). Random draws (noise, loss) come from generators seeded
 with ``seed``, so a run is reproducible for the same inputs.
 
-Rules simulated:
+Rules simulated (the sources they follow are named in docs/mock.md):
 
 - PX4: SET_ATTITUDE_TARGET is stored in any mode and flown in OFFBOARD; OFFBOARD is refused (TEMPORARILY_REJECTED)
-  unless a setpoint arrived within the last 0.5 s; in OFFBOARD with no setpoint for COM_OF_LOSS_T (1 s) the vehicle
-  switches to AUTO.LOITER, where (as in every non-offboard mode) the body-rate setpoint is zero.
+  unless a setpoint arrived within the last COM_OF_LOSS_T (1 s); in OFFBOARD with no setpoint for COM_OF_LOSS_T the
+  vehicle switches to the mode COM_OBL_RC_ACT names (0, the default: POSCTL), where (as in every non-offboard mode)
+  the body-rate setpoint is zero. A mode change Commander refuses is TEMPORARILY_REJECTED; one naming no mode it
+  handles is ACCEPTED and changes nothing. Body-rate setpoints are flown as sent (mc_rate_control takes them as
+  they are); MC_*RATE_MAX limits only the attitude loop's output (attitude setpoints).
 - ArduPilot: SET_ATTITUDE_TARGET is obeyed only in GUIDED / GUIDED_NOGPS, needs all three rates or none and a
   thrust; thrust is thrust if GUID_OPTIONS has bit 3 (8), else a climb rate (0.5 = hold altitude); with no setpoint
-  for GUID_TIMEOUT (3 s) the rates go to zero.
-- Both: setpoints are clipped to the rate limits (MC_*RATE_MAX / ATC_RATE_*_MAX [deg/s], 0 = the 1800 deg/s
-  ceiling); disarmed, the vehicle sits still (no torque, attitude held, rate loop reset). An attitude quaternion
-  (type_mask without ATTITUDE_IGNORE) is flown by a proportional attitude loop (MC_ROLL_P-like gains)
+  for GUID_TIMEOUT (3 s) the attitude target becomes level at the yaw it had, with zero rates and zero climb
+  (mode_guided.cpp angle_control_run), flown by the attitude loop below. Body rates are flown as sent;
+  ATC_RATE_*_MAX (0, the default: no limit) limits only the attitude loop's correction.
+- Both: disarmed, the vehicle sits still (no torque, attitude held, rate loop reset). An attitude quaternion
+  (type_mask without ATTITUDE_IGNORE) is flown by a proportional attitude loop (MC_ROLL_P / ATC_ANG_*_P-like gains)
   plus the given rates.
 """
 
@@ -47,9 +51,11 @@ MSG_ATTITUDE_TARGET = mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET  # 83
 STREAMABLE = (MSG_ATTITUDE, MSG_ATTITUDE_QUATERNION, MSG_ATTITUDE_TARGET)
 #: Messages the lockstep waits on, by preference: after one is sent, the next step waits for a setpoint.
 ATTITUDE_MESSAGES = (MSG_ATTITUDE, MSG_ATTITUDE_QUATERNION)
-#: Streams at boot [s] (absent: not streamed). ArduPilot streams nothing until asked.
+#: Streams at boot [s] (absent: not streamed). PX4: the rates of its onboard MAVLink instance (the one PX4 SITL
+#: starts on 14580 -> 14540, ``-m onboard``: mavlink_main.cpp ``MAVLINK_MODE_ONBOARD``): ATTITUDE 100 Hz,
+#: ATTITUDE_QUATERNION 50 Hz, ATTITUDE_TARGET 10 Hz. ArduPilot streams nothing until asked.
 DEFAULT_INTERVALS_S: dict[str, dict[int, float]] = {
-    PX4: {MSG_ATTITUDE: 0.02, MSG_ATTITUDE_QUATERNION: 0.02, MSG_ATTITUDE_TARGET: 0.1},
+    PX4: {MSG_ATTITUDE: 0.01, MSG_ATTITUDE_QUATERNION: 0.02, MSG_ATTITUDE_TARGET: 0.1},
     ARDUPILOT: {},
 }
 
@@ -104,9 +110,26 @@ PX4_AUTO_SUB_MODES = {
     8: "FOLLOW",
     9: "PRECLAND",
 }
-PX4_POSCTL, PX4_AUTO, PX4_OFFBOARD, PX4_AUTO_LOITER = 3, 4, 6, 3
-#: PX4 refuses OFFBOARD unless a setpoint arrived within this [s].
-PX4_OFFBOARD_FRESH_S = 0.5
+PX4_MANUAL, PX4_ALTCTL, PX4_POSCTL, PX4_AUTO, PX4_ACRO, PX4_OFFBOARD, PX4_STABILIZED = 1, 2, 3, 4, 5, 6, 7
+PX4_AUTO_MISSION, PX4_AUTO_LOITER, PX4_AUTO_RTL, PX4_AUTO_LAND = 4, 3, 5, 6
+#: Main modes Commander's DO_SET_MODE switches to (handle_command); any other main mode is ACCEPTED and ignored.
+PX4_SET_MODE_MAINS = frozenset({PX4_MANUAL, PX4_ALTCTL, PX4_POSCTL, PX4_AUTO, PX4_ACRO, PX4_OFFBOARD, PX4_STABILIZED})
+#: AUTO sub modes DO_SET_MODE switches to: TAKEOFF, LOITER, MISSION, RTL, LAND, FOLLOW, PRECLAND (sub 0 means
+#: MISSION); any other is refused (TEMPORARILY_REJECTED, "Unsupported auto mode").
+PX4_SET_MODE_AUTO_SUBS = frozenset({2, 3, 4, 5, 6, 8, 9})
+#: ``px4_requested_mode``'s answer for a refused AUTO sub mode.
+PX4_UNSUPPORTED_MODE = -1
+#: COM_OBL_RC_ACT -> the custom_mode PX4 falls back to when offboard is lost (failsafe.cpp
+#: fromOffboardLossActParam): 0 Position (the default), 1 Altitude, 2 Stabilized, 3 Return, 4 Land, 5 Hold. 6
+#: (Terminate) and 7 (Disarm) exist on PX4 but are not simulated (refused as out of range).
+PX4_OFFBOARD_LOSS_MODES = {
+    0: (PX4_POSCTL, 0),
+    1: (PX4_ALTCTL, 0),
+    2: (PX4_STABILIZED, 0),
+    3: (PX4_AUTO, PX4_AUTO_RTL),
+    4: (PX4_AUTO, PX4_AUTO_LAND),
+    5: (PX4_AUTO, PX4_AUTO_LOITER),
+}
 
 # ArduCopter flight-mode numbers.
 ARDUPILOT_MODES = {
@@ -137,11 +160,14 @@ AP_SPEED_UP_M_S, AP_SPEED_DN_M_S = 2.5, 1.5
 #: Attitude loop gains [1/s] for attitude setpoints: PX4 MC_ROLL_P/MC_PITCH_P/MC_YAW_P, ArduPilot ATC_ANG_*_P.
 ATTITUDE_P = {PX4: (6.5, 6.5, 2.8), ARDUPILOT: (4.5, 4.5, 4.5)}
 
-#: Hard ceiling of the body-rate setpoint [deg/s] (PX4's MC_ROLLRATE_MAX maximum): a rate-limit parameter of 0
-#: ("no limit") or above means this.
+#: PX4's MC_ROLLRATE_MAX / MC_PITCHRATE_MAX / MC_YAWRATE_MAX maximum [deg/s]; the mock reads 0 as this too (the
+#: limit of PX4's attitude loop output; body-rate setpoints are not limited by it).
 HARD_RATE_LIMIT_DEG_S = 1800.0
+#: ArduPilot's ATC_RATE_R_MAX / ATC_RATE_P_MAX / ATC_RATE_Y_MAX maximum [deg/s] (@Range 0 1080; 0, the default,
+#: disables the limit).
+ARDUPILOT_RATE_LIMIT_MAX_DEG_S = 1080.0
 
-#: The rate-limit parameters of each flavour (roll, pitch, yaw) [deg/s].
+#: The rate-limit parameters of each flavour (roll, pitch, yaw) [deg/s]: the limit of the attitude loop's output.
 RATE_LIMIT_PARAMS = {
     PX4: ("MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX"),
     ARDUPILOT: ("ATC_RATE_R_MAX", "ATC_RATE_P_MAX", "ATC_RATE_Y_MAX"),
@@ -150,12 +176,13 @@ RATE_LIMIT_PARAMS = {
 #: Accepted range of each parameter (PARAM_SET outside it is refused); units as the parameter's.
 PARAM_RANGES: dict[str, tuple[float, float]] = {
     "COM_OF_LOSS_T": (0.0, 60.0),  # [s]
+    "COM_OBL_RC_ACT": (0.0, float(max(PX4_OFFBOARD_LOSS_MODES))),  # the simulated actions
     "GUID_TIMEOUT": (0.0, 60.0),  # [s]
     "MPC_THR_HOVER": (0.0, 1.0),
     "MOT_THST_HOVER": (0.0, 1.0),
     "GUID_OPTIONS": (0.0, 2.0**31 - 1.0),
     **{n: (0.0, HARD_RATE_LIMIT_DEG_S) for n in ("MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX")},
-    **{n: (0.0, HARD_RATE_LIMIT_DEG_S) for n in ("ATC_RATE_R_MAX", "ATC_RATE_P_MAX", "ATC_RATE_Y_MAX")},
+    **{n: (0.0, ARDUPILOT_RATE_LIMIT_MAX_DEG_S) for n in ("ATC_RATE_R_MAX", "ATC_RATE_P_MAX", "ATC_RATE_Y_MAX")},
 }
 #: Longest message interval accepted [us] (MESSAGE_INTERVAL.interval_us is an int32).
 MAX_INTERVAL_US = 2**31 - 1
@@ -231,6 +258,55 @@ def attitude_error_rates(q_rad: np.ndarray, q_sp: np.ndarray, gains: np.ndarray)
     return gains * 2.0 * q_err[1:]
 
 
+def ardupilot_ang_vel_limit(w: np.ndarray, max_rad_s: tuple[float, float, float]) -> np.ndarray:
+    """ArduPilot's ``AC_AttitudeControl::ang_vel_limit`` of a body-rate vector [rad/s]: a limit of 0 is no limit;
+    with both roll and pitch limits set, roll and pitch are scaled together onto their ellipse; yaw on its own."""
+    roll_max, pitch_max, yaw_max = max_rad_s
+    x, y, z = (float(c) for c in w)
+    if roll_max == 0.0 or pitch_max == 0.0:
+        if roll_max != 0.0:
+            x = min(max(x, -roll_max), roll_max)
+        if pitch_max != 0.0:
+            y = min(max(y, -pitch_max), pitch_max)
+    else:
+        length = math.hypot(x / roll_max, y / pitch_max)
+        if length > 1.0:
+            x, y = x / length, y / length
+    if yaw_max != 0.0:
+        z = min(max(z, -yaw_max), yaw_max)
+    return np.array((x, y, z))
+
+
+def px4_requested_mode(base_mode: int, main: int, sub: int) -> int | None:
+    """The custom_mode PX4's Commander makes of DO_SET_MODE (param1 base_mode, param2 main, param3 sub mode, each
+    read as a uint8, as ``handle_command`` does): ``PX4_UNSUPPORTED_MODE`` for an AUTO sub mode it refuses, None
+    when it names no mode Commander handles (the command is then ACCEPTED and nothing changes)."""
+    base_mode, main, sub = base_mode & 0xFF, main & 0xFF, sub & 0xFF
+    if base_mode & FLAG_CUSTOM:
+        if main == PX4_AUTO:
+            if sub == 0:
+                return px4_custom_mode(PX4_AUTO, PX4_AUTO_MISSION)
+            return px4_custom_mode(PX4_AUTO, sub) if sub in PX4_SET_MODE_AUTO_SUBS else PX4_UNSUPPORTED_MODE
+        return px4_custom_mode(main) if main in PX4_SET_MODE_MAINS else None
+    if base_mode & FLAG_AUTO:  # no custom mode: the base mode's flags pick one
+        return px4_custom_mode(PX4_AUTO, PX4_AUTO_MISSION)
+    if base_mode & FLAG_MANUAL:
+        if base_mode & FLAG_GUIDED:
+            return px4_custom_mode(PX4_POSCTL)
+        return px4_custom_mode(PX4_STABILIZED if base_mode & FLAG_STABILIZE else PX4_MANUAL)
+    return None
+
+
+def _interval_steps(interval_s: float, dt_s: float) -> int | float:
+    """A stream interval in physics steps: an int when it is a whole number of steps (within 1e-9), else the exact
+    fraction (at least 1). A fractional interval is sent on the step at or after each multiple of the interval,
+    as PX4's stream scheduler keeps the average rate (``_last_sent += interval``): 100 Hz at 4 ms steps is every
+    3, 2, 3, 2, ... steps."""
+    steps = max(1.0, interval_s / dt_s)
+    whole = round(steps)
+    return int(whole) if abs(steps - whole) <= 1e-9 * steps else steps
+
+
 def canonical_euler(euler_rad: np.ndarray) -> np.ndarray:
     """Euler angles in their canonical ranges (roll, yaw in [-pi, pi], pitch in [-pi/2, pi/2]) [rad]."""
     return quaternion_to_euler(euler_to_quaternion(euler_rad))
@@ -238,11 +314,15 @@ def canonical_euler(euler_rad: np.ndarray) -> np.ndarray:
 
 def default_params(settings: MockSettings) -> dict[str, tuple[float, int]]:
     """The parameters the flavour answers: name -> (value, MAV_PARAM_TYPE), ``settings.params`` applied; ValueError
-    for an unknown name or a value ``param_problem`` refuses."""
+    for an unknown name or a value ``param_problem`` refuses.
+
+    PX4's MC_*RATE_MAX start at ``settings.rate_limit_deg_s`` (``offboard.rate_limit_deg_s``, by default PX4's own
+    220/220/200); ArduPilot's ATC_RATE_*_MAX at ArduPilot's default 0 (no limit)."""
     rl = settings.rate_limit_deg_s
     if settings.flavor == PX4:
         params = {
             "COM_OF_LOSS_T": (1.0, PARAM_REAL32),
+            "COM_OBL_RC_ACT": (0.0, PARAM_INT32),
             "MC_ROLLRATE_MAX": (rl[0], PARAM_REAL32),
             "MC_PITCHRATE_MAX": (rl[1], PARAM_REAL32),
             "MC_YAWRATE_MAX": (rl[2], PARAM_REAL32),
@@ -252,9 +332,9 @@ def default_params(settings: MockSettings) -> dict[str, tuple[float, int]]:
         params = {
             "GUID_OPTIONS": (float(settings.guid_options), PARAM_INT32),
             "GUID_TIMEOUT": (3.0, PARAM_REAL32),
-            "ATC_RATE_R_MAX": (rl[0], PARAM_REAL32),
-            "ATC_RATE_P_MAX": (rl[1], PARAM_REAL32),
-            "ATC_RATE_Y_MAX": (rl[2], PARAM_REAL32),
+            "ATC_RATE_R_MAX": (0.0, PARAM_REAL32),
+            "ATC_RATE_P_MAX": (0.0, PARAM_REAL32),
+            "ATC_RATE_Y_MAX": (0.0, PARAM_REAL32),
             "MOT_THST_HOVER": (settings.hover_thrust, PARAM_REAL32),
         }
     for name, value in settings.params.items():
@@ -358,6 +438,9 @@ class MockVehicle:
         self.armed = bool(settings.armed_at_boot)
         self.custom_mode = self.boot_mode
         self.target: Target | None = None
+        #: ArduPilot after GUID_TIMEOUT: the level target flown instead of ``target`` (made at the timeout)
+        self._level_target: Target | None = None
+        self.attitude_sp_q: np.ndarray | None = None  #: the attitude flown in the last step (w, x, y, z), or None
         self.last_setpoint_t: float | None = None  #: sim time of the last setpoint that counts for the timeouts [s]
         self.rate_sp_rad_s = np.zeros(3)  #: the body-rate setpoint flown in the last step [rad/s]
         self.thrust = 0.0  #: the thrust flown in the last step [-]
@@ -370,9 +453,9 @@ class MockVehicle:
         self.obeyed_since_boot = 0  #: setpoints obeyed since the last (re)boot
         self._boot_step = 0  #: step_index of the last (re)boot: time_boot_ms counts from there
         self.events: list[str] = []
-        self.intervals_steps: dict[int, int] = {}
+        self.intervals_steps: dict[int, int | float] = {}  #: stream interval in steps (``_interval_steps``)
         for msg_id, interval_s in DEFAULT_INTERVALS_S[self.flavor].items():
-            self.intervals_steps[msg_id] = self._steps(interval_s)
+            self.intervals_steps[msg_id] = _interval_steps(interval_s, self.dt_s)
         self._heartbeat_steps = self._steps(1.0)
         self._rngs: tuple[np.random.Generator, ...] | None = None  #: (noise, outgoing loss, incoming loss), lazily
         latency_steps = max(0, round(settings.latency_s / self.dt_s))
@@ -406,10 +489,10 @@ class MockVehicle:
         self.obeyed_since_boot = 0
         self.armed = False
         self.custom_mode = self.boot_mode
-        self.target = None
+        self.target = self._level_target = self.attitude_sp_q = None
         self.last_setpoint_t = None
         self.rate_loop.reset()
-        self.intervals_steps = {m: self._steps(i) for m, i in DEFAULT_INTERVALS_S[self.flavor].items()}
+        self.intervals_steps = {m: _interval_steps(i, self.dt_s) for m, i in DEFAULT_INTERVALS_S[self.flavor].items()}
 
     @property
     def mode_name(self) -> str:
@@ -450,18 +533,24 @@ class MockVehicle:
 
     @property
     def rate_limit_rad_s(self) -> np.ndarray:
-        """Setpoint limits from the MC_*RATE_MAX / ATC_RATE_*_MAX parameters [rad/s] (HARD_RATE_LIMIT_DEG_S where 0)."""
-        return self._rate_limits()[1].copy()
+        """The attitude loop's output limits from MC_*RATE_MAX / ATC_RATE_*_MAX [rad/s]: PX4 HARD_RATE_LIMIT_DEG_S
+        where 0; ArduPilot inf where 0 (no limit). Body-rate setpoints are flown as sent, by neither limited."""
+        lim = self._rate_limits()[1]
+        return lim.copy() if self.flavor == PX4 else np.where(lim > 0.0, lim, np.inf)
 
     def _rate_limits(self) -> tuple[tuple[float, ...], np.ndarray, np.ndarray]:
-        """(the three parameter values, +limit, -limit) [rad/s], recomputed only when a parameter changed."""
+        """(the three parameter values, +limit, -limit) [rad/s], recomputed only when a parameter changed; PX4: 0 or
+        above the ceiling means HARD_RATE_LIMIT_DEG_S; ArduPilot: 0 stays 0 (``ardupilot_ang_vel_limit``'s no
+        limit)."""
         roll, pitch, yaw = RATE_LIMIT_PARAMS[self.flavor]
         params = self.params
         values = (params[roll][0], params[pitch][0], params[yaw][0])
         cached = self._rate_limit
         if cached is None or cached[0] != values:
             deg = np.array(values)
-            lim = np.deg2rad(np.where((deg > 0.0) & (deg < HARD_RATE_LIMIT_DEG_S), deg, HARD_RATE_LIMIT_DEG_S))
+            if self.flavor == PX4:
+                deg = np.where((deg > 0.0) & (deg < HARD_RATE_LIMIT_DEG_S), deg, HARD_RATE_LIMIT_DEG_S)
+            lim = np.deg2rad(deg)
             cached = self._rate_limit = (values, lim, -lim)
         return cached
 
@@ -525,7 +614,7 @@ class MockVehicle:
         if not self.in_offboard or type_mask & MASK_THROTTLE_IGNORE:
             return False
         if any(ignored) and not all(ignored):  # rates ill-defined: Copter re-inits guided (hold) and drops it
-            self.target = None
+            self.target = self._level_target = None
             return False
         rates = np.zeros(3) if all(ignored) else rates
         climb = None
@@ -536,6 +625,7 @@ class MockVehicle:
             climb = (x - 0.5) * 2.0 * (AP_SPEED_UP_M_S if x > 0.5 else AP_SPEED_DN_M_S)
             thrust = self.param("MOT_THST_HOVER")  # no vertical model: the climb-rate loop holds hover thrust
         self.target = Target(rates, thrust, attitude, self.t_s, climb)
+        self._level_target = None
         self.last_setpoint_t = self.t_s
         self.setpoints_obeyed += 1
         self.obeyed_since_boot += 1
@@ -547,11 +637,11 @@ class MockVehicle:
         if command_id == MAV_CMD_COMPONENT_ARM_DISARM:
             return self.arm_disarm(p[0], p[1])
         if command_id == MAV_CMD_DO_SET_MODE:
+            if self.flavor == PX4:
+                return self.px4_set_mode(param_int(p[0]), param_int(p[1]), param_int(p[2]))
             if not param_int(p[0]) & FLAG_CUSTOM:
                 return MAV_RESULT_DENIED
-            main, sub = param_int(p[1]), param_int(p[2])
-            custom = px4_custom_mode(main, sub) if self.flavor == PX4 else main
-            return self.set_custom_mode(custom)
+            return self.set_custom_mode(param_int(p[1]))
         if command_id == MAV_CMD_SET_MESSAGE_INTERVAL:
             return self.set_message_interval(param_int(p[0]), p[1])
         return None
@@ -572,23 +662,39 @@ class MockVehicle:
         """Switch to a flavour custom_mode (PX4 main << 16 | sub << 24, ArduPilot mode number); the MAV_RESULT."""
         if self.flavor == PX4:
             main, sub = px4_mode_of(custom_mode)
-            if main not in PX4_MAIN_MODES or (main == PX4_AUTO and sub not in PX4_AUTO_SUB_MODES):
-                return MAV_RESULT_DENIED
-            custom_mode = px4_custom_mode(main, sub if main == PX4_AUTO else 0)
-            if main == PX4_OFFBOARD and not self._px4_setpoint_fresh():
-                return MAV_RESULT_TEMPORARILY_REJECTED
-        elif custom_mode not in ARDUPILOT_MODES:
+            return self.px4_set_mode(FLAG_CUSTOM, main, sub)
+        if custom_mode not in ARDUPILOT_MODES:
             return MAV_RESULT_FAILED
+        self._switch_mode(custom_mode)
+        return MAV_RESULT_ACCEPTED
+
+    def px4_set_mode(self, base_mode: int, main: int, sub: int) -> int:
+        """PX4's DO_SET_MODE (and SET_MODE, which PX4 turns into it), as Commander's ``handle_command`` answers it:
+        a mode it refuses (OFFBOARD without a recent setpoint, an AUTO sub mode it does not handle) is
+        TEMPORARILY_REJECTED; one naming no mode it handles is ACCEPTED and changes nothing."""
+        custom_mode = px4_requested_mode(base_mode, main, sub)
+        if custom_mode is None:
+            return MAV_RESULT_ACCEPTED
+        if custom_mode == PX4_UNSUPPORTED_MODE:
+            return MAV_RESULT_TEMPORARILY_REJECTED
+        if px4_mode_of(custom_mode)[0] == PX4_OFFBOARD and not self._px4_setpoint_fresh():
+            return MAV_RESULT_TEMPORARILY_REJECTED
+        self._switch_mode(custom_mode)
+        return MAV_RESULT_ACCEPTED
+
+    def _switch_mode(self, custom_mode: int) -> None:
         if custom_mode != self.custom_mode:
             self._event(f"mode {self.mode_name} -> {mode_name(self.flavor, custom_mode)}")
             entering_guided = self.flavor == ARDUPILOT and custom_mode in AP_GUIDED_MODES
             self.custom_mode = custom_mode
             if entering_guided:  # ArduPilot starts guided holding attitude: old targets are forgotten
-                self.target = None
-        return MAV_RESULT_ACCEPTED
+                self.target = self._level_target = None
 
     def _px4_setpoint_fresh(self) -> bool:
-        return self.last_setpoint_t is not None and self.t_s - self.last_setpoint_t <= PX4_OFFBOARD_FRESH_S + 1e-9
+        """PX4 offers OFFBOARD only while the offboard signal is recent: a setpoint within COM_OF_LOSS_T
+        (offboardCheck.cpp ``data_is_recent``)."""
+        last = self.last_setpoint_t
+        return last is not None and self.t_s - last <= self.param("COM_OF_LOSS_T") + 1e-9
 
     def set_message_interval(self, msg_id: int, interval_us: float) -> int:
         """MAV_CMD_SET_MESSAGE_INTERVAL: interval [us], -1 = stop, 0 = the flavour's default; the MAV_RESULT."""
@@ -603,9 +709,9 @@ class MockVehicle:
             if default is None:
                 self.intervals_steps.pop(msg_id, None)
             else:
-                self.intervals_steps[msg_id] = self._steps(default)
+                self.intervals_steps[msg_id] = _interval_steps(default, self.dt_s)
         else:
-            self.intervals_steps[msg_id] = self._steps(interval_us * 1e-6)
+            self.intervals_steps[msg_id] = _interval_steps(interval_us * 1e-6, self.dt_s)
         return MAV_RESULT_ACCEPTED
 
     def message_interval_us(self, msg_id: int) -> int:
@@ -667,29 +773,55 @@ class MockVehicle:
         if self.flavor == PX4 and self.in_offboard:
             loss_s = self.param("COM_OF_LOSS_T")
             if self.last_setpoint_t is None or self.t_s - self.last_setpoint_t > loss_s + 1e-9:
-                self._event(f"offboard lost (no setpoint for {loss_s:g} s) -> AUTO.LOITER")
-                self.custom_mode = px4_custom_mode(PX4_AUTO, PX4_AUTO_LOITER)
+                action = int(self.param("COM_OBL_RC_ACT"))
+                custom_mode = px4_custom_mode(*PX4_OFFBOARD_LOSS_MODES[action])
+                name = mode_name(PX4, custom_mode)
+                self._event(f"offboard lost (no setpoint for {loss_s:g} s) -> {name} (COM_OBL_RC_ACT {action})")
+                self.custom_mode = custom_mode
 
     def _following(self) -> Target | None:
-        """The target flown now, or None (hold: zero rates)."""
-        if not self.in_offboard or self.target is None:
+        """The target flown now, or None (hold: zero rates). ArduPilot past GUID_TIMEOUT: the level target."""
+        target = self.target
+        if target is None or not self.in_offboard:
             return None
-        if self.flavor == ARDUPILOT and self.t_s - self.target.t_s > self.param("GUID_TIMEOUT") + 1e-9:
-            return None
-        return self.target
+        if self.flavor == ARDUPILOT:
+            if self._level_target is not None:  # timed out: level until the next setpoint, whatever GUID_TIMEOUT is
+                return self._level_target
+            if self.t_s - target.t_s > self.param("GUID_TIMEOUT") + 1e-9:
+                return self._make_level_target()
+        return target
+
+    def _make_level_target(self) -> Target:
+        """ArduCopter's guided timeout (mode_guided.cpp ``angle_control_run``): the attitude target becomes level at
+        the current yaw, the rates zero, the climb rate zero (hover thrust: the mock has no vertical model).
+        ArduPilot keeps the yaw of its own attitude target; the mock, which keeps none for rate setpoints, takes the
+        vehicle's."""
+        self._event(f"guided timeout (no setpoint for {self.param('GUID_TIMEOUT'):g} s) -> level, yaw held")
+        level = euler_to_quaternion(np.array((0.0, 0.0, float(self.state.euler_rad[2]))))
+        self._level_target = Target(np.zeros(3), self.param("MOT_THST_HOVER"), level, self.t_s, 0.0)
+        return self._level_target
 
     def flown_setpoint(self) -> tuple[np.ndarray, float]:
-        """The body-rate setpoint [rad/s] and thrust [-] the autopilot flies now."""
+        """The body-rate setpoint [rad/s] and thrust [-] the autopilot flies now. Body rates are flown as sent
+        (PX4's mc_rate_control and ArduPilot's rate input take them unclipped); an attitude adds the attitude
+        loop's correction, which PX4 clips (with the rates) to MC_*RATE_MAX and ArduPilot (alone) to
+        ATC_RATE_*_MAX (0: no limit)."""
         target = self._following()
         if target is None:
+            self.attitude_sp_q = None
             hover = self.param("MPC_THR_HOVER" if self.flavor == PX4 else "MOT_THST_HOVER")
             return np.zeros(3), (hover if self.armed else 0.0)
-        rates = target.rates_rad_s
-        if target.attitude_q is not None:
+        rates, q_sp = target.rates_rad_s, target.attitude_q
+        self.attitude_sp_q = q_sp
+        if q_sp is not None:
             q = euler_to_quaternion(self.state.euler_rad)
-            rates = rates + attitude_error_rates(q, target.attitude_q, np.array(ATTITUDE_P[self.flavor]))
-        _, lim, neg = self._rate_limits()
-        return np.minimum(np.maximum(rates, neg), lim), (target.thrust if self.armed else 0.0)  # np.clip, cheaper
+            correction = attitude_error_rates(q, q_sp, np.array(ATTITUDE_P[self.flavor]))
+            _, lim, neg = self._rate_limits()
+            if self.flavor == PX4:  # mc_att_control: the rate setpoint it outputs is constrained to MC_*RATE_MAX
+                rates = np.minimum(np.maximum(rates + correction, neg), lim)  # np.clip, cheaper
+            else:  # attitude_controller_run_quat: ang_vel_limit on the correction, then the feed-forward added
+                rates = ardupilot_ang_vel_limit(correction, tuple(lim.tolist())) + rates
+        return rates, (target.thrust if self.armed else 0.0)
 
     def step(self, truth: bool = False) -> StepRecord:
         """Advance the sim by one physics step dt_s; ``truth`` also computes the true d and Delta for the log
@@ -764,7 +896,12 @@ class MockVehicle:
         intervals = self.intervals_steps
         for msg_id in STREAMABLE:  # a loop, not a comprehension: this runs before every ATTITUDE
             n = intervals.get(msg_id)
-            if n is not None and k % n == 0:
+            if n is None:
+                continue
+            if type(n) is int:
+                if k % n == 0:
+                    due.append(msg_id)
+            elif math.floor(k / n) != math.floor((k - 1) / n):  # a fractional interval: its multiple was passed
                 due.append(msg_id)
         return due
 

@@ -17,6 +17,7 @@ client's answer waited.
 from __future__ import annotations
 
 import importlib
+import struct
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -32,6 +33,7 @@ from sitl_mock.vehicle import (
     MSG_ATTITUDE_TARGET,
     MSG_HEARTBEAT,
     MSG_SYS_STATUS,
+    PARAM_INT32,
     MockVehicle,
 )
 
@@ -44,13 +46,18 @@ MAV_CMD_REQUEST_MESSAGE = mavlink.MAV_CMD_REQUEST_MESSAGE  # 512
 MAV_CMD_GET_MESSAGE_INTERVAL = mavlink.MAV_CMD_GET_MESSAGE_INTERVAL  # 510
 MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES  # 520
 
-#: AUTOPILOT_VERSION.capabilities announced.
+#: AUTOPILOT_VERSION.capabilities announced (both flavours).
 CAPABILITIES = (
     mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
     | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
     | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
     | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
 )
+#: ... per flavour: PX4 also announces PARAM_ENCODE_BYTEWISE (its AUTOPILOT_VERSION stream does), and encodes so.
+FLAVOR_CAPABILITIES = {
+    PX4: CAPABILITIES | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE,
+    ARDUPILOT: CAPABILITIES,
+}
 #: flight_sw_version (major << 24 | minor << 16 | patch << 8 | FIRMWARE_VERSION_TYPE_OFFICIAL).
 FLIGHT_SW_VERSION = {PX4: (1 << 24) | (14 << 16) | 255, "ardupilot": (4 << 24) | (5 << 16) | 255}
 #: Sensors announced (present, enabled and healthy) in SYS_STATUS.
@@ -99,6 +106,22 @@ class Setpoint(NamedTuple):
 DIALECTS = {PX4: "pymavlink.dialects.v20.common", ARDUPILOT: "pymavlink.dialects.v20.ardupilotmega"}
 
 
+def param_to_wire(flavor: str, value: float, param_type: int) -> float:
+    """PARAM_VALUE's float field for a parameter: PX4 copies an INT32's bytes into it (bytewise encoding,
+    mavlink_parameters.cpp), ArduPilot (and every REAL32) sends the number itself."""
+    if flavor == PX4 and param_type == PARAM_INT32:
+        return struct.unpack("<f", struct.pack("<i", int(value)))[0]
+    return float(value)
+
+
+def param_from_wire(flavor: str, value: float, param_type: int) -> float:
+    """The number a PARAM_SET's float field carries for a parameter of ``param_type`` (``param_to_wire``'s
+    inverse): PX4 reads an INT32's bytes from it."""
+    if flavor == PX4 and param_type == PARAM_INT32:
+        return float(struct.unpack("<i", struct.pack("<f", value))[0])
+    return float(value)
+
+
 class Codec:
     """One MAVLink 2 endpoint (system ``sysid``, component 1) speaking ``flavor``'s dialect: ``decode`` datagrams,
     ``pack`` messages."""
@@ -110,6 +133,7 @@ class Codec:
         self._pymavlink_check_signature = self.mav.check_signature
         self.mav.check_signature = self._check_signature
         self.sysid = int(sysid)
+        self.flavor = flavor
         self._builders = {
             MSG_HEARTBEAT: self.heartbeat,
             MSG_SYS_STATUS: self.sys_status,
@@ -257,10 +281,11 @@ class Codec:
 
     @staticmethod
     def _target_attitude(v: MockVehicle) -> tuple[int, list[float]]:
-        """ATTITUDE_TARGET's type_mask and q: the attitude flown, or the measured one with ATTITUDE_IGNORE."""
-        target = v.target
-        if target is not None and target.attitude_q is not None and v.in_offboard:
-            return 0, [float(x) for x in target.attitude_q]
+        """ATTITUDE_TARGET's type_mask and q: the attitude flown (a setpoint's, or ArduPilot's level target after
+        GUID_TIMEOUT), or the measured one with ATTITUDE_IGNORE."""
+        q_sp = v.attitude_sp_q
+        if q_sp is not None:
+            return 0, [float(x) for x in q_sp]
         return MASK_ATTITUDE_IGNORE, euler_to_quaternion(v.measured.euler_rad).tolist()
 
     def telemetry(self, v: MockVehicle, msg_id: int) -> Any | None:
@@ -269,9 +294,8 @@ class Codec:
         return None if build is None else build(v)
 
     def autopilot_version(self, v: MockVehicle) -> Any:
-        return self.mav.autopilot_version_encode(
-            CAPABILITIES, FLIGHT_SW_VERSION[v.flavor], 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, self.sysid
-        )
+        caps, version, uid = FLAVOR_CAPABILITIES[v.flavor], FLIGHT_SW_VERSION[v.flavor], self.sysid
+        return self.mav.autopilot_version_encode(caps, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, uid)
 
     # ------------------------------------------------------------------ replies
 
@@ -280,7 +304,9 @@ class Codec:
         return self.mav.command_ack_encode(int(command), int(result), 0, 0, int(target_system), int(target_component))
 
     def param_value(self, name: str, value: float, param_type: int, count: int, index: int) -> Any:
-        return self.mav.param_value_encode(name.encode("ascii"), float(value), int(param_type), count, index)
+        """PARAM_VALUE, the value encoded as the flavour does (``param_to_wire``)."""
+        wire_value = param_to_wire(self.flavor, value, param_type)
+        return self.mav.param_value_encode(name.encode("ascii"), wire_value, int(param_type), count, index)
 
     def message_interval(self, msg_id: int, interval_us: int) -> Any:
         return self.mav.message_interval_encode(int(msg_id), int(interval_us))

@@ -140,12 +140,13 @@ def test_outage_shorter_than_stale_timeout():
 
 def test_outage_longer_than_stale_timeout():
     """3 s without telemetry (realtime): the client stops with stale-telemetry after 0.5 s; the mock, with no
-    setpoint for COM_OF_LOSS_T = 1 s, falls back to AUTO.LOITER by itself (the offboard-loss failsafe)."""
+    setpoint for COM_OF_LOSS_T = 1 s, falls back by itself to the mode COM_OBL_RC_ACT names (0, PX4's default:
+    Position mode, POSCTL; the offboard-loss failsafe)."""
     result, out = fly_with_faults({"outage_start_s": 2.5, "outage_duration_s": 3.0}, 600.0, lockstep=False, after_s=1.0)
     assert result.stop_reason is StopReason.STALE_TELEMETRY, result.message
     assert result.engaged
-    assert "offboard lost (no setpoint for 1 s) -> AUTO.LOITER" in out
-    assert summary_of(out).group(3) == "AUTO.LOITER"
+    assert "offboard lost (no setpoint for 1 s) -> POSCTL (COM_OBL_RC_ACT 0)" in out
+    assert summary_of(out).group(3) == "POSCTL"
 
 
 def test_reboot_mid_flight():

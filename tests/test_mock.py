@@ -74,7 +74,7 @@ def test_px4_offboard_rules_and_loss_failsafe(demo_cfg):
     assert v.set_attitude_target(RATES_ONLY, [1, 0, 0, 0], [0.5, 0, 0], 0.5) is False  # stored, not flown yet
     run_for(v, 0.2)
     assert np.all(v.rate_sp_rad_s == 0.0)  # POSCTL holds: zero rates
-    assert v.command(176, (1, 6, 0)) == MAV_RESULT_ACCEPTED  # the setpoint is 0.2 s old (< 0.5 s)
+    assert v.command(176, (1, 6, 0)) == MAV_RESULT_ACCEPTED  # the setpoint is 0.2 s old (< COM_OF_LOSS_T)
     assert v.custom_mode == OFFBOARD
     v.set_attitude_target(RATES_ONLY, [1, 0, 0, 0], [0.5, 0, 0], 0.5)
     t_sp = v.t_s
@@ -82,14 +82,16 @@ def test_px4_offboard_rules_and_loss_failsafe(demo_cfg):
     assert v.rate_sp_rad_s[0] == pytest.approx(0.5)
     while v.custom_mode == OFFBOARD and v.t_s < 3.0:
         v.step()
-    assert v.custom_mode == AUTO_LOITER
+    assert v.custom_mode == POSCTL  # COM_OBL_RC_ACT 0 (PX4's default): Position mode
     assert v.t_s - t_sp == pytest.approx(1.0 + 2 * v.dt_s, abs=1e-9)  # switched in the first step beyond 1 s
     assert np.all(v.rate_sp_rad_s == 0.0)
-    assert any("AUTO.LOITER" in e for e in v.events)
+    assert any("-> POSCTL (COM_OBL_RC_ACT 0)" in e for e in v.events)
     assert v.command(176, (1, 6, 0)) == MAV_RESULT_TEMPORARILY_REJECTED  # the last setpoint is stale now
 
 
-def test_px4_rate_limit_and_disarmed_plant_is_still(demo_cfg):
+def test_px4_body_rates_are_not_clipped_and_disarmed_plant_is_still(demo_cfg):
+    """PX4's mc_rate_control takes an offboard body-rate setpoint as it is: MC_*RATE_MAX do not clip it (they limit
+    the attitude controller's output, ``test_px4_attitude_loop_output_is_clipped_to_mc_rate_max``)."""
     v = make_vehicle(demo_cfg, PX4)
     v.set_attitude_target(RATES_ONLY, [1, 0, 0, 0], [10.0, -10.0, 10.0], 0.5)
     v.command(176, (1, 6, 0))
@@ -98,10 +100,10 @@ def test_px4_rate_limit_and_disarmed_plant_is_still(demo_cfg):
     v.command(400, (1, 0))
     v.set_attitude_target(RATES_ONLY, [1, 0, 0, 0], [10.0, -10.0, 10.0], 0.5)
     v.step()
-    assert v.rate_sp_rad_s == pytest.approx(np.deg2rad([220.0, -220.0, 200.0]))
+    assert v.rate_sp_rad_s.tolist() == [10.0, -10.0, 10.0]  # 573 deg/s, beyond MC_*RATE_MAX 220/220/200
     assert v.set_param("MC_ROLLRATE_MAX", 90.0)
     v.step()
-    assert v.rate_sp_rad_s[0] == pytest.approx(np.pi / 2)
+    assert v.rate_sp_rad_s[0] == 10.0
 
 
 def test_px4_rate_setpoint_is_tracked(demo_cfg):
@@ -141,8 +143,10 @@ def test_ardupilot_guided_rules(demo_cfg):
     assert v.rate_sp_rad_s[0] == pytest.approx(0.5) and v.thrust == pytest.approx(0.7)  # GUID_OPTIONS 8: thrust
     run_for(v, 3.0)
     assert v.rate_sp_rad_s[0] == pytest.approx(0.5)  # GUID_TIMEOUT is 3 s: still within it
+    assert v.state.euler_rad[0] > 1.0  # rolled by the 0.5 rad/s for 3 s
     run_for(v, 0.02)
-    assert np.all(v.rate_sp_rad_s == 0.0) and v.custom_mode == 20  # timed out: hold, mode kept
+    assert v.custom_mode == 20 and v.rate_sp_rad_s[0] < -1.0  # timed out, mode kept: levelling, not holding the tilt
+    assert v.thrust == pytest.approx(v.param("MOT_THST_HOVER"))  # climb-rate control, zero climb
     for sent, flown in ((1.5, 1.0), (-1.5, -1.0), (-0.25, -0.25)):  # thrust semantics: clipped to [-1, 1]
         assert v.set_attitude_target(RATES_ONLY, [1, 0, 0, 0], [0.5, 0, 0], sent) is True
         assert v.target.thrust == flown and v.target.climb_rate_m_s is None
@@ -158,11 +162,16 @@ def test_streams_per_flavor(demo_cfg):
     px4, ap = make_vehicle(demo_cfg, PX4), make_vehicle(demo_cfg, ARDUPILOT)
     assert MSG_ATTITUDE in px4.due_messages() and px4.attitude_streaming
     assert ap.due_messages() == [0, 1] and not ap.attitude_streaming  # heartbeat + SYS_STATUS only
-    due = []
+    due, quaternion = [], []
     for _ in range(10):
         px4.step()
         due.append(MSG_ATTITUDE in px4.due_messages())
-    assert due == [False, False, False, False, True] * 2  # 50 Hz at dt = 4 ms
+        quaternion.append(MSG_ATTITUDE_QUATERNION in px4.due_messages())
+    assert due == [False, False, True, False, True] * 2  # 100 Hz at dt = 4 ms: every 12, 8, 12, 8 ms
+    assert quaternion == [False, False, False, False, True] * 2  # 50 Hz
+    assert (
+        px4.message_interval_us(MSG_ATTITUDE) == 10_000 and px4.message_interval_us(MSG_ATTITUDE_QUATERNION) == 20_000
+    )
     assert ap.set_message_interval(MSG_ATTITUDE, 4000) == MAV_RESULT_ACCEPTED
     ap.step()
     assert MSG_ATTITUDE in ap.due_messages() and MSG_ATTITUDE_QUATERNION not in ap.due_messages()
@@ -210,10 +219,10 @@ def test_mock_never_imports_the_controller():
 class Mock:
     """A mock subprocess and a pymavlink client (udpin on a free loopback port) talking to it."""
 
-    def __init__(self, flavor: str, *extra: str) -> None:
+    def __init__(self, flavor: str, *extra: str, clock: str = "--lockstep") -> None:
         self.conn = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=255, source_component=190)
         port = self.conn.port.getsockname()[1]
-        args = ["--flavor", flavor, "--lockstep", "--bind", "127.0.0.1:0", "--target", f"127.0.0.1:{port}"]
+        args = ["--flavor", flavor, clock, "--bind", "127.0.0.1:0", "--target", f"127.0.0.1:{port}"]
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "sitl_mock", *args, "--duration", "120", *extra],
             cwd=ROOT,
@@ -271,8 +280,8 @@ class Mock:
 def mock():
     started = []
 
-    def start(flavor: str, *extra: str) -> Mock:
-        m = Mock(flavor, *extra)
+    def start(flavor: str, *extra: str, clock: str = "--lockstep") -> Mock:
+        m = Mock(flavor, *extra, clock=clock)
         started.append(m)
         return m
 
@@ -284,8 +293,20 @@ def mock():
 @pytest.mark.parametrize(
     ("flavor", "autopilot", "custom_mode", "force", "params"),
     [
-        (PX4, 12, POSCTL, 21196, {"COM_OF_LOSS_T": 1.0, "MC_ROLLRATE_MAX": 220.0, "MC_YAWRATE_MAX": 200.0}),
-        (ARDUPILOT, 3, 0, 2989, {"GUID_OPTIONS": 8.0, "GUID_TIMEOUT": 3.0, "ATC_RATE_R_MAX": 220.0}),
+        (
+            PX4,
+            12,
+            POSCTL,
+            21196,
+            {"COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 0.0, "MC_ROLLRATE_MAX": 220.0, "MC_YAWRATE_MAX": 200.0},
+        ),
+        (
+            ARDUPILOT,
+            3,
+            0,
+            2989,
+            {"GUID_OPTIONS": 8.0, "GUID_TIMEOUT": 3.0, "ATC_RATE_R_MAX": 0.0, "ATC_RATE_Y_MAX": 0.0},
+        ),
     ],
 )
 def test_heartbeat_arming_and_params(mock, flavor, autopilot, custom_mode, force, params):
@@ -326,7 +347,7 @@ def test_message_interval_changes_attitude_rate(mock):
         times = [m.recv("ATTITUDE", cond=lambda a, t0=t0: a.time_boot_ms > t0).time_boot_ms for _ in range(4)]
         return set(np.diff(times))
 
-    assert spacing_ms() == {20}  # PX4 streams 50 Hz by default
+    assert spacing_ms() <= {8, 12}  # PX4's onboard link streams 100 Hz by default: 12, 8, 12, ... ms at 4 ms steps
     assert m.command(511, 30, 100_000).result == 0
     time.sleep(0.15)
     m.conn.recv_match(type="ATTITUDE", blocking=False)  # drop what was already on the way
@@ -374,8 +395,8 @@ def test_constant_rate_setpoint_moves_the_attitude(mock):
     assert target.type_mask == RATES_ONLY and target.thrust == pytest.approx(0.5)
     assert [target.body_roll_rate, target.body_pitch_rate, target.body_yaw_rate] == pytest.approx([0.5, -0.3, 0.4])
     m.fly(3, (10.0, 0.0, 0.0))
-    limited = m.recv("ATTITUDE_TARGET", cond=lambda t: t.body_roll_rate > 1.0)
-    assert limited.body_roll_rate == pytest.approx(np.deg2rad(220.0), rel=1e-5)  # MC_ROLLRATE_MAX
+    fast = m.recv("ATTITUDE_TARGET", cond=lambda t: t.body_roll_rate > 1.0)
+    assert fast.body_roll_rate == pytest.approx(10.0)  # flown as sent: MC_ROLLRATE_MAX (220 deg/s) does not clip it
 
 
 def test_px4_offboard_loss_failsafe(mock):
@@ -389,7 +410,8 @@ def test_px4_offboard_loss_failsafe(mock):
     t_last = seen[-1].time_boot_ms  # the sim time at which our last setpoint arrived
     zero = m.recv("ATTITUDE_TARGET", timeout=5.0, cond=lambda t: t.time_boot_ms > t_last and t.body_roll_rate == 0)
     assert 1000 <= zero.time_boot_ms - t_last <= 1000 + 3 * DT_MS  # COM_OF_LOSS_T = 1 s of sim time
-    assert m.recv("HEARTBEAT", timeout=3.0, cond=lambda h: h.custom_mode != OFFBOARD).custom_mode == AUTO_LOITER
+    # COM_OBL_RC_ACT 0, PX4's default: Position mode
+    assert m.recv("HEARTBEAT", timeout=3.0, cond=lambda h: h.custom_mode != OFFBOARD).custom_mode == POSCTL
 
 
 def test_ardupilot_obeys_setpoints_only_in_guided(mock):
@@ -449,7 +471,8 @@ def test_unused_command_params_may_be_nan(demo_cfg):
     assert v.set_attitude_target(RATES_ONLY, [1, 0, 0, 0], [0.3, 0, 0], 0.5) is False
     assert v.command(176, (1, 6, 0, nan, nan, nan, nan)) == MAV_RESULT_ACCEPTED and v.custom_mode == OFFBOARD
     assert v.command(176, (129, 4, 3, nan, nan, nan, nan)) == MAV_RESULT_ACCEPTED and v.custom_mode == AUTO_LOITER
-    assert v.command(176, (nan, 6, 0)) == denied  # no CUSTOM_MODE_ENABLED
+    # no CUSTOM_MODE_ENABLED and no base-mode flag: PX4's Commander picks no mode, ACCEPTED, nothing changes
+    assert v.command(176, (nan, 6, 0)) == MAV_RESULT_ACCEPTED and v.custom_mode == AUTO_LOITER
     assert v.command(511, (30, nan, nan)) == denied  # an interval must be given
     assert v.command(511, (nan, 1e6, nan)) == unsupported  # id 0 (HEARTBEAT) is not a stream
     assert v.command(400, (nan, nan)) == denied and v.armed  # arming needs param1 0 or 1

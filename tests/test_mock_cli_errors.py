@@ -112,7 +112,7 @@ def test_an_unusable_address_is_refused_naming_the_option(args, message):
         ),
         ("GUID_TIMEOUT=nan", "--param GUID_TIMEOUT=nan: must be a finite number"),
         ("ATC_RATE_R_MAX=1e400", "--param ATC_RATE_R_MAX=1e400: must be a finite number"),
-        ("ATC_RATE_R_MAX=5000", "--param ATC_RATE_R_MAX=5000: must be in 0..1800"),
+        ("ATC_RATE_R_MAX=1081", "--param ATC_RATE_R_MAX=1081: must be in 0..1080"),
         ("MOT_THST_HOVER=-0.1", "--param MOT_THST_HOVER=-0.1: must be in 0..1"),
         ("GUID_OPTIONS=8.5", "--param GUID_OPTIONS=8.5: must be an integer"),
     ],
@@ -123,7 +123,7 @@ def test_a_bad_param_is_refused_naming_the_item(item, message):
 
 
 def test_good_params_boot_and_names_may_be_lower_case():
-    done = run_mock("--param", "guid_options=0", "--param", "GUID_TIMEOUT=0.5", "--param", "ATC_RATE_Y_MAX=1800")
+    done = run_mock("--param", "guid_options=0", "--param", "GUID_TIMEOUT=0.5", "--param", "ATC_RATE_Y_MAX=1080")
     assert done.returncode == 0, done.stderr
     assert "stopped (duration)" in done.stdout
 
@@ -136,3 +136,25 @@ def test_boot_params_are_checked_in_process_too():
     with pytest.raises(ValueError, match=r"parameter COM_OF_LOSS_T=61: must be in 0\.\.60"):
         MockVehicle(settings_from_config(cfg, PX4, params={"COM_OF_LOSS_T": 61}))
     assert MockVehicle(settings_from_config(cfg, PX4, params={"COM_OF_LOSS_T": 60})).param("COM_OF_LOSS_T") == 60
+
+
+@pytest.mark.parametrize(
+    ("flavor", "item", "message"),
+    [
+        (PX4, "COM_OBL_RC_ACT=6", "--param COM_OBL_RC_ACT=6: must be in 0..5"),  # Terminate: not simulated
+        (PX4, "COM_OBL_RC_ACT=1.5", "--param COM_OBL_RC_ACT=1.5: must be an integer"),
+        (PX4, "MC_ROLLRATE_MAX=1801", "--param MC_ROLLRATE_MAX=1801: must be in 0..1800"),
+        (ARDUPILOT, "ATC_RATE_Y_MAX=1800", "--param ATC_RATE_Y_MAX=1800: must be in 0..1080"),
+    ],
+    ids=["obl-terminate", "obl-fraction", "px4-rate-max", "ardupilot-rate-max"],
+)
+def test_boot_ranges_are_the_autopilots(flavor, item, message):
+    """The boot ranges are the real ones: ArduPilot's ATC_RATE_*_MAX @Range 0 1080 (not PX4's 1800), PX4's
+    COM_OBL_RC_ACT the simulated actions 0..5."""
+    assert_refused(run_mock("--param", item, flavor=flavor), message)
+
+
+def test_rate_limits_at_the_top_of_their_range_boot():
+    for flavor, item in ((ARDUPILOT, "ATC_RATE_R_MAX=1080"), (PX4, "MC_YAWRATE_MAX=1800"), (PX4, "COM_OBL_RC_ACT=5")):
+        done = run_mock("--param", item, flavor=flavor)
+        assert done.returncode == 0 and "stopped (duration)" in done.stdout, (item, done.stderr)

@@ -16,6 +16,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -163,7 +164,7 @@ def test_signing_in_process(servers):
     assert not v.armed and s.bad_signature == 4
     sent.clear()
     for _ in range(5):
-        s._step()  # PX4 streams ATTITUDE at 50 Hz from boot
+        s._step()  # PX4 streams ATTITUDE at 100 Hz from boot
     assert sent and all(d[0] == 0xFD and d[2] & mavlink.MAVLINK_IFLAG_SIGNED for d in sent)
     good, bad = mavlink.MAVLink(None), mavlink.MAVLink(None)
     good.signing.secret_key, bad.signing.secret_key = key, other
@@ -239,15 +240,22 @@ def test_signing_over_the_wire(tmp_path):
 
 
 def test_parameters_are_range_checked(servers):
-    """PARAM_SET with NaN / inf / out-of-range values is refused and counted; a rate limit of 0 means the hard
-    ceiling (1800 deg/s), never no limit at all."""
+    """PARAM_SET with NaN / inf / out-of-range values is refused and counted. PX4: a MC_*RATE_MAX of 0 means the
+    hard ceiling (1800 deg/s) of the attitude loop's output. ArduPilot: ATC_RATE_*_MAX in 0..1080 (its @Range),
+    0 (its default) is no limit."""
     s, _ = servers()
     v = s.vehicle
     for value in (math.nan, math.inf, -1.0, 5000.0):
         assert not v.set_param("MC_ROLLRATE_MAX", value)
     assert not v.set_param("MPC_THR_HOVER", 2.0) and v.params_rejected == 5
+    assert not v.set_param("COM_OBL_RC_ACT", 6.0) and v.params_rejected == 6  # Terminate: not simulated
     assert v.set_param("MC_ROLLRATE_MAX", 0.0)
     assert v.rate_limit_rad_s[0] == pytest.approx(math.radians(HARD_RATE_LIMIT_DEG_S))
+    ap, _ = servers("ardupilot")
+    w = ap.vehicle
+    assert w.param("ATC_RATE_R_MAX") == 0.0 and np.all(np.isinf(w.rate_limit_rad_s))
+    assert not w.set_param("ATC_RATE_R_MAX", 1081.0) and w.set_param("ATC_RATE_R_MAX", 1080.0)
+    assert w.rate_limit_rad_s[0] == pytest.approx(math.radians(1080.0)) and np.isinf(w.rate_limit_rad_s[1])
 
 
 def _fuzz_module():

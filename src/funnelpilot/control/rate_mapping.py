@@ -26,8 +26,12 @@ Substituting (M1) into the rate-loop model gives Gamma omega_dot ≈ u, hence
 i.e. the Gamma_dot omega term, the error of the first-order rate-loop model (its true dynamics, delay, the
 vehicle's inertia and disturbances) all land in Delta, where the USDE of eqs. (4)-(6) expects them.
 
-Limits. omega_sp is clipped to the rate limits +-omega_max,i (the autopilot clips it anyway). The Euler-angle
-acceleration that the clipped setpoint realises under the same model is
+Limits. omega_sp is clipped to the rate limits +-omega_max,i (the client's ``offboard.rate_limit_deg_s``, by
+default PX4's default MC_ROLLRATE_MAX / MC_PITCHRATE_MAX / MC_YAWRATE_MAX, 220/220/200 deg/s). That is the only
+clip: PX4 flies offboard body rates unclipped (mc_rate_control takes them as they are; MC_*RATE_MAX limit its
+attitude controller's output), and ArduPilot's ATC_RATE_*_MAX are 0, no limit, by default (and limit its attitude
+correction, not the GUIDED rate input). The Euler-angle acceleration that the clipped setpoint realises under the
+same model is
 
     u_applied = Gamma(Theta) T_r^-1 (omega_sp,clipped - omega),                                   (M2)
 
