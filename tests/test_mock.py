@@ -589,7 +589,9 @@ def test_lockstep_log_rows_wait_for_a_batch_with_a_fast_client_and_trickle_out_f
 def test_a_disturbance_that_fails_in_flight_stops_the_mock_naming_its_key(demo_cfg, tmp_path):
     """A disturbance valid at t = 0 that cannot be evaluated later (sqrt of a negative number from t = 0.5 s) ends
     the mock with status 2 and a message naming the config key, the text and the time; the log holds every step
-    flown before it."""
+    flown before it. Armed at boot, so that every step flies the disturbance (a disarmed mock evaluates it only for
+    the log's truth and ahead of a step, which in real time depends on when it waits: the stop came at 0.500 or 0.508
+    under load)."""
     import copy
     import json
 
@@ -599,7 +601,7 @@ def test_a_disturbance_that_fails_in_flight_stops_the_mock_naming_its_key(demo_c
     log = tmp_path / "m.csv"
     out = subprocess.run(
         [sys.executable, "-m", "sitl_mock", "--config", str(tmp_path / "c.json"), "--duration", "2"]
-        + ["--speed", "20", "--bind", "127.0.0.1:0", "--target", "none", "--log", str(log)],
+        + ["--speed", "20", "--armed", "--bind", "127.0.0.1:0", "--target", "none", "--log", str(log)],
         capture_output=True,
         text=True,
         timeout=60,
