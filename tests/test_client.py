@@ -26,7 +26,7 @@ from pymavlink import mavutil
 
 from funnelpilot.mavlink import codec
 from funnelpilot.mavlink.client import OffboardClient, fly
-from funnelpilot.mavlink.flight import CSV_COLUMNS, AutopilotNotFoundError, OffboardSettings, StopReason
+from funnelpilot.mavlink.flight import CSV_COLUMNS, AutopilotNotFoundError, ClientError, OffboardSettings, StopReason
 from funnelpilot.types import Reference
 from funnelpilot.vehicle.kinematics import body_to_euler_rates
 
@@ -538,6 +538,19 @@ def test_settings_from_config():
     assert OffboardSettings.from_config(cfg["offboard"], on_exit="zero-rates").on_exit == "zero-rates"
     with pytest.raises(Exception, match="on_exit"):
         OffboardSettings(on_exit="land")
+
+
+def test_bad_rate_limit_is_named_by_its_config_key_in_degrees():
+    cfg = demo_config()
+    cfg["offboard"]["rate_limit_deg_s"] = [220.0, -5.0, 200.0]
+    with pytest.raises(ClientError, match=r"^offboard\.rate_limit_deg_s must be finite and > 0 on every axis, "):
+        OffboardSettings.from_config(cfg)
+    with pytest.raises(ClientError, match=r"got \(220, -5, 200\) deg/s$"):
+        OffboardSettings.from_config(cfg)
+    with pytest.raises(ClientError, match=r"offboard\.rate_limit_deg_s .* got \(nan, nan, nan\) deg/s"):
+        OffboardSettings(rate_limit_rad_s=float("nan"))
+    with pytest.raises(ClientError, match=r"offboard\.rate_loop_time_constant_s must be > 0 on every axis, got 0\.0"):
+        OffboardSettings(rate_loop_time_constant_s=0.0)
 
 
 # ------------------------------------------------------------------------------------------ against the mock

@@ -281,6 +281,21 @@ def test_one_vehicle_on_floats_restarts_and_widens_as_the_batch_does():
         np.testing.assert_allclose(law.bound(0.5)[0], batch.bound(0.5)[0][:, i], rtol=1e-12)
 
 
+def test_law_refusals_name_the_config_keys():
+    with pytest.raises(ValueError, match=r"inertia_nominal \(config plant\.inertia\) must be > 0 on every axis"):
+        make_law(inertia_nominal=np.array([0.16, 0.0, 0.32]))
+    with pytest.raises(ValueError, match=r"k_omega must be > 0 on every axis"):
+        make_law(k_omega=-1.0)
+    message = (
+        r"cross_weight_rad_s2 \(config controller\.gains\.cross_term_deg_s2\) must be >= 0, "
+        r"got -0\.5 rad/s\^2 = -28\.64\d* deg/s\^2"
+    )
+    with pytest.raises(ValueError, match=message):
+        make_law(cross_weight_rad_s2=-0.5)
+    with pytest.raises(ValueError, match=r"cross_term_deg_s2\) must be >= 0, got nan"):
+        make_law(cross_weight_rad_s2=float("nan"))
+
+
 def test_funnel_refuses_bad_parameters():
     with pytest.raises(ValueError, match="alpha"):
         Funnel(0.1, 0.6, 0.2)

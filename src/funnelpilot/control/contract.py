@@ -19,6 +19,7 @@ import math
 from typing import Protocol
 
 import numpy as np
+import numpy.typing as npt
 
 from funnelpilot.types import Command, Reference, VehicleState
 from funnelpilot.vehicle.kinematics import body_to_euler_rates, euler_to_body_rates
@@ -36,7 +37,7 @@ class Controller(Protocol):
     def status(self) -> dict[str, np.ndarray]: ...
 
 
-def per_axis(values, like: np.ndarray) -> np.ndarray:
+def per_axis(values: npt.ArrayLike, like: np.ndarray) -> np.ndarray:
     """A gain or limit given per axis (scalar, (3,) or (3, N)) as an array of the shape of ``like``, (3,) or
     (3, N). Full-size, not a (3, 1) column: numpy's broadcasting arithmetic is about twice as slow per call."""
     arr = np.asarray(values, dtype=float)
@@ -47,7 +48,7 @@ def per_axis(values, like: np.ndarray) -> np.ndarray:
     return arr if arr.shape == like.shape else np.broadcast_to(arr, like.shape).copy()
 
 
-def require_positive(**values) -> None:
+def require_positive(**values: npt.ArrayLike) -> None:
     """Raise ValueError naming the first setting that is not > 0 on every axis (scalar, (3,) or (3, N))."""
     for key, value in values.items():
         if np.any(~(np.asarray(value, dtype=float) > 0)):
@@ -85,13 +86,27 @@ def zero_command(like: np.ndarray) -> Command:
     return Command(np.zeros_like(like, dtype=float), np.zeros_like(like, dtype=float))
 
 
-def command_from_torque(euler_rad, torque_nm, inertia, limit_nm, pitch_limit_rad: float, trig=None) -> Command:
+def command_from_torque(
+    euler_rad: np.ndarray,
+    torque_nm: np.ndarray,
+    inertia: float | np.ndarray,
+    limit_nm: float | np.ndarray,
+    pitch_limit_rad: float,
+    trig: tuple | None = None,
+) -> Command:
     """F clipped to +-limit [N m] and the u it applies, u = Gamma J_Theta^-1 F [rad/s^2] (eq. 3)."""
     torque = np.clip(torque_nm, -limit_nm, limit_nm)
     return Command(torque, body_to_euler_rates(euler_rad, torque / inertia, pitch_limit_rad, trig))
 
 
-def command_from_accel(euler_rad, u_rad_s2, inertia, limit_nm, pitch_limit_rad: float, trig=None) -> Command:
+def command_from_accel(
+    euler_rad: np.ndarray,
+    u_rad_s2: np.ndarray,
+    inertia: float | np.ndarray,
+    limit_nm: float | np.ndarray | None,
+    pitch_limit_rad: float,
+    trig: tuple | None = None,
+) -> Command:
     """F = J_Theta Gamma^-1 u [N m]; where F exceeds +-limit it is clipped and u recomputed from the applied F
     (``limit_nm`` None: no limit). ``trig``: ``euler_trig(euler_rad, pitch_limit_rad)`` if the caller has it."""
     torque = inertia * euler_to_body_rates(euler_rad, u_rad_s2, pitch_limit_rad, trig)

@@ -47,6 +47,7 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from funnelpilot.control.contract import (
     command_from_accel,
@@ -111,9 +112,9 @@ class Hua2018:
     def __init__(
         self,
         *,
-        inertia_nominal,
+        inertia_nominal: npt.ArrayLike,
         gains: Hua2018Gains | None = None,
-        torque_limit_nm=np.inf,
+        torque_limit_nm: npt.ArrayLike = np.inf,
         pitch_limit_rad: float = PITCH_LIMIT_RAD,
     ) -> None:
         self.gains = Hua2018Gains() if gains is None else gains
@@ -164,7 +165,7 @@ class Hua2018:
         y0 = z1 + wrap_pi(self._y_prev - z1)
         dy = wrap_pi(euler - self._y_prev)
 
-        def eso(x, f):
+        def eso(x: tuple, f: float) -> tuple:
             eps = y0 + f * dy - x[0]
             return x[1] + b1 * eps, x[2] + u + b2 * eps, b3 * eps
 
@@ -177,7 +178,7 @@ class Hua2018:
         v0 = x1 + wrap_pi(self._v_prev - x1)
         dv = wrap_pi(ref - self._v_prev)
 
-        def td(x, f):
+        def td(x: tuple, f: float) -> tuple:
             return x[1], -r2 * (x[0] - (v0 + f * dv)) - two_r * x[1]
 
         x = _rk4(td, self._x, h, n)

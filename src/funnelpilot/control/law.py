@@ -27,6 +27,7 @@ import math
 from collections.abc import Mapping, Sequence
 
 import numpy as np
+import numpy.typing as npt
 
 from funnelpilot.control.contract import (
     command_from_accel,
@@ -68,21 +69,26 @@ class UsdeFunnelLaw:
         self,
         *,
         k_s: float,
-        alpha_rad,
-        l_per_s,
-        gamma_rad,
-        k_theta,
-        k_omega,
-        inertia_nominal,
+        alpha_rad: npt.ArrayLike,
+        l_per_s: npt.ArrayLike,
+        gamma_rad: npt.ArrayLike,
+        k_theta: npt.ArrayLike,
+        k_omega: npt.ArrayLike,
+        inertia_nominal: npt.ArrayLike,
         cross_weight_rad_s2: float = 0.0,
-        torque_limit_nm=np.inf,
+        torque_limit_nm: npt.ArrayLike = np.inf,
         pitch_limit_rad: float = PITCH_LIMIT_RAD,
     ) -> None:
         self.usde = USDE(k_s)
         self.funnel = Funnel(alpha_rad, l_per_s, gamma_rad)
-        require_positive(k_theta=k_theta, k_omega=k_omega, inertia=inertia_nominal)
+        require_positive(
+            k_theta=k_theta, k_omega=k_omega, **{"inertia_nominal (config plant.inertia)": inertia_nominal}
+        )
         if not cross_weight_rad_s2 >= 0:
-            raise ValueError(f"cross term weight must be >= 0, got {cross_weight_rad_s2!r}")
+            raise ValueError(
+                "cross_weight_rad_s2 (config controller.gains.cross_term_deg_s2) must be >= 0, got "
+                f"{cross_weight_rad_s2!r} rad/s^2 = {float(np.rad2deg(cross_weight_rad_s2))!r} deg/s^2"
+            )
         self.k_theta, self.k_omega = k_theta, k_omega
         self.cross_weight_rad_s2 = float(cross_weight_rad_s2)
         self.inertia_nominal = inertia_nominal
@@ -91,7 +97,7 @@ class UsdeFunnelLaw:
         self._status: dict[str, np.ndarray] = {}
 
     def reset(self, t_s: float, state: VehicleState, reference: Reference) -> None:
-        """Start the USDE and the funnel at ``t_s``; axes whose |e| lies outside alpha + gamma get a wider alpha.
+        """Start the USDE and the funnel at ``t_s``; axes whose |e| >= RESTART_RATIO (alpha + gamma) get a wider alpha.
 
         One vehicle, (3,), keeps its state per axis on Python floats (``step`` then runs axis by axis: numpy
         costs about 0.3 us per operation on (3,), a float operation 0.05); a batch, (3, N), runs every axis of
@@ -227,18 +233,28 @@ def _floats(values) -> list:
     return values.tolist() if type(values) is np.ndarray and values.ndim == 1 else np.ravel(values).tolist()
 
 
-def law_params(k_s, alpha, l_per_s, gamma, k_theta, k_omega, cross_weight) -> tuple:
+def law_params(
+    k_s: float,
+    alpha: float | np.ndarray,
+    l_per_s: float | np.ndarray,
+    gamma: float | np.ndarray,
+    k_theta: float | np.ndarray,
+    k_omega: float | np.ndarray,
+    cross_weight: float,
+) -> tuple[float | np.ndarray, ...]:
     """The settings ``axis_law`` reads, in its order: (k [s], alpha [rad], -l, l^2, gamma [rad], k_theta, k_omega,
     w [rad/s^2]), for one axis (floats) or a batch (arrays, full-size)."""
     return (k_s, alpha, -l_per_s, l_per_s * l_per_s, gamma, k_theta, k_omega, cross_weight)
 
 
-def usde_start(t_s: float, omega2) -> tuple:
+def usde_start(t_s: float, omega2: float | np.ndarray) -> tuple[float | np.ndarray, ...]:
     """The USDE's state at its start (usde.py): (t, Omega2, lag = 0, uf = 0, held u = 0), so Delta_hat(t) = 0."""
     return (t_s, omega2, 0.0 * omega2, 0.0 * omega2, 0.0 * omega2)
 
 
-def vehicle_start(t_s: float, euler: tuple, body_rates: tuple, r: tuple, params: tuple, pitch_limit_rad: float):
+def vehicle_start(
+    t_s: float, euler: tuple, body_rates: tuple, r: tuple, params: tuple, pitch_limit_rad: float
+) -> tuple[tuple[tuple, tuple, tuple], tuple[tuple, tuple, tuple], tuple[bool, bool, bool]]:
     """The law's state at its start for one vehicle's floats (three of each): (the USDE's per axis, the funnel's
     per axis, widened per axis), with Omega2 = Gamma omega (1), e = Omega1 - r and ``funnel.start_state``."""
     trig = attitude_trig(euler[0], euler[1], pitch_limit_rad)
@@ -251,7 +267,18 @@ def vehicle_start(t_s: float, euler: tuple, body_rates: tuple, r: tuple, params:
 
 
 def vehicle_law(
-    t_s: float, euler, body_rates, r, r_dot, r_ddot, usde, funnel, params, inertia, limit, pitch_limit_rad: float
+    t_s: float,
+    euler: Sequence[float],
+    body_rates: Sequence[float],
+    r: Sequence[float],
+    r_dot: Sequence[float],
+    r_ddot: Sequence[float],
+    usde: tuple,
+    funnel: tuple,
+    params: tuple,
+    inertia: Sequence[float],
+    limit: Sequence[float],
+    pitch_limit_rad: float,
 ) -> tuple:
     """The law's step for one vehicle, pure, on floats (three of each input; the states and ``law_params`` per
     axis): Omega2 = Gamma omega (1, the pitch clipped to +-``pitch_limit_rad``), ``axis_law`` on each axis, then
@@ -294,7 +321,17 @@ def tuple_clip(values: tuple, limit: tuple) -> tuple:
     )
 
 
-def axis_law(t_s: float, angle, omega2, r, r_dot, r_ddot, usde: tuple, funnel: tuple, params: tuple) -> tuple:
+def axis_law(
+    t_s: float,
+    angle: float | np.ndarray,
+    omega2: float | np.ndarray,
+    r: float | np.ndarray,
+    r_dot: float | np.ndarray,
+    r_ddot: float | np.ndarray,
+    usde: tuple,
+    funnel: tuple,
+    params: tuple,
+) -> tuple:
     """Eqs. (4)-(6), (17)-(24) on one axis (floats) or on all axes of all vehicles (arrays), pure: the Euler angle
     Omega1 [rad] and rate Omega2 [rad/s], the reference r, r_dot, r_ddot, the USDE's state (t, Omega2, lag, uf,
     held u; ``usde_start``), the funnel's (t0, alpha_eff; ``funnel.start_state``) and ``law_params``. Returns (u

@@ -27,6 +27,7 @@ derivative unchanged.
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 
 from funnelpilot.control.contract import (
     command_from_torque,
@@ -54,16 +55,16 @@ class PX4Cascade:
     def __init__(
         self,
         *,
-        inertia_nominal,
-        att_p=PX4_ATT_P,
-        rate_max_rad_s=PX4_RATE_MAX_RAD_S,
-        rate_p=PX4_RATE_P,
-        rate_i=PX4_RATE_I,
-        rate_d=PX4_RATE_D,
-        rate_ff=PX4_RATE_FF,
-        rate_int_limit=PX4_RATE_INT_LIM,
-        authority_rad_s2=200.0,
-        torque_limit_nm=np.inf,
+        inertia_nominal: npt.ArrayLike,
+        att_p: npt.ArrayLike = PX4_ATT_P,
+        rate_max_rad_s: npt.ArrayLike = PX4_RATE_MAX_RAD_S,
+        rate_p: npt.ArrayLike = PX4_RATE_P,
+        rate_i: npt.ArrayLike = PX4_RATE_I,
+        rate_d: npt.ArrayLike = PX4_RATE_D,
+        rate_ff: npt.ArrayLike = PX4_RATE_FF,
+        rate_int_limit: npt.ArrayLike = PX4_RATE_INT_LIM,
+        authority_rad_s2: npt.ArrayLike = 200.0,
+        torque_limit_nm: npt.ArrayLike = np.inf,
         pitch_limit_rad: float = PITCH_LIMIT_RAD,
     ) -> None:
         require_positive(

@@ -53,6 +53,7 @@ import math
 from typing import NoReturn
 
 import numpy as np
+import numpy.typing as npt
 
 from funnelpilot.control.contract import all_set, per_axis
 from funnelpilot.vehicle.kinematics import (
@@ -73,8 +74,8 @@ def body_rate_setpoint(
     euler_rad: np.ndarray,
     body_rates_rad_s: np.ndarray,
     u_rad_s2: np.ndarray,
-    time_constant_s,
-    rate_limit_rad_s,
+    time_constant_s: npt.ArrayLike,
+    rate_limit_rad_s: npt.ArrayLike,
     pitch_limit_rad: float = PITCH_LIMIT_RAD,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Body-rate setpoint (M1), clipped, and the Euler-angle acceleration it realises (M2).

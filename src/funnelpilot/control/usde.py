@@ -3,12 +3,14 @@
 Filters (4): k dOmega2f/dt + Omega2f = Omega2 and k duf/dt + uf = u, then (6): Delta_hat = (Omega2 - Omega2f)/k - uf.
 Omega2 are Euler-angle rates [rad/s], u the commanded Euler-angle acceleration [rad/s^2], k the filter constant [s].
 
-Discretisation (docs/derivation.md, "USDE in discrete time"): both filters are integrated exactly between samples,
-Omega2 as a first-order hold (linear between its samples) and u as the zero-order hold the plant really sees, so
-the estimate does not depend on the sample period beyond the interpolation of Omega2. Start-up: the paper sets
-Omega2f(0) = 0, which makes Delta_hat(0) = Omega2(0)/k, a spike of 100 rad/s^2 per rad/s at k = 0.01. Here
-Omega2f(0) = Omega2(0) and uf(0) = 0, so Delta_hat(0) = 0 (no prior knowledge of Delta) and Theorem 3 applies
-from t = 0 with Delta_tilde(0) = Delta(0).
+Discretisation (docs/derivation.md, section 2 "The USDE", paragraph "Discrete time."): both filters are integrated
+exactly between samples, Omega2 as a first-order hold (linear between its samples) and u as the zero-order hold the
+plant really sees, so the estimate does not depend on the sample period beyond the interpolation of Omega2.
+
+Start-up (the paragraph "Start-up (departure)." of the same section): the paper sets Omega2f(0) = 0, which makes
+Delta_hat(0) = Omega2(0)/k, a spike of 100 rad/s^2 per rad/s at k = 0.01. Here Omega2f(0) = Omega2(0) and
+uf(0) = 0, so Delta_hat(0) = 0 (no prior knowledge of Delta) and Theorem 3 applies from t = 0 with
+Delta_tilde(0) = Delta(0).
 """
 
 from __future__ import annotations
@@ -62,7 +64,15 @@ class USDE:
         self._u = u_rad_s2
 
 
-def filters(lag, u_f, u_held, omega2_prev, omega2, h_s: float, k_s: float) -> tuple:
+def filters(
+    lag: float | np.ndarray,
+    u_f: float | np.ndarray,
+    u_held: float | np.ndarray,
+    omega2_prev: float | np.ndarray,
+    omega2: float | np.ndarray,
+    h_s: float,
+    k_s: float,
+) -> tuple[float | np.ndarray, float | np.ndarray]:
     """The filters (4) advanced exactly over one sample period ``h_s`` [s]: returns (lag, uf), with lag =
     Omega2f - Omega2 [rad/s] and uf [rad/s^2]. Omega2 goes linearly from ``omega2_prev`` to ``omega2`` over the
     period and u is ``u_held`` throughout. Operators only: floats, arrays, or compiled for a batch
@@ -76,6 +86,6 @@ def filters(lag, u_f, u_held, omega2_prev, omega2, h_s: float, k_s: float) -> tu
     return lag, a * u_f + b * u_held
 
 
-def estimate(lag, u_f, k_s: float):
+def estimate(lag: float | np.ndarray, u_f: float | np.ndarray, k_s: float) -> float | np.ndarray:
     """(6): Delta_hat = (Omega2 - Omega2f)/k - uf = -lag/k - uf [rad/s^2]."""
     return (-1.0 / k_s) * lag - u_f

@@ -139,9 +139,10 @@ class TelemetryError(ValueError):
 def attitude_to_state(msg: Any) -> tuple[float, VehicleState]:
     """``ATTITUDE`` -> ``(t_s, VehicleState)``; ``t_s`` = time_boot_ms / 1000 [s] (not unwrapped).
 
-    Refuses (``TelemetryError`` naming the field) a non-finite value, a time that is not a uint32 of ms, roll or
-    yaw outside [-pi, pi] (yaw in [0, 2 pi) is accepted and wrapped), pitch outside [-pi/2, pi/2] and body rates
-    beyond ``MAX_BODY_RATE_RAD_S``. Works on any object with the ATTITUDE attribute names.
+    Refuses (``TelemetryError`` naming the field) a non-finite value, a time that is not a uint32 of ms, roll
+    outside [-pi, pi], yaw outside [-2 pi, 2 pi], pitch outside [-pi/2, pi/2] (each range widened by
+    ``ANGLE_SLACK_RAD``) and body rates beyond ``MAX_BODY_RATE_RAD_S``. An accepted yaw is wrapped to [-pi, pi), so
+    a yaw sent in [0, 2 pi) is taken too. Works on any object with the ATTITUDE attribute names.
     """
     t_ms = getattr(msg, "time_boot_ms", None)
     if isinstance(t_ms, bool) or not isinstance(t_ms, (int, np.integer)) or not 0 <= t_ms < UINT32_RANGE:

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from funnelpilot.mavlink import codec
 
@@ -93,6 +94,11 @@ class OffboardSettings:
         for name in ("rate_loop_time_constant_s", "rate_limit_rad_s"):
             value = np.broadcast_to(np.asarray(getattr(self, name), dtype=float), (3,))
             if not np.all(np.isfinite(value) & (value > 0)):
+                if name == "rate_limit_rad_s":  # named by its config key, offboard.rate_limit_deg_s, in degrees
+                    degrees = ", ".join(f"{v:g}" for v in np.rad2deg(value))
+                    raise ClientError(
+                        f"offboard.rate_limit_deg_s must be finite and > 0 on every axis, got ({degrees}) deg/s"
+                    )
                 raise ClientError(f"offboard.{name} must be > 0 on every axis, got {getattr(self, name)!r}")
             object.__setattr__(self, name, tuple(float(v) for v in value))
         if not 0.0 <= self.hover_thrust <= 1.0:
@@ -260,7 +266,9 @@ class InternalsCsv:
         self._writer = csv.writer(self._file)
         self._writer.writerow(CSV_COLUMNS)
 
-    def write(self, t_s: float, status: Mapping[str, np.ndarray], u_applied, omega_sp) -> None:
+    def write(
+        self, t_s: float, status: Mapping[str, np.ndarray], u_applied: npt.ArrayLike, omega_sp: npt.ArrayLike
+    ) -> None:
         """One step: time since engagement [s], the law's status (``CSV_STATUS_KEYS``, (3,) each), u, omega_sp."""
         values = [t_s]
         for key in CSV_STATUS_KEYS:

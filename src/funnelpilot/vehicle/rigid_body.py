@@ -1,14 +1,19 @@
 """The attitude plants: the rigid body of eq. (1) and the chain of integrators of eq. (3).
 
 Both offer ``step(state, command, t_s, dt_s) -> VehicleState`` with the command held over the step (zero-order
-hold, as a digital controller applies it) and a classical fourth-order Runge-Kutta integrator, and
-``lumped_disturbance(state, command, t_s)``, the true Delta of eq. (3) that the USDE estimates.
+hold, as a digital controller applies it), and ``lumped_disturbance(state, command, t_s)``, the true Delta of eq.
+(3) that the USDE estimates. They integrate differently:
+
+- ``RigidBody``: one classical fourth-order Runge-Kutta step of x = [Theta; omega] per call (``rk4_step``), F held
+  and d sampled at the step's start, middle and end;
+- ``EulerChain``: the exact solution of the double integrator Omega1_dot = Omega2, Omega2_dot = u + Delta with u
+  held, Delta's integrals over the step taken by Simpson's rule (Delta at the step's start, middle and end).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -91,7 +96,14 @@ def _rk4_slope(k1, k2, k3, k4):
     return k2
 
 
-def rk4_step(x0, accel_start, accel_mid, accel_end, gyro_coef, h_s: float):
+def rk4_step(
+    x0: tuple | np.ndarray,
+    accel_start: Sequence[float | np.ndarray],
+    accel_mid: Sequence[float | np.ndarray],
+    accel_end: Sequence[float | np.ndarray],
+    gyro_coef: Sequence[float | np.ndarray],
+    h_s: float,
+) -> tuple | np.ndarray:
     """One classical RK4 step of ``_derivative`` over ``h_s`` [s], the input (F + d)/J [rad/s^2] taken at the
     step's start, middle and end: x0 + h/6 (k1 + 2 k2 + 2 k3 + k4). Six floats (a tuple) or a (6, N) array."""
     k1 = _derivative(x0, accel_start, gyro_coef)
@@ -290,13 +302,13 @@ class EulerChain:
         """Advance by ``dt_s`` [s] with u held: exact for the double integrator, Simpson's rule for Delta."""
         h = dt_s
         euler = state.euler_rad
-        rates = body_to_euler_rates(euler, state.body_rates_rad_s)
+        euler_rates_rad_s = body_to_euler_rates(euler, state.body_rates_rad_s)  # Omega2 = Gamma omega
         u = command.euler_accel_rad_s2
         d0, dm, d1 = self.delta(t_s, euler), self.delta(t_s + 0.5 * h, euler), self.delta(t_s + h, euler)
         acc_mean = u + (d0 + 4.0 * dm + d1) / 6.0  # (1/h) * integral of Omega2_dot over the step
         acc_first = u + (d0 + 2.0 * dm) / 3.0  # (2/h^2) * integral of (h - s) Omega2_dot(s) ds
-        new_euler = euler + h * rates + 0.5 * h * h * acc_first
-        return VehicleState(new_euler, euler_to_body_rates(new_euler, rates + h * acc_mean))
+        new_euler = euler + h * euler_rates_rad_s + 0.5 * h * h * acc_first
+        return VehicleState(new_euler, euler_to_body_rates(new_euler, euler_rates_rad_s + h * acc_mean))
 
     def lumped_disturbance(self, state: VehicleState, command: Command, t_s: float) -> np.ndarray:
         """Delta(t) [rad/s^2]."""
