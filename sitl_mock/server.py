@@ -517,10 +517,6 @@ class MockServer:
 
     # ------------------------------------------------------------------ output
 
-    def _destinations(self) -> list[Address]:
-        """The target and the last sender (the list is shared: do not change it)."""
-        return self._dests
-
     def _set_peer(self, peer: Address) -> None:
         self.peer = peer
         dests = [self.target] if self.target else []

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from funnelpilot.config import ConfigError, load_config
-from funnelpilot.expressions import Expression, parse_expression
+from funnelpilot.expressions import Expression, degrees_to_radians, parse_expression
 from funnelpilot.vehicle import rate_loop
 from sitl_mock.faults import REBOOT_BOOT_S, FaultSettings
 
@@ -121,8 +121,12 @@ def settings_from_config(cfg: dict[str, Any], flavor: str, **overrides: Any) -> 
         disturbance = tuple(parse_expression(x, f"scenario.disturbance[{i}]") for i, x in enumerate(sc["disturbance"]))
     elif sc.get("disturbance_deg_s2") is not None:
         kind = "acceleration"
-        texts = [f"({x})*pi/180" for x in sc["disturbance_deg_s2"]]
-        disturbance = tuple(parse_expression(x, f"scenario.disturbance_deg_s2[{i}]") for i, x in enumerate(texts))
+        # the user's text parsed (errors quote it), then scaled in its tree as "(text)*pi/180" was before; the
+        # simulator's scenario.disturbance scales the values instead, x * (pi/180): the last bit may differ
+        disturbance = tuple(
+            degrees_to_radians(parse_expression(x, f"scenario.disturbance_deg_s2[{i}]"))
+            for i, x in enumerate(sc["disturbance_deg_s2"])
+        )
     limit = plant.get("torque_limit_nm")
     values: dict[str, Any] = {
         "flavor": flavor,

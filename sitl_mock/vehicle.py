@@ -250,9 +250,10 @@ def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     )
 
 
-def attitude_error_rates(q_rad: np.ndarray, q_sp: np.ndarray, gains: np.ndarray) -> np.ndarray:
-    """Body-rate setpoint [rad/s] of a proportional attitude loop: gains * rotation vector of q^-1 q_sp."""
-    q_err = quat_multiply(q_rad * np.array((1.0, -1.0, -1.0, -1.0)), q_sp)
+def attitude_error_body_rates(q_wxyz: np.ndarray, q_sp_wxyz: np.ndarray, gains: np.ndarray) -> np.ndarray:
+    """Body-rate setpoint [rad/s] of a proportional attitude loop from the attitude and its setpoint (unit
+    quaternions (w, x, y, z)): gains [1/s] * rotation vector of q^-1 q_sp."""
+    q_err = quat_multiply(q_wxyz * np.array((1.0, -1.0, -1.0, -1.0)), q_sp_wxyz)
     if q_err[0] < 0.0:
         q_err = -q_err
     return gains * 2.0 * q_err[1:]
@@ -383,7 +384,7 @@ class Target(NamedTuple):
 
     (A NamedTuple rather than a frozen dataclass: one is built per setpoint, at a fifth of the cost.)"""
 
-    rates_rad_s: np.ndarray
+    body_rates_rad_s: np.ndarray
     thrust: float
     attitude_q: np.ndarray | None
     t_s: float  #: sim time it arrived [s]
@@ -565,19 +566,19 @@ class MockVehicle:
 
     # ------------------------------------------------------------------ inputs
 
-    def set_attitude_target(self, type_mask: int, q: np.ndarray, rates_rad_s: np.ndarray, thrust: float) -> bool:
+    def set_attitude_target(self, type_mask: int, q: np.ndarray, body_rates_rad_s: np.ndarray, thrust: float) -> bool:
         """Handle a SET_ATTITUDE_TARGET addressed to us; True if it is (or will be, PX4) flown."""
         self.setpoints_received += 1
-        if type(q) is tuple and type(rates_rad_s) is tuple:  # floats straight off the wire: check them as floats
-            if not all(map(math.isfinite, (*q, *rates_rad_s, thrust))):
+        if type(q) is tuple and type(body_rates_rad_s) is tuple:  # floats off the wire: check them as floats
+            if not all(map(math.isfinite, (*q, *body_rates_rad_s, thrust))):
                 self.setpoints_rejected += 1
                 return False
-            rates = np.array(rates_rad_s, dtype=float)
+            rates = np.array(body_rates_rad_s, dtype=float)
             if not type_mask & MASK_ATTITUDE_IGNORE:  # the quaternion as an array only when it is flown
                 q = np.array(q, dtype=float)
         else:
             q = np.asarray(q, dtype=float)
-            rates = np.array(rates_rad_s, dtype=float)  # a copy: the target keeps it
+            rates = np.array(body_rates_rad_s, dtype=float)  # a copy: the target keeps it
             if q.shape != (4,) or rates.shape != (3,):
                 self.setpoints_rejected += 1
                 return False
@@ -811,11 +812,11 @@ class MockVehicle:
             self.attitude_sp_q = None
             hover = self.param("MPC_THR_HOVER" if self.flavor == PX4 else "MOT_THST_HOVER")
             return np.zeros(3), (hover if self.armed else 0.0)
-        rates, q_sp = target.rates_rad_s, target.attitude_q
+        rates, q_sp = target.body_rates_rad_s, target.attitude_q
         self.attitude_sp_q = q_sp
         if q_sp is not None:
             q = euler_to_quaternion(self.state.euler_rad)
-            correction = attitude_error_rates(q, q_sp, np.array(ATTITUDE_P[self.flavor]))
+            correction = attitude_error_body_rates(q, q_sp, np.array(ATTITUDE_P[self.flavor]))
             _, lim, neg = self._rate_limits()
             if self.flavor == PX4:  # mc_att_control: the rate setpoint it outputs is constrained to MC_*RATE_MAX
                 rates = np.minimum(np.maximum(rates + correction, neg), lim)  # np.clip, cheaper

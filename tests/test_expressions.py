@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 try:
-    from funnelpilot.expressions import Expression, ExpressionError, parse_expression
+    from funnelpilot.expressions import Expression, ExpressionError, degrees_to_radians, parse_expression
 except ModuleNotFoundError:  # running from a checkout without an installed package
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
-    from funnelpilot.expressions import Expression, ExpressionError, parse_expression
+    from funnelpilot.expressions import Expression, ExpressionError, degrees_to_radians, parse_expression
 
 KEY = "scenario.reference_deg[0]"
 ALLOWED = "(allowed: t, pi, sin, cos, tan, exp, sqrt, abs)"
@@ -429,3 +429,18 @@ def test_an_expression_pickles_and_copies_to_the_same_values():
 
     ref = ReferenceSignal(["10*sin(0.5*t)", "0", "t/2"])
     assert copy.deepcopy(ref)(1.5).euler_rad.tolist() == ref(1.5).euler_rad.tolist()
+
+
+@pytest.mark.parametrize("text", [*EVAL_CASES, "t", "-t/3", "1/(1+t)", "-(t/2)/3", "3/(t/2)", "(-t)/(-3)", 7])
+def test_degrees_to_radians_is_the_tree_of_the_rewritten_text(text):
+    """The mock's conversion of a deg/s^2 disturbance: the tree (and so the values, to the bit) that
+    ``(text)*pi/180`` parses to, made from the text's own parse, so that parse errors quote the text given."""
+    key = "scenario.disturbance_deg_s2[0]"
+    got, rewritten = degrees_to_radians(parse_expression(text, key)), parse_expression(f"({text})*pi/180", key)
+    assert repr(got._node) == repr(rewritten._node) and (got.text, got.name) == (rewritten.text, key)
+    assert np.array_equal(got(T), rewritten(T)) and [got(t) for t in T] == [rewritten(t) for t in T]
+
+
+def test_degrees_to_radians_quotes_the_text_given_when_a_constant_overflows():
+    with pytest.raises(ExpressionError, match=r"^k: cannot convert '1e308' from degrees to radians \(result is not a"):
+        degrees_to_radians(parse_expression("1e308", "k"))

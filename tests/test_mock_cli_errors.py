@@ -10,8 +10,11 @@ import sys
 from pathlib import Path
 
 import pytest
+import yaml
 
 from funnelpilot.config import load_config
+from funnelpilot.expressions import MAX_LENGTH
+from funnelpilot.scenario import disturbance
 from sitl_mock.settings import ARDUPILOT, PX4, settings_from_config
 from sitl_mock.vehicle import MockVehicle
 
@@ -158,3 +161,49 @@ def test_rate_limits_at_the_top_of_their_range_boot():
     for flavor, item in ((ARDUPILOT, "ATC_RATE_R_MAX=1080"), (PX4, "MC_YAWRATE_MAX=1800"), (PX4, "COM_OBL_RC_ACT=5")):
         done = run_mock("--param", item, flavor=flavor)
         assert done.returncode == 0 and "stopped (duration)" in done.stdout, (item, done.stderr)
+
+
+# ------------------------------------------------------------------------------------ config expressions
+
+
+def paper_config_with(tmp_path: Path, disturbance_deg_s2: list[str]) -> Path:
+    """configs/paper.yaml (disturbance kind acceleration) with ``scenario.disturbance_deg_s2`` replaced."""
+    cfg = yaml.safe_load((ROOT / "configs" / "paper.yaml").read_text())
+    cfg["scenario"]["disturbance_deg_s2"] = disturbance_deg_s2
+    path = tmp_path / "paper_deg_s2.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    return path
+
+
+@pytest.mark.parametrize(
+    "text, problem",
+    [
+        ("2*sin(t", "invalid syntax"),  # refused by the config's validation
+        ("1e308", "cannot convert"),  # valid, but 1e308 * pi overflows in the mock's conversion to rad/s^2
+    ],
+)
+def test_a_bad_disturbance_deg_s2_is_refused_quoting_the_users_own_text(tmp_path, text, problem):
+    """The mock converts scenario.disturbance_deg_s2 to rad/s^2 in the parsed expression's tree: one line names the
+    key and quotes exactly the text given, never a rewrite of it such as "(1e308)*pi/180"."""
+    done = run_mock("--config", str(paper_config_with(tmp_path, [text, "0", "0"])), flavor=PX4)
+    assert done.returncode == 2 and done.stdout == "", (done.returncode, done.stdout, done.stderr)
+    assert done.stderr.startswith("sitl_mock: error: ") and done.stderr.count("\n") == 1, done.stderr
+    assert "scenario.disturbance_deg_s2[0]: " in done.stderr and problem in done.stderr, done.stderr
+    assert f"'{text}'" in done.stderr and "pi/180" not in done.stderr, done.stderr
+
+
+#: 496 characters: within MAX_LENGTH, but not once rewritten as "(text)*pi/180" (505).
+LONG_TEXT = "+".join(["sin(t)"] * 71)
+
+
+@pytest.mark.parametrize("text", ["2*sin(t)  # deg/s^2", LONG_TEXT], ids=["comment", "long"])
+def test_the_mock_takes_a_disturbance_deg_s2_that_the_simulator_takes(tmp_path, text):
+    """Texts the simulator flies that the mock refused while it parsed the rewrite "(text)*pi/180": a trailing
+    comment (the rewrite's parenthesis never closes) and LONG_TEXT. The mock's d(t) [rad/s^2] is the simulator's
+    to rounding (the mock scales in the tree, (x pi) / 180; the simulator the values, x (pi / 180))."""
+    assert len(LONG_TEXT) <= MAX_LENGTH < len(f"({LONG_TEXT})*pi/180")
+    cfg = load_config(paper_config_with(tmp_path, [text, "0", "0"]))
+    mock, sim = settings_from_config(cfg, PX4).disturbance, disturbance(cfg)
+    for t_s in (0.0, 0.37, 2.5, 19.9):
+        assert mock[0](t_s) == pytest.approx(sim(t_s)[0], rel=1e-15, abs=1e-300)
+        assert mock[1](t_s) == sim(t_s)[1] == 0.0

@@ -107,7 +107,7 @@ def test_obeys_only_its_client(servers):
     assert v.armed and v.custom_mode == OFFBOARD and [m.result for m in acks(sent)] == [0, 0]
     s.receive(setpoint(b, (2.0, 0, 0)), PEER_B)
     s.receive(command(b, ARM, 0), PEER_B)
-    assert v.armed and v.target.rates_rad_s[0] == 0.0 and acks(sent) == []
+    assert v.armed and v.target.body_rates_rad_s[0] == 0.0 and acks(sent) == []
     s._step()
     assert v.rate_sp_rad_s[0] == 0.0
     s.receive(command(b, SET_MODE, 1, 3), PEER_B)  # leaving OFFBOARD: allowed from anyone

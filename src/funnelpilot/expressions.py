@@ -701,11 +701,6 @@ class Expression:
             object.__setattr__(self, "_scalar", scalar)
         return scalar
 
-    @property
-    def is_constant(self) -> bool:
-        """True when the expression does not depend on ``t``."""
-        return isinstance(self._node, Const)
-
     def derivative(self) -> Expression:
         """Return the exact derivative d/dt as a new :class:`Expression` (with a readable ``text``)."""
         try:
@@ -727,6 +722,20 @@ def scalar_values(
         return [f(t) * scale for f in functions]
     except (ArithmeticError, ValueError):
         return [e(t) * scale for e in exprs]
+
+
+def degrees_to_radians(expr: Expression) -> Expression:
+    """``expr``, a quantity in degrees (deg, deg/s or deg/s^2), converted to radians in its own tree: the tree
+    ``parse_expression`` makes of ``(text)*pi/180``, so it evaluates as (e(t) * pi) / 180, with that text and
+    ``expr``'s name. Parse ``expr`` from the user's text first: an error then quotes that text, never this one
+    (an :class:`ExpressionError` here too, when a constant overflows in the conversion)."""
+    try:
+        node = div(mul(expr._node, Const(math.pi)), Const(180.0))
+    except RecursionError:
+        raise ExpressionError(f"{expr.name}: expression '{expr.text}' is nested too deeply") from None
+    except (ArithmeticError, ValueError) as exc:
+        raise ExpressionError(f"{expr.name}: cannot convert '{expr.text}' from degrees to radians ({exc})") from None
+    return Expression(f"({expr.text})*pi/180", node, expr.name)
 
 
 def parse_expression(text: str, name: str = "expression") -> Expression:

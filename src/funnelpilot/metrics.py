@@ -12,8 +12,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from funnelpilot.units import DEG
+
 AXES = ("roll", "pitch", "yaw")
-DEG = np.pi / 180.0
 
 
 def convergence_time(t_s: np.ndarray, abs_error: np.ndarray, threshold: float) -> float | None:

@@ -6,11 +6,8 @@ import importlib.util
 from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
-
 from funnelpilot.metrics import AXES
-
-DEG = np.pi / 180.0
+from funnelpilot.units import DEG
 
 
 class PlotError(ValueError):

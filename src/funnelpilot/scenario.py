@@ -12,11 +12,12 @@ from typing import Any
 import numpy as np
 
 from funnelpilot.config import ConfigError
+from funnelpilot.control.funnel import funnel_bound
 from funnelpilot.expressions import parse_expression, scalar_values
 from funnelpilot.types import Reference, VehicleState
+from funnelpilot.units import DEG
 from funnelpilot.vehicle.rigid_body import EulerChain, RigidBody
 
-DEG = np.pi / 180.0
 CONTROLLERS = ("usde-funnel", "hua2018", "pid")
 
 
@@ -152,9 +153,9 @@ class FunnelSpec:
         f = cfg["controller"]["funnel"]
         return cls(f["alpha_deg"] * DEG, f["l"], f["gamma_deg"] * DEG)
 
-    def bound(self, t_s):
-        """theta_b(t) [rad]."""
-        return self.alpha_rad * np.exp(-self.l_per_s * np.asarray(t_s)) + self.gamma_rad
+    def bound(self, t_s: float | np.ndarray) -> np.ndarray:
+        """theta_b(t) [rad] at times ``t_s`` [s] (a time or an array), the funnel started at t = 0 (17)."""
+        return self._bound(np.asarray(t_s, dtype=float), self.alpha_rad)
 
     def engaged_bound(self, t_s: np.ndarray, starts: list[int], theta_b_rad: np.ndarray) -> np.ndarray:
         """theta_b (T, 3) [rad] of a flight: this funnel started afresh at each engagement (rows ``starts`` of
@@ -170,5 +171,9 @@ class FunnelSpec:
             if lo >= hi:
                 continue
             alpha = np.fmax(self.alpha_rad, np.asarray(theta_b_rad[lo], dtype=float) - self.gamma_rad)
-            out[lo:hi] = alpha * np.exp(-self.l_per_s * (t[lo:hi, None] - t[lo])) + self.gamma_rad
+            out[lo:hi] = self._bound(t[lo:hi, None] - t[lo], alpha)
         return out
+
+    def _bound(self, since_s: np.ndarray, alpha_rad) -> np.ndarray:
+        """theta_b [rad] ``since_s`` [s] (an array) after the start, with this alpha, through ``funnel_bound``."""
+        return funnel_bound(since_s, alpha_rad, -self.l_per_s, self.l_per_s * self.l_per_s, self.gamma_rad)[0]

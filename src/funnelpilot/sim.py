@@ -16,7 +16,6 @@ import numpy as np
 
 from funnelpilot import compiled_batch, metrics
 from funnelpilot.scenario import (
-    DEG,
     FunnelSpec,
     ReferenceSignal,
     build_controller,
@@ -25,6 +24,7 @@ from funnelpilot.scenario import (
     initial_state,
 )
 from funnelpilot.types import Reference, VehicleState
+from funnelpilot.units import DEG
 from funnelpilot.vehicle.kinematics import wrap_pi
 
 #: Runs with fewer steps than this get no progress bar (they take under about a second).
@@ -195,10 +195,6 @@ class BatchResult:
     engine: str = "numpy"  #: "numpy" ((3, N) arrays) or "compiled" (``compiled_batch``, numba)
     compile_s: float = 0.0  #: the compiled engine's time to load or compile its kernel in this call [s]
     final_state: VehicleState | None = None  #: the vehicles' state after the last step, (3, N)
-
-    @property
-    def vehicle_steps_per_s(self) -> float:
-        return self.max_ratio.size * self.steps / self.wall_s
 
 
 def randomised(cfg: dict[str, Any], n: int, seed: int = 0, spread: float = 0.5):

@@ -17,7 +17,7 @@ so that with e_dot = z + tau - r_dot the closed loop is exactly (25): zeta_dot =
 and chi, g stays bounded as |e| -> theta_b (it tends to e theta_b_dot / theta_b). The law needs tau_dot = r_ddot +
 g_dot, computed here analytically from e, e_dot and the funnel's own derivatives (no numerical differentiation).
 
-Outside the funnel the formulas lose their meaning; the law restarts the funnel before that (``restart``).
+Outside the funnel the formulas lose their meaning; the law restarts the funnel before that (``restart_state``).
 All functions are array-generic: (3,) or (3, N) arrays, or one axis's Python floats (then with ``math``'s exp and
 sqrt: numpy costs about a microsecond per call on a scalar, ``math`` 0.05).
 """
@@ -67,19 +67,6 @@ class Funnel:
         self._neg_l, self._l2 = -self._l, self._l * self._l
         self.t0_s, self.alpha_eff, widened = start_state(float(t_s), error_rad, self.alpha_eff, self._gamma)
         return widened
-
-    def restart(self, t_s: float, error_rad: np.ndarray | float, mask: np.ndarray | bool) -> np.ndarray | bool:
-        """Restart the axes in ``mask`` at ``t_s``: t0 = t_s and alpha widened if |e| needs it. Returns ``mask``."""
-        if isinstance(mask, bool):  # one axis
-            alpha, gamma = float(self.alpha_rad), self._gamma
-        elif np.any(mask):
-            alpha, gamma = (
-                np.broadcast_to(_col(v, error_rad), np.shape(error_rad)) for v in (self.alpha_rad, self.gamma_rad)
-            )
-        else:
-            return mask
-        self.t0_s, self.alpha_eff = restart_state(t_s, error_rad, mask, self.t0_s, self.alpha_eff, alpha, gamma)
-        return mask
 
     def bound(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """theta_b, theta_b_dot, theta_b_ddot at ``t_s`` (17) [rad, rad/s, rad/s^2]."""

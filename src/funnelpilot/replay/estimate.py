@@ -35,9 +35,9 @@ from funnelpilot.control.funnel import Funnel
 from funnelpilot.control.usde import USDE
 from funnelpilot.replay.record import AXES, LogRecord
 from funnelpilot.types import Reference, VehicleState
+from funnelpilot.units import DEG
 from funnelpilot.vehicle.kinematics import body_to_euler_rates, wrap_pi
 
-DEG = np.pi / 180.0
 #: Default target estimation error for the k suggestion [rad/s^2] (about 11.5 deg/s^2).
 DEFAULT_TARGET_ERROR = 0.2
 #: Percentile of |dDelta_hat/dt| taken as the bound delta.

@@ -10,8 +10,9 @@ import numpy as np
 from funnelpilot.plots import _plt
 from funnelpilot.replay.estimate import DELTA_DOT_PERCENTILE, K_MAX_S, K_MIN_S, Estimate
 from funnelpilot.replay.record import AXES, LogRecord
+from funnelpilot.units import DEG
+from funnelpilot.vehicle.kinematics import wrap_pi
 
-DEG = np.pi / 180.0
 UNITS = {
     "duration_s": "s",
     "rate_hz": "Hz",
@@ -188,21 +189,21 @@ def write_figures(record: LogRecord, est: Estimate, out: Path) -> list[Path]:
 
     paths = []
     fig, axs = figure(f"Attitude ({record.attitude_signal})")
-    euler = masked(record.euler_rad) / DEG
+    euler_deg = masked(record.euler_rad) / DEG
     for i, ax in enumerate(axs):
         if est.reference is not None:
             ax.plot(t, masked(est.reference)[:, i] / DEG, "k--", lw=0.8, label="reference")
-        ax.plot(t, euler[:, i], lw=1.0, label=AXES[i])
+        ax.plot(t, euler_deg[:, i], lw=1.0, label=AXES[i])
         ax.set_ylabel(f"{AXES[i]} [deg]")
         ax.legend(loc="upper right", fontsize=7)
     paths.append(save(fig, "attitude"))
 
     fig, axs = figure(f"Body rates ({record.rates_signal})")
-    rates = masked(record.body_rates_rad_s) / DEG
+    body_rates_deg_s = masked(record.body_rates_rad_s) / DEG
     for i, ax in enumerate(axs):
         if record.input_kind == "rate_setpoint":
             ax.plot(t, masked(record.input)[:, i] / DEG, "k", lw=0.6, alpha=0.7, label="setpoint")
-        ax.plot(t, rates[:, i], lw=1.0, label=("p", "q", "r")[i])
+        ax.plot(t, body_rates_deg_s[:, i], lw=1.0, label=("p", "q", "r")[i])
         ax.set_ylabel(f"{('p', 'q', 'r')[i]} [deg/s]")
         ax.legend(loc="upper right", fontsize=7)
     paths.append(save(fig, "rates"))
@@ -231,11 +232,11 @@ def write_figures(record: LogRecord, est: Estimate, out: Path) -> list[Path]:
 
     if est.reference is not None:
         fig, axs = figure("Logged error in the configured funnel")
-        error = np.angle(np.exp(1j * (masked(record.euler_rad) - est.reference))) / DEG
+        error_deg = wrap_pi(masked(record.euler_rad) - est.reference) / DEG
         for i, ax in enumerate(axs):
-            tb = est.theta_b[:, i] / DEG
-            ax.fill_between(t, -tb, tb, color="0.9", label="funnel")
-            ax.plot(t, error[:, i], lw=0.8, label="e")
+            theta_b_deg = est.theta_b[:, i] / DEG
+            ax.fill_between(t, -theta_b_deg, theta_b_deg, color="0.9", label="funnel")
+            ax.plot(t, error_deg[:, i], lw=0.8, label="e")
             ax.set_ylabel(f"e {AXES[i]} [deg]")
             ax.legend(loc="upper right", fontsize=7)
         axs[0].set_title(f"reference: {est.reference_signal}", fontsize=8)

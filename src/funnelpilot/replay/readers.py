@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from funnelpilot.replay.record import LogRecord, RawLog, ReplayError, Stream, resample
+from funnelpilot.units import DEG
 from funnelpilot.vehicle.kinematics import quaternion_to_euler
 
 FORMATS = ("tlog", "ulog", "dataflash")
@@ -38,7 +39,6 @@ ULOG_MAGIC = b"ULog\x01\x12\x35"
 DATAFLASH_MAGIC = b"\xa3\x95"
 MAVLINK_MAGICS = (0xFE, 0xFD)
 EXTENSIONS = {".tlog": "tlog", ".ulg": "ulog", ".bin": "dataflash"}
-DEG = np.pi / 180.0
 
 #: progress(fraction read, 0..1)
 Progress = Callable[[float], None]

@@ -16,7 +16,7 @@ as in ``RateControl::update`` / ``updateIntegral``:
   IMU_DGYRO_CUTOFF; this loop does not filter it);
 - P, I and D are multiplied by ``k`` (MC_ROLLRATE_K etc., the "ideal form" gain); FF is not.
 
-PX4 defaults (``px4_default()``): roll/pitch P=0.15 I=0.2 D=0.003 FF=0, yaw P=0.2 I=0.1 D=0 FF=0, K=1,
+PX4 defaults (``RateLoop()``): roll/pitch P=0.15 I=0.2 D=0.003 FF=0, yaw P=0.2 I=0.1 D=0 FF=0, K=1,
 integrator limit 0.3.
 
 Pure and array-generic: rates of shape (3,) for one vehicle or (3, N) for a batch; gains scalar, (3,) or (3, N).
@@ -72,11 +72,6 @@ class RateLoop:
                 raise ValueError(f"rate loop {key} must be a scalar or have 3 rows (roll, pitch, yaw), got {value!r}")
         self.p, self.i, self.d, self.ff, self.int_limit, self.k = p, i, d, ff, int_limit, k
         self.reset()
-
-    @classmethod
-    def px4_default(cls) -> RateLoop:
-        """The loop with PX4's default parameters (see the module docstring)."""
-        return cls()
 
     def reset(self) -> None:
         """Forget the integral, the previous rate sample and the saturation flags; shapes are set by the next update."""
