@@ -626,7 +626,7 @@ def test_law_exception_closes_the_logs(tmp_path):
 
 
 def _fly_against_mock(
-    tmp_path: Path, *extra: str, mock_args: tuple[str, ...] = (), timeout: float = 120
+    tmp_path: Path, *extra: str, mock_args: tuple[str, ...] = (), timeout: float = 120, flavor: str = "px4"
 ) -> tuple[int, str, str]:
     """``funnelpilot fly --arm`` on a free port with ``extra`` arguments, the mock streaming to it; its exit."""
     port = _free_port()
@@ -638,7 +638,7 @@ def _fly_against_mock(
         cwd=tmp_path,
     )
     mock = subprocess.Popen(
-        mock_argv("px4", port, *mock_args),
+        mock_argv(flavor, port, *mock_args),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -684,6 +684,23 @@ def test_mock_reboot_mid_flight_is_reengaged(tmp_path):
     assert flight["stop_reason"] == "duration" and flight["funnel_held"], flight
     assert flight["link"]["reengaged"] == 1 and flight["link"]["rejected_by"]["attitude-reboot"] >= 1
     assert any("reboot" in w for w in flight["warnings"])
+
+
+@pytest.mark.skipif(not _mock_has_faults(), reason="the mock has no fault injection")
+def test_ardupilot_reboot_mid_flight_is_reengaged(tmp_path):
+    """ArduPilot streams nothing after a reboot until asked: while it waits, the client asks for ATTITUDE again
+    once the rebooted autopilot's HEARTBEAT is back, and re-engages."""
+    import json
+
+    code, out, err = _fly_against_mock(
+        tmp_path,
+        "--duration", "6", "--json", "--reboot-wait", "10",
+        mock_args=("--mock", "reboot_at_s=3"), flavor="ardupilot",
+    )  # fmt: skip
+    assert code == 0, err
+    flight = json.loads(out)["flight"]
+    assert flight["autopilot"] == "ardupilot" and flight["stop_reason"] == "duration", flight
+    assert flight["link"]["reengaged"] == 1 and flight["funnel_held"]
 
 
 @pytest.mark.skipif(not _mock_has_faults(), reason="the mock has no fault injection")

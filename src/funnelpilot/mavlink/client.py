@@ -91,6 +91,9 @@ PRESTREAM_WALL_FACTOR = 10.0
 LOG_FLUSH_INTERVAL_S = 0.5
 #: time_boot_ms going back by more than this [ms] (and less than half the uint32 range) is an autopilot reboot.
 REBOOT_BACKSTEP_MS = 1000
+#: The same while waiting for a rebooted autopilot after lost telemetry [ms]: a reordered frame cannot come that
+#: late, and the reboot's own boot time (ArduPilot streams only when asked again) shortens the step back.
+REBOOT_BACKSTEP_AFTER_LOSS_MS = 100
 #: Re-engagements after autopilot reboots before the flight ends (``autopilot-reboot``).
 MAX_REENGAGEMENTS = 3
 #: A value (3,) a law's status lacks.
@@ -307,11 +310,37 @@ class OffboardClient:
         self._phase = _Phase.DONE  # silent: no setpoint answers telemetry while waiting
         last_wall = self._attitude_wall
         log.info("telemetry lost: waiting %.1f s for the autopilot to come back", wait_s)
+        deadline = time.monotonic() + wait_s
+        asked = -math.inf
+        self._awaiting_reboot = True
         try:
-            self._pump_until(lambda: self._attitude_wall != last_wall, wait_s)
+            while (left := deadline - time.monotonic()) > 0:
+                heard = self._target_heartbeats
+                if self._pump_until(
+                    lambda heard=heard: self._attitude_wall != last_wall or self._target_heartbeats != heard, left
+                ):
+                    if self._attitude_wall != last_wall:
+                        break  # telemetry came back without a reboot
+                    if time.monotonic() - asked >= 1.0:  # its HEARTBEAT is back but no ATTITUDE: ArduPilot
+                        asked = time.monotonic()  # streams nothing after a reboot until asked again
+                        self._request_attitude_stream()
         except _Reboot as reboot:
             return reboot
+        finally:
+            self._awaiting_reboot = False
         raise stop
+
+    def _request_attitude_stream(self) -> None:
+        """SET_MESSAGE_INTERVAL(ATTITUDE, attitude_rate_hz), sent once without waiting for its COMMAND_ACK."""
+        params = codec.message_interval_params(codec.MSG_ID_ATTITUDE, self.settings.attitude_rate_hz)
+        fields_ = codec.command_long_fields(
+            codec.MAV_CMD_SET_MESSAGE_INTERVAL,
+            params,
+            target_system=self.target_system,
+            target_component=self.target_component,
+            confirmation=0,
+        )
+        self._link.send(self._link.mav.command_long_encode(**fields_))
 
     def _after_reboot(self) -> None:
         """Forget the autopilot's clock and mode; keep the target, the counters and the flown time."""
@@ -618,6 +647,7 @@ class OffboardClient:
         elif src != self.target_system or msg.get_srcComponent() != self.target_component:
             self._ignore(msg)
             return
+        self._target_heartbeats += 1
         self._custom_mode = int(msg.custom_mode)
         self._armed = bool(msg.base_mode & codec.MAV_MODE_FLAG_SAFETY_ARMED)
         offboard = codec.is_offboard_mode(self.autopilot, self._custom_mode)
@@ -659,7 +689,8 @@ class OffboardClient:
             return
         if self._attitude_t is not None:
             back_ms = self._attitude_ms - msg.time_boot_ms
-            if REBOOT_BACKSTEP_MS < back_ms < codec.UINT32_RANGE // 2:
+            least = REBOOT_BACKSTEP_AFTER_LOSS_MS if self._awaiting_reboot else REBOOT_BACKSTEP_MS
+            if least < back_ms < codec.UINT32_RANGE // 2:
                 self._reject("attitude-reboot")
                 self._pending_stop = _Reboot(
                     StopReason.AUTOPILOT_REBOOT,
@@ -967,6 +998,8 @@ class OffboardClient:
         self._statustext: deque[str] = deque(maxlen=5)
         self._other_heartbeats: set[str] = set()
         self._other_flavors: set[str] = set()  #: autopilots heard that ``autopilot`` ruled out
+        self._target_heartbeats = 0  #: HEARTBEATs heard from the autopilot flown
+        self._awaiting_reboot = False  #: in ``_await_reboot``: a shorter step back of time_boot_ms is a reboot
         self._heartbeat_sent = -math.inf
         self._unwrap = codec.BootTimeUnwrapper()
         self._attitude_t: float | None = None
