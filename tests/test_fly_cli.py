@@ -102,3 +102,36 @@ def test_engaged_bound_restarts_at_each_engagement_and_keeps_widening():
     assert np.allclose(got[4:, :2], spec.bound(t[4:] - t[4])[:, None])
     assert np.allclose(got[4:, 2], (0.2 + 0.3) * np.exp(-(t[4:] - t[4])) + 0.01)
     assert np.allclose(spec.engaged_bound(t, [], law_bound)[:, 0], spec.bound(t))  # no engagement list: one funnel
+
+
+def test_text_summary_says_when_the_configured_funnel_was_left(tmp_path):
+    """The law's own funnel restarts and widens, so its max |e|/theta_b stays below 1; the text summary must still
+    say that the configured funnel was left (the verdict of --json's funnel_held), with the restarts."""
+    from importlib import resources
+
+    import yaml
+
+    cfg = yaml.safe_load(resources.files("funnelpilot").joinpath("data", "demo.yaml").read_text())
+    cfg["controller"]["funnel"].update(alpha_deg=0.3, gamma_deg=0.05)  # tighter than the mock's 0.5 deg noise
+    (tmp_path / "tight.yaml").write_text(yaml.safe_dump(cfg))
+    port = free_udp_port()
+    mock = start_mock("px4", port, "--mock", "noise_deg=0.5", "--mock", "seed=5")
+    try:
+        out = subprocess.run(
+            cli_argv("fly", "--url", f"udpin:127.0.0.1:{port}", "--arm", "--duration", "2")
+            + ["--config", str(tmp_path / "tight.yaml")],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+    finally:
+        mock.terminate()
+        mock.wait(timeout=10)
+    assert out.returncode == 0, out.stderr
+    own = next(line for line in out.stdout.splitlines() if line.startswith("max |e|/theta_b against the law's own"))
+    restarts = own.split("restarts r/p/y ")[1].split(")")[0].split("/")
+    assert sum(int(n) for n in restarts) > 0
+    verdict = next(line for line in out.stdout.splitlines() if line.startswith("funnel held: "))
+    assert verdict.startswith("funnel held: NO (max |e|/theta_b against the configured funnel")
+    ratios = [float(x.split()[-1]) for x in verdict.split(": ")[-1].rstrip(")").split(", ")]
+    assert max(ratios) > 1.0

@@ -76,6 +76,13 @@ def flight_summary(result: FlightResult, cfg: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def funnel_line(flight: dict[str, Any]) -> str:
+    """The verdict of ``flight_summary`` against the configured funnel (17), for the terminal."""
+    ratios = ", ".join(f"{a} {flight['axes'][a]['funnel_max_ratio']:.2f}" for a in metrics.AXES)
+    held = "yes" if flight["funnel_held"] else "NO"
+    return f"funnel held: {held} (max |e|/theta_b against the configured funnel, started at each engagement: {ratios})"
+
+
 #: Exit status of a usage, configuration or link-opening error (nothing was sent).
 EXIT_USAGE = 2
 #: Exit status of a flight that did not end as planned.
@@ -164,10 +171,13 @@ def cmd_fly(args: argparse.Namespace) -> int:
         return EXIT_FAILED
     finally:
         client.close()
+    flight = flight_summary(result, cfg)
     if args.json:
-        print(jsonout.dumps({"flight": flight_summary(result, cfg)}))
+        print(jsonout.dumps({"flight": flight}))
     else:
         print(result.summary())
+        if flight["axes"]:
+            print(funnel_line(flight))
     if result.stop_reason is StopReason.LAW_ERROR:
         print(f"funnelpilot fly: stopped: {result.message}", file=sys.stderr)
     return 0 if result.stop_reason in CLEAN_STOPS else EXIT_FAILED

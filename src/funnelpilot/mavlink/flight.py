@@ -213,7 +213,11 @@ class FlightResult:
             )
         if self.t.size:
             ratio = ", ".join(f"{a} {r:.2f}" for a, r in zip(AXES, self.funnel_ratio_max, strict=True))
-            lines.append(f"max |e|/theta_b: {ratio}; widened at start: {self.widened_axes or 'none'}")
+            restarts = "/".join(str(int(n)) for n in np.asarray(self.restarts).ravel())
+            lines.append(
+                f"max |e|/theta_b against the law's own funnel (restarted and widened where |e| reached 0.98 theta_b;"
+                f" restarts r/p/y {restarts}): {ratio}; widened at start: {self.widened_axes or 'none'}"
+            )
         lines += [f"warning: {w}" for w in self.warnings]
         return "\n".join(lines)
 
