@@ -135,3 +135,52 @@ def test_text_summary_says_when_the_configured_funnel_was_left(tmp_path):
     assert verdict.startswith("funnel held: NO (max |e|/theta_b against the configured funnel")
     ratios = [float(x.split()[-1]) for x in verdict.split(": ")[-1].rstrip(")").split(", ")]
     assert max(ratios) > 1.0
+
+
+def test_demo_stopped_by_a_signal_compares_the_time_flown(tmp_path):
+    """Ctrl-C in flight ends the flight (interrupted); the offline run then covers the time flown, not the whole
+    --duration (600 s here)."""
+    import signal
+    import time
+
+    demo = subprocess.Popen(
+        cli_argv("demo", "--duration", "600", "--json"),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=tmp_path,
+    )
+    time.sleep(3.0)  # well into the flight (the demo flies about 20 s of sim time a second)
+    demo.send_signal(signal.SIGINT)
+    stdout, stderr = demo.communicate(timeout=120)
+    assert demo.returncode == 0, stderr
+    obj = json.loads(stdout)
+    flown_s = obj["flight"]["steps"] / 250.0
+    assert obj["flight"]["stop_reason"] == "interrupted" and 5.0 < flown_s < 590.0
+    assert obj["offline"]["controllers"]["usde-funnel"]["funnel_held"] is True
+    offline_end_s = obj["offline"]["definitions"]["precision_window_s"][1]  # the offline run's duration
+    assert abs(offline_end_s - flown_s) < 0.05
+
+
+def test_demo_shorter_than_the_usde_start_up_prints_no_nan_and_no_warnings(tmp_path):
+    out = subprocess.run(
+        cli_argv("demo", "--duration", "0.5"), capture_output=True, text=True, timeout=120, cwd=tmp_path
+    )
+    assert out.returncode == 0, out.stderr
+    assert "RuntimeWarning" not in out.stderr and "nan" not in out.stdout
+    assert "Delta - Delta_hat after 1 s" not in out.stdout
+
+
+def test_demo_interrupted_during_the_offline_run_keeps_the_flight(tmp_path, monkeypatch, capsys):
+    """A second Ctrl-C or SIGTERM (a KeyboardInterrupt) during the offline run skips the comparison only."""
+    from funnelpilot import cli, sim
+
+    def interrupted(*_args, **_kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(sim, "simulate", interrupted)
+    monkeypatch.chdir(tmp_path)
+    status = cli.main(["demo", "--duration", "1", "--mock-start", "exec"])
+    out = capsys.readouterr().out
+    assert status == 0
+    assert "stopped (duration)" in out and "offline comparison skipped (interrupted)" in out

@@ -283,8 +283,6 @@ def _factor(value: float | None) -> str:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from funnelpilot import sim
-
     if args.mock_start == "fork" and not mock_process.FORK_START:
         print(f"funnelpilot demo: --mock-start fork works on Linux only, not on {sys.platform}", file=sys.stderr)
         return 2
@@ -297,7 +295,15 @@ def cmd_demo(args: argparse.Namespace) -> int:
     except ClientError as exc:
         print(f"funnelpilot demo: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    with sigterm_ends_flight(), tempfile.TemporaryDirectory(prefix="funnelpilot-demo-") as tmp:
+    with sigterm_ends_flight():
+        return _demo(args, cfg, duration)
+
+
+def _demo(args: argparse.Namespace, cfg: dict[str, Any], duration: float) -> int:
+    """``cmd_demo`` within its SIGTERM handler: fly the mock, then the offline run, then the figures."""
+    from funnelpilot import sim
+
+    with tempfile.TemporaryDirectory(prefix="funnelpilot-demo-") as tmp:
         mock_csv = Path(tmp) / "mock.csv"
         client = OffboardClient("udpin:127.0.0.1:0", cfg).open()
         law, reference = build_law(cfg), ReferenceSignal(cfg["scenario"]["reference_deg"])  # ready before the link
@@ -313,19 +319,26 @@ def cmd_demo(args: argparse.Namespace) -> int:
             client.close()
         wall = time.perf_counter() - wall0
         delta = flown_delta(result, mock_csv)
-    offline_cfg = json.loads(json.dumps(cfg))
-    offline_cfg["scenario"]["duration_s"] = duration
-    offline = sim.summary(offline_cfg, [sim.simulate(offline_cfg, "usde-funnel")])
+        sim_s = float(result.t[-1]) if result.t.size else 0.0
+        # the offline run of the time flown (all of it after a Ctrl-C); a second signal skips it, keeping the flight
+        offline_s = duration if result.stop_reason is StopReason.DURATION else sim_s
+        offline, offline_note = None, "no time flown"
+        if offline_s > 0:
+            offline_cfg = json.loads(json.dumps(cfg))
+            offline_cfg["scenario"]["duration_s"] = offline_s
+            try:
+                offline = sim.summary(offline_cfg, [sim.simulate(offline_cfg, "usde-funnel")])
+            except KeyboardInterrupt:  # Ctrl-C or SIGTERM (Terminated) during the offline run
+                offline_note = "interrupted"
     flight = flight_summary(result, cfg)
-    sim_s = float(result.t[-1]) if result.t.size else 0.0
     flight["wall_s"], flight["speedup_vs_realtime"] = wall, (sim_s / wall if wall > 0 else None)
     # the real-time factor of the flying itself: without the mock's start-up, the handshake and the hand-back
     engaged_sim_s = float(result.t[-1] - result.t[0]) if result.t.size > 1 else 0.0
     engaged_wall = result.engaged_wall_s
     flight["engaged_wall_s"] = engaged_wall if math.isfinite(engaged_wall) else None
     flight["engaged_speedup_vs_realtime"] = engaged_sim_s / engaged_wall if engaged_wall > 0 else None
-    if delta is not None:
-        tail = result.t > 1.0
+    tail = result.t > 1.0
+    if delta is not None and tail.any():  # after the USDE's start-up; a shorter flight has no such figure
         err = delta[tail] - result.delta_hat[tail]
         flight["delta_estimation_rms_deg_s2"] = [float(x) for x in np.sqrt(np.mean(err**2, axis=0)) / DEG]
     paths, plot_error = write_plots(lambda: demo_figures(result, delta, cfg, Path(args.plot)), args.plot)
@@ -339,7 +352,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
             f"({flight['speedup_vs_realtime']:.0f}x real time; {_factor(flight['engaged_speedup_vs_realtime'])} "
             f"while engaged); mock: {mock_line}"
         )
-        print(side_by_side(flight, offline["controllers"]["usde-funnel"]))
+        if offline is not None:
+            print(side_by_side(flight, offline["controllers"]["usde-funnel"]))
+        else:
+            print(f"offline comparison skipped ({offline_note})")
         if "delta_estimation_rms_deg_s2" in flight:
             rms = ", ".join(f"{x:.3f}" for x in flight["delta_estimation_rms_deg_s2"])
             print(f"USDE: RMS of Delta - Delta_hat after 1 s (roll, pitch, yaw) [deg/s^2]: {rms}")
