@@ -725,3 +725,52 @@ def test_mock_lossy_reordering_duplicating_link_keeps_the_funnel(tmp_path):
     link = flight["link"]
     assert link["out_of_order"] > 0 and link["rejected_by"]["attitude-out-of-order"] == link["out_of_order"]
     assert link["guarded_commands"] == 0
+
+
+@pytest.mark.skipif(not _mock_has_faults(), reason="the mock has no fault injection")
+def test_gaps_count_steps_longer_than_three_periods_exactly(tmp_path):
+    """With 20 % of the ATTITUDE lost, ``gaps`` is the number of time_boot_ms steps longer than 3 periods (12 ms
+    at 250 Hz) in the stream the client read, counted from its .tlog; steps of exactly 12 ms are not gaps."""
+    import json
+
+    from pymavlink import mavutil
+
+    log = tmp_path / "f.tlog"
+    code, out, err = _fly_against_mock(
+        tmp_path,
+        "--duration",
+        "3",
+        "--json",
+        "--log",
+        str(log),
+        mock_args=("--mock", "loss_ratio=0.2", "--mock", "seed=5"),
+    )
+    assert code == 0, err
+    flight = json.loads(out)["flight"]
+    conn = mavutil.mavlink_connection(str(log))
+    ms, answered = [], False
+    while (msg := conn.recv_match()) is not None:
+        kind = msg.get_type()
+        if kind == "COMMAND_ACK" and msg.command == 511 and msg.get_srcSystem() == 1:
+            answered = True  # gaps count from the first ATTITUDE after the rate request was answered
+        elif kind == "ATTITUDE" and answered:
+            ms.append(msg.time_boot_ms)
+    steps = [b - a for a, b in zip(ms, ms[1:])]
+    assert steps.count(12) > 0  # the case the rule must not count
+    assert flight["link"]["gaps"] == sum(step > 12 for step in steps)
+
+
+@pytest.mark.skipif(not _mock_has_faults(), reason="the mock has no fault injection")
+def test_no_hand_back_to_an_autopilot_seen_rebooting(tmp_path):
+    """Telemetry lost to a reboot (0.8 s of boot silence), no --reboot-wait: the hand-back begun in the silence
+    is not retried once the rebooted autopilot's clock is seen; the client leaves its boot mode alone."""
+    import json
+
+    code, out, err = _fly_against_mock(
+        tmp_path, "--duration", "6", "--json", mock_args=("--mock", "reboot_at_s=3", "--mock", "reboot_boot_s=0.8")
+    )
+    assert code == 1, err
+    flight = json.loads(out)["flight"]
+    assert flight["stop_reason"] == "stale-telemetry"
+    assert flight["link"]["rejected_by"].get("attitude-reboot", 0) >= 1
+    assert flight["handback"].startswith("none (the autopilot rebooted")

@@ -94,6 +94,8 @@ REBOOT_BACKSTEP_MS = 1000
 #: The same while waiting for a rebooted autopilot after lost telemetry [ms]: a reordered frame cannot come that
 #: late, and the reboot's own boot time (ArduPilot streams only when asked again) shortens the step back.
 REBOOT_BACKSTEP_AFTER_LOSS_MS = 100
+#: The hand-back after a reboot was seen: the client does not switch the mode of a rebooted autopilot.
+REBOOTED_HANDBACK = "none (the autopilot rebooted: it is in its boot mode, not the one the client asked for)"
 #: Re-engagements after autopilot reboots before the flight ends (``autopilot-reboot``).
 MAX_REENGAGEMENTS = 3
 #: A value (3,) a law's status lacks.
@@ -347,6 +349,7 @@ class OffboardClient:
         if self._phase is _Phase.ENGAGED and self._attitude_t is not None:
             self._flown_s = self._attitude_t - self._t0 + max(self._period_ms, 1) / 1000.0  # the next step
         self._phase = _Phase.SETUP
+        self._reboot_seen = False  # engaging again: the hand-back is due again
         self._unwrap = codec.BootTimeUnwrapper()
         self._attitude_t = self._attitude_first_t = self._attitude_wall = None
         self._attitude_in_run = 0
@@ -487,13 +490,21 @@ class OffboardClient:
     # ---------------------------------------------------------------------------------------------- commands
 
     def _command(
-        self, command: int, params: tuple[float, ...], attempts: int | None = None, quiet: bool = False
+        self,
+        command: int,
+        params: tuple[float, ...],
+        attempts: int | None = None,
+        quiet: bool = False,
+        unless: Callable[[], bool] | None = None,
     ) -> int | None:
         """COMMAND_LONG and its COMMAND_ACK result (None if none came after ``attempts`` sends, default
-        command_retries + 1). ``quiet``: during hand-back, serve the link ignoring stale telemetry (no _Stop)."""
+        command_retries + 1, or when ``unless()`` turned true before a send). ``quiet``: during hand-back, serve
+        the link ignoring stale telemetry (no _Stop)."""
         s = self.settings
         self._statustext.clear()
         for confirmation in range(s.command_retries + 1 if attempts is None else attempts):
+            if unless is not None and unless():
+                return None
             self._acks.pop(command, None)
             fields_ = codec.command_long_fields(
                 command,
@@ -691,6 +702,7 @@ class OffboardClient:
             back_ms = self._attitude_ms - msg.time_boot_ms
             least = REBOOT_BACKSTEP_AFTER_LOSS_MS if self._awaiting_reboot else REBOOT_BACKSTEP_MS
             if least < back_ms < codec.UINT32_RANGE // 2:
+                self._reboot_seen = True
                 self._reject("attitude-reboot")
                 self._pending_stop = _Reboot(
                     StopReason.AUTOPILOT_REBOOT,
@@ -904,6 +916,10 @@ class OffboardClient:
 
     def _hand_back(self) -> None:
         s = self.settings
+        if self._reboot_seen:  # the rebooted autopilot is in its boot mode, disarmed: not the client's to change
+            self._handback = REBOOTED_HANDBACK
+            self._phase = _Phase.DONE
+            return
         if not self._mode_requested or self._stop_reason is StopReason.MODE_LEFT or self.autopilot is None:
             self._handback = "none" if self._stop_reason is not StopReason.MODE_LEFT else "none (pilot has control)"
             self._phase = _Phase.DONE
@@ -940,9 +956,13 @@ class OffboardClient:
         tried = []
         for mode in modes:
             name = codec.mode_name(self.autopilot, mode)
+            params = codec.set_mode_params(self.autopilot, mode)
             result = self._command(
-                codec.MAV_CMD_DO_SET_MODE, codec.set_mode_params(self.autopilot, mode), attempts=2, quiet=True
+                codec.MAV_CMD_DO_SET_MODE, params, attempts=2, quiet=True, unless=lambda: self._reboot_seen
             )
+            if self._reboot_seen:  # e.g. the retry of a hand-back begun on the reboot's silence
+                self._handback = REBOOTED_HANDBACK
+                return
             if result == codec.MAV_RESULT_ACCEPTED:
                 self._handback = f"hold: {name} accepted"
                 return
@@ -976,7 +996,9 @@ class OffboardClient:
         #: T_r [s] and omega_max [rad/s], three floats each (the settings' tuples, read as they are by the rate
         #: mapping and by the send guard)
         self._time_constant, self._rate_limit = s.rate_loop_time_constant_s, s.rate_limit_rad_s
-        self._gap_s = 3.0 / s.attitude_rate_hz  #: a longer step between two ATTITUDE is a gap [s]
+        #: a longer step between two ATTITUDE is a gap [s]; 1 us over 3 periods, so that a step of exactly 3 periods
+        #: in whole milliseconds (12 ms at 250 Hz) is none, whatever the rounding of its seconds
+        self._gap_s = 3.0 / s.attitude_rate_hz + 1e-6
         #: autopilot time [s] of the first ATTITUDE at the requested rate (None: the next one; inf: not asked yet)
         self._gaps_from_t: float | None = math.inf
         self._pitch_limit = getattr(law, "pitch_limit_rad", PITCH_LIMIT_RAD)
@@ -1000,6 +1022,7 @@ class OffboardClient:
         self._other_flavors: set[str] = set()  #: autopilots heard that ``autopilot`` ruled out
         self._target_heartbeats = 0  #: HEARTBEATs heard from the autopilot flown
         self._awaiting_reboot = False  #: in ``_await_reboot``: a shorter step back of time_boot_ms is a reboot
+        self._reboot_seen = False  #: time_boot_ms went back since the last engagement (the hand-back is skipped)
         self._heartbeat_sent = -math.inf
         self._unwrap = codec.BootTimeUnwrapper()
         self._attitude_t: float | None = None
