@@ -333,7 +333,7 @@ def test_stream_rate_drop_is_resent_and_recovers():
 def test_stream_rate_drop_that_persists_stops():
     result, _ = _fly(30.0, during=_drop_rate(True), settings=fast_settings(stale_timeout_s=2.0))
     assert result.stop_reason is StopReason.STREAM_RATE, result.message
-    assert "Hz" in result.message
+    assert "Hz" in result.message and "MAVProxy --streamrate?" in result.message  # nothing arrived out of order
     assert any("rate dropped" in w for w in result.warnings)
 
 

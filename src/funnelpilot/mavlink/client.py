@@ -1084,10 +1084,17 @@ class OffboardClient:
             )
             self._link.send(self._link.mav.command_long_encode(**fields_))
         elif verdict == STOP:
+            dropped = self._out_of_order + self._rejected  # arrived, but not counted in the rate
+            hint = (
+                f"{self._out_of_order} arrived out of order and {self._rejected} were refused: the link reorders "
+                "or corrupts them"
+                if dropped > 0.05 * self._attitude_in
+                else "MAVProxy --streamrate? SR*_EXTRA1?"
+            )
             self._pending_stop = _Stop(
                 StopReason.STREAM_RATE,
-                f"ATTITUDE at {watch.rate_hz:.1f} Hz for {watch.low_windows:d} windows of {RATE_WINDOW_S:g} s, "
-                f"requested {s.attitude_rate_hz:g} Hz (MAVProxy --streamrate? SR*_EXTRA1?)",
+                f"valid ATTITUDE at {watch.rate_hz:.1f} Hz for {watch.low_windows:d} windows of {RATE_WINDOW_S:g} s, "
+                f"requested {s.attitude_rate_hz:g} Hz ({hint})",
             )
 
     def _close_logs(self) -> None:
