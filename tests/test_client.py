@@ -338,6 +338,8 @@ def test_fake_flight_engages_and_tracks(flavor, tmp_path):
     for name in ("e", "theta_b", "delta_hat", "u", "omega_sp"):
         block = table[:, [col[f"{name}_{a}"] for a in ("roll", "pitch", "yaw")]]
         assert np.array_equal(block, getattr(result, name)), name
+    # each row's time_boot_ms is its ATTITUDE's: engagement's autopilot time plus t
+    assert np.array_equal(table[:, col["time_boot_ms"]], np.rint((result.t0_s + result.t) * 1000.0))
 
 
 def test_fake_widened_funnel_is_reported():

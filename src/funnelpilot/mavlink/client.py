@@ -823,7 +823,7 @@ class OffboardClient:
         )
         if self._csv is not None:
             row = {k: np.asarray(status.get(k, NAN3), dtype=float) for k in CSV_STATUS_KEYS}
-            self._csv.write(t_s - self._t0, row, u_applied, omega_sp)
+            self._csv.write(t_s - self._t0, row, u_applied, omega_sp, self._attitude_ms)
         if t_s >= self._telemetry_due:
             self._telemetry_due = t_s + 1.0 / s.telemetry_rate_hz
             self._send_named_values(t_s, e, theta_b, delta_hat)

@@ -256,10 +256,13 @@ class TlogWriter:
         self._file.close()
 
 
-#: The controller's internals written per step (``--log FILE`` -> FILE.csv): e, theta_b [rad], zeta, z [rad/s],
-#: Delta_hat and u applied [rad/s^2], omega_sp [rad/s], per axis.
+#: The controller's internals written per step (``--log FILE`` -> FILE.csv): t since engagement [s], e, theta_b
+#: [rad], zeta, z [rad/s], Delta_hat and u applied [rad/s^2], omega_sp [rad/s], per axis, and the time_boot_ms
+#: [ms] of the ATTITUDE the step answered (to line the rows up with the .tlog or a replay of it).
 CSV_STATUS_KEYS = ("e", "theta_b", "zeta", "z", "delta_hat")
-CSV_COLUMNS = ["t"] + [f"{name}_{axis}" for name in (*CSV_STATUS_KEYS, "u", "omega_sp") for axis in AXES]
+CSV_COLUMNS = (
+    ["t"] + [f"{name}_{axis}" for name in (*CSV_STATUS_KEYS, "u", "omega_sp") for axis in AXES] + ["time_boot_ms"]
+)
 
 
 class InternalsCsv:
@@ -271,13 +274,20 @@ class InternalsCsv:
         self._writer.writerow(CSV_COLUMNS)
 
     def write(
-        self, t_s: float, status: Mapping[str, np.ndarray], u_applied: npt.ArrayLike, omega_sp: npt.ArrayLike
+        self,
+        t_s: float,
+        status: Mapping[str, np.ndarray],
+        u_applied: npt.ArrayLike,
+        omega_sp: npt.ArrayLike,
+        time_boot_ms: int,
     ) -> None:
-        """One step: time since engagement [s], the law's status (``CSV_STATUS_KEYS``, (3,) each), u, omega_sp."""
+        """One step: time since engagement [s], the law's status (``CSV_STATUS_KEYS``, (3,) each), u, omega_sp,
+        and the autopilot's time_boot_ms of the ATTITUDE answered [ms]."""
         values = [t_s]
         for key in CSV_STATUS_KEYS:
             values += status[key].tolist()
-        self._writer.writerow(values + np.asarray(u_applied, dtype=float).tolist() + np.asarray(omega_sp).tolist())
+        values += np.asarray(u_applied, dtype=float).tolist() + np.asarray(omega_sp).tolist()
+        self._writer.writerow([*values, int(time_boot_ms)])
 
     def flush(self) -> None:
         self._file.flush()

@@ -241,8 +241,8 @@ def resample(raw: RawLog, rate_hz: float = 100.0, input_kind: str = "auto") -> L
     first = min(s.t_s[0] for s in used.values())
     if t1 - t0 < MIN_SAMPLES / rate_hz:
         raise ReplayError(
-            f"{raw.path}: the attitude, body rates and input overlap for {max(t1 - t0, 0.0):.3f} s only "
-            f"(at least {MIN_SAMPLES / rate_hz:.3f} s needed)"
+            f"{raw.path}: the attitude, body rates and input overlap for {1e3 * max(t1 - t0, 0.0):.1f} ms only "
+            f"(at least {1e3 * MIN_SAMPLES / rate_hz:.1f} ms needed)"
         )
     if t0 - first > 0.5 / rate_hz:
         late = max(used, key=lambda n: used[n].t_s[0])
