@@ -132,7 +132,7 @@ def simulate(cfg: dict[str, Any], controller_name: str = "usde-funnel", progress
         if dh is not None:
             rec["dhat"][k] = dh
         state = plant.step(state, cmd, tk, dt)
-        if bar is not None and k % 500 == 0:
+        if bar is not None and (k + 1) % 500 == 0:
             bar.update(500)
         if not (np.isfinite(state.euler_rad).all() and np.isfinite(state.body_rates_rad_s).all()):
             status, last = "non-finite state", k + 1
@@ -141,6 +141,7 @@ def simulate(cfg: dict[str, Any], controller_name: str = "usde-funnel", progress
             status, last = "diverged", k + 1
             break
     if bar is not None:
+        bar.update(last - bar.n)  # the steps since the last 500 (the bar ends at the steps run)
         bar.close()
     sl = slice(0, last)
     error = wrap_pi(rec["euler"][sl] - rec["ref"][sl])
