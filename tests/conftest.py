@@ -54,3 +54,21 @@ def cli_argv(*args: str) -> list[str]:
     import sys
 
     return [sys.executable, "-m", "funnelpilot.cli", *args]
+
+
+@pytest.fixture
+def mock():
+    """``mock(flavor, *args, clock="--lockstep")``: a ``python -m sitl_mock`` over the wire (``tests.test_mock.Mock``),
+    closed after the test."""
+    from tests.test_mock import Mock
+
+    started = []
+
+    def start(flavor: str, *extra: str, clock: str = "--lockstep") -> Mock:
+        m = Mock(flavor, *extra, clock=clock)
+        started.append(m)
+        return m
+
+    yield start
+    for m in started:
+        m.close()

@@ -276,20 +276,6 @@ class Mock:
         return out
 
 
-@pytest.fixture
-def mock():
-    started = []
-
-    def start(flavor: str, *extra: str, clock: str = "--lockstep") -> Mock:
-        m = Mock(flavor, *extra, clock=clock)
-        started.append(m)
-        return m
-
-    yield start
-    for m in started:
-        m.close()
-
-
 @pytest.mark.parametrize(
     ("flavor", "autopilot", "custom_mode", "force", "params"),
     [

@@ -48,20 +48,6 @@ def demo_cfg():
     return load_config(None)
 
 
-@pytest.fixture
-def mock():
-    started = []
-
-    def start(flavor: str, *extra: str, clock: str = "--lockstep") -> Mock:
-        m = Mock(flavor, *extra, clock=clock)
-        started.append(m)
-        return m
-
-    yield start
-    for m in started:
-        m.close()
-
-
 def bytewise(value: int) -> float:
     """An int32's bytes read as a float: how PX4 puts an INT32 parameter into PARAM_VALUE / PARAM_SET."""
     return struct.unpack("<f", struct.pack("<i", value))[0]
