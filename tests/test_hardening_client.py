@@ -133,7 +133,6 @@ class _NanLaw:
 
     def __init__(self, law) -> None:
         self._law, self._n = law, 0
-        self.usde = getattr(law, "usde", None)
 
     def __getattr__(self, name):
         return getattr(self._law, name)

@@ -59,9 +59,10 @@ from funnelpilot.vehicle.kinematics import (
 
 
 class UsdeFunnelLaw:
-    """The law. Gains per axis; ``inertia_nominal`` is J_Theta [kg m^2]. ``usde`` and ``funnel`` hold the
-    (validated) settings; the state is the USDE's and the funnel's tuples of ``axis_law``, per axis for one vehicle
-    and as arrays for a batch (``reset``): read it with ``bound``, ``held_input`` and ``status``."""
+    """The law. Gains per axis; ``inertia_nominal`` is J_Theta [kg m^2]. ``k_s`` [s] and ``alpha_rad``,
+    ``l_per_s``, ``gamma_rad`` are the USDE's and the funnel's settings (validated by ``USDE`` and ``Funnel``); the
+    state is the USDE's and the funnel's tuples of ``axis_law``, per axis for one vehicle and as arrays for a batch
+    (``reset``): read it with ``bound``, ``held_input`` and ``status``."""
 
     name = "usde-funnel"
 
@@ -79,8 +80,9 @@ class UsdeFunnelLaw:
         torque_limit_nm: npt.ArrayLike = np.inf,
         pitch_limit_rad: float = PITCH_LIMIT_RAD,
     ) -> None:
-        self.usde = USDE(k_s)
-        self.funnel = Funnel(alpha_rad, l_per_s, gamma_rad)
+        self.k_s = USDE(k_s).k_s  #: the USDE's filter constant k (4) [s]
+        funnel = Funnel(alpha_rad, l_per_s, gamma_rad)  # the funnel's settings (17), validated
+        self.alpha_rad, self.l_per_s, self.gamma_rad = funnel.alpha_rad, funnel.l_per_s, funnel.gamma_rad
         require_positive(
             k_theta=k_theta, k_omega=k_omega, **{"inertia_nominal (config plant.inertia)": inertia_nominal}
         )
@@ -117,7 +119,7 @@ class UsdeFunnelLaw:
         else:
             omega2 = body_to_euler_rates(state.euler_rad, state.body_rates_rad_s, self.pitch_limit_rad)
             error = wrap_pi(state.euler_rad - reference.euler_rad)
-            self._params = law_params(self.usde.k_s, *self._settings(like), self.cross_weight_rad_s2)
+            self._params = law_params(self.k_s, *self._settings(like), self.cross_weight_rad_s2)
             self._usde = usde_start(float(t_s), omega2)
             t0, alpha_eff, self.widened_at_start = start_state(float(t_s), error, self._params[1], self._params[4])
             self._funnel = (t0, alpha_eff)
@@ -128,12 +130,12 @@ class UsdeFunnelLaw:
     def axis_params(self) -> list[tuple]:
         """``law_params`` of each axis as floats: what ``axis_law`` reads for one vehicle."""
         settings = [v.tolist() for v in self._settings(np.zeros(3))]
-        return [law_params(self.usde.k_s, *v, self.cross_weight_rad_s2) for v in zip(*settings)]
+        return [law_params(self.k_s, *v, self.cross_weight_rad_s2) for v in zip(*settings)]
 
     def _settings(self, like: np.ndarray) -> list[np.ndarray]:
         """alpha [rad], l [1/s], gamma [rad], k_theta, k_omega, each shaped like ``like``."""
-        f = self.funnel
-        return [per_axis(v, like) for v in (f.alpha_rad, f.l_per_s, f.gamma_rad, self.k_theta, self.k_omega)]
+        settings = (self.alpha_rad, self.l_per_s, self.gamma_rad, self.k_theta, self.k_omega)
+        return [per_axis(v, like) for v in settings]
 
     def step(self, t_s: float, state: VehicleState, reference: Reference) -> Command:
         """One control period at time ``t_s`` [s]: eqs. (6), (17)-(24), then F and its saturation."""
