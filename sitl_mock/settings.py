@@ -54,7 +54,7 @@ class MockSettings:
     initial_body_rates_rad_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
     rate_gains: dict[str, tuple[float, float, float]] = field(default_factory=lambda: dict(PX4_RATE_GAINS))
     torque_per_unit_nm: tuple[float, float, float] = (3.0, 3.0, 1.0)  #: torque at normalized torque 1 [N m]
-    rate_limit_deg_s: tuple[float, float, float] = (220.0, 220.0, 200.0)  #: body-rate setpoint limits [deg/s]
+    rate_limit_deg_s: tuple[float, float, float] = rate_loop.PX4_RATE_MAX_DEG_S  #: body-rate setpoint limits [deg/s]
     hover_thrust: float = 0.5  #: normalized hover thrust [-]
     noise_deg: float = 0.0  #: 1-sigma noise on the reported attitude angles [deg]
     latency_s: float = 0.0  #: age of the reported attitude [s] (rounded to whole steps)
@@ -140,7 +140,9 @@ def settings_from_config(cfg: dict[str, Any], flavor: str, **overrides: Any) -> 
         "initial_body_rates_rad_s": tuple(math.radians(x) for x in sc.get("initial_body_rates_deg_s", [0, 0, 0])),
         "rate_gains": rate_gains_for(flavor, mock.get("rate_gains")),
         "torque_per_unit_nm": _vec3("mock.torque_per_unit_nm", mock.get("torque_per_unit_nm", [3.0, 3.0, 1.0])),
-        "rate_limit_deg_s": _vec3("offboard.rate_limit_deg_s", off.get("rate_limit_deg_s", [220.0, 220.0, 200.0])),
+        "rate_limit_deg_s": _vec3(
+            "offboard.rate_limit_deg_s", off.get("rate_limit_deg_s", list(rate_loop.PX4_RATE_MAX_DEG_S))
+        ),
         "hover_thrust": float(off.get("hover_thrust", 0.5)),
         "noise_deg": float(mock.get("noise_deg", 0.0)),
         "latency_s": float(mock.get("latency_s", 0.0)),

@@ -36,7 +36,7 @@ from pymavlink.dialects.v20 import common as mavlink  # the constants; wire.Code
 from funnelpilot.expressions import scalar_values
 from funnelpilot.types import Command, VehicleState
 from funnelpilot.vehicle.kinematics import euler_to_quaternion, quaternion_to_euler
-from funnelpilot.vehicle.rate_loop import RateLoop
+from funnelpilot.vehicle.rate_loop import PX4_ATT_P, RateLoop
 from funnelpilot.vehicle.rigid_body import RigidBody, no_disturbance
 from sitl_mock.settings import ARDUPILOT, PX4, MockSettings
 
@@ -158,7 +158,7 @@ GUID_OPTIONS_THRUST = 8
 AP_SPEED_UP_M_S, AP_SPEED_DN_M_S = 2.5, 1.5
 
 #: Attitude loop gains [1/s] for attitude setpoints: PX4 MC_ROLL_P/MC_PITCH_P/MC_YAW_P, ArduPilot ATC_ANG_*_P.
-ATTITUDE_P = {PX4: (6.5, 6.5, 2.8), ARDUPILOT: (4.5, 4.5, 4.5)}
+ATTITUDE_P = {PX4: PX4_ATT_P, ARDUPILOT: (4.5, 4.5, 4.5)}
 
 #: PX4's MC_ROLLRATE_MAX / MC_PITCHRATE_MAX / MC_YAWRATE_MAX maximum [deg/s]; the mock reads 0 as this too (the
 #: limit of PX4's attitude loop output; body-rate setpoints are not limited by it).

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from funnelpilot.expressions import ExpressionError, parse_expression
+from funnelpilot.vehicle.rate_loop import PX4_RATE_MAX_DEG_S
 
 
 class ConfigError(ValueError):
@@ -115,7 +116,7 @@ SCHEMA: dict[str, dict[str, Any]] = {
             "vec3", [0.07, 0.07, 0.3], "s", "nominal T_r of the autopilot's rate loop", low=0.0, low_open=True
         ),
         "rate_limit_deg_s": Param(
-            "vec3", [220.0, 220.0, 200.0], "deg/s", "body-rate setpoint limits", low=0.0, low_open=True
+            "vec3", list(PX4_RATE_MAX_DEG_S), "deg/s", "body-rate setpoint limits", low=0.0, low_open=True
         ),
         "hover_thrust": Param("float", 0.5, "", "normalized hover thrust", low=0.0, high=1.0),
         "tilt_compensation": Param("bool", True, "", "divide thrust by cos(roll) cos(pitch)"),

@@ -39,12 +39,19 @@ from funnelpilot.control.contract import (
 )
 from funnelpilot.types import Command, Reference, VehicleState
 from funnelpilot.vehicle.kinematics import PITCH_LIMIT_RAD, euler_to_body_rates, wrap_pi
-from funnelpilot.vehicle.rate_loop import PX4_RATE_D, PX4_RATE_FF, PX4_RATE_I, PX4_RATE_INT_LIM, PX4_RATE_P, RateLoop
+from funnelpilot.vehicle.rate_loop import (
+    PX4_ATT_P,
+    PX4_RATE_D,
+    PX4_RATE_FF,
+    PX4_RATE_I,
+    PX4_RATE_INT_LIM,
+    PX4_RATE_MAX_DEG_S,
+    PX4_RATE_P,
+    RateLoop,
+)
 
-#: PX4 attitude gains MC_ROLL_P, MC_PITCH_P, MC_YAW_P [1/s].
-PX4_ATT_P = (6.5, 6.5, 2.8)
 #: PX4 rate limits MC_ROLLRATE_MAX, MC_PITCHRATE_MAX, MC_YAWRATE_MAX [rad/s].
-PX4_RATE_MAX_RAD_S = tuple(np.deg2rad((220.0, 220.0, 200.0)))
+PX4_RATE_MAX_RAD_S = tuple(np.deg2rad(PX4_RATE_MAX_DEG_S))
 
 
 class PX4Cascade:

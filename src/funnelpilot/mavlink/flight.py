@@ -21,6 +21,7 @@ import numpy as np
 import numpy.typing as npt
 
 from funnelpilot.mavlink import codec
+from funnelpilot.vehicle.rate_loop import PX4_RATE_MAX_DEG_S
 
 AXES = ("roll", "pitch", "yaw")
 
@@ -63,7 +64,7 @@ class OffboardSettings:
     """How the client flies. Units in the names; per-axis values are (roll, pitch, yaw) body axes."""
 
     rate_loop_time_constant_s: tuple[float, float, float] = (0.07, 0.07, 0.3)
-    rate_limit_rad_s: tuple[float, float, float] = tuple(float(np.deg2rad(v)) for v in (220.0, 220.0, 200.0))
+    rate_limit_rad_s: tuple[float, float, float] = tuple(float(np.deg2rad(v)) for v in PX4_RATE_MAX_DEG_S)
     hover_thrust: float = 0.5
     tilt_compensation: bool = True
     attitude_rate_hz: float = 250.0

@@ -41,6 +41,11 @@ PX4_RATE_I = (0.2, 0.2, 0.1)
 PX4_RATE_D = (0.003, 0.003, 0.0)
 PX4_RATE_FF = (0.0, 0.0, 0.0)
 PX4_RATE_INT_LIM = (0.3, 0.3, 0.3)
+#: PX4 defaults of the attitude loop above it (kept here, the one place of PX4's defaults, for the pid baseline, the
+#: client's rate limits and the mock): MC_ROLL_P, MC_PITCH_P, MC_YAW_P [1/s] and MC_ROLLRATE_MAX, MC_PITCHRATE_MAX,
+#: MC_YAWRATE_MAX [deg/s].
+PX4_ATT_P = (6.5, 6.5, 2.8)
+PX4_RATE_MAX_DEG_S = (220.0, 220.0, 200.0)
 
 #: The constants of ``RateLoop.update`` as 0-d arrays: numpy turns a Python float operand into an array at every
 #: operation, which on (3,) arrays costs about as much as the operation itself.
