@@ -231,9 +231,9 @@ def mode_name(flavor: str, custom_mode: int) -> str:
     """Readable mode name, e.g. "OFFBOARD", "AUTO.LOITER", "GUIDED"."""
     if flavor == PX4:
         main, sub = px4_mode_of(custom_mode)
-        name = PX4_MAIN_MODES.get(main, f"main{main}")
+        name = PX4_MAIN_MODES.get(main, f"main {main}")
         return f"{name}.{PX4_AUTO_SUB_MODES.get(sub, sub)}" if main == PX4_AUTO else name
-    return ARDUPILOT_MODES.get(int(custom_mode), f"mode{int(custom_mode)}")
+    return ARDUPILOT_MODES.get(int(custom_mode), f"mode {int(custom_mode)}")
 
 
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:

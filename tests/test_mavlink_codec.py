@@ -337,3 +337,19 @@ def test_three_floats_passes_three_floats_through_and_converts_the_rest():
         codec.three_floats([0.1, 0.2])
     frames = {codec.rates_command_frame(7, r, 0.5, 3, 245, 191) for r in (rates, tuple(rates), np.array(rates))}
     assert len(frames) == 1
+
+
+def test_client_and_mock_name_the_modes_alike():
+    """The client (codec) and the mock keep their own mode tables (independent implementations); every mode the
+    mock flies or reports has the client's name, and an unknown one is written the same way."""
+    from sitl_mock import vehicle as mock_vehicle
+
+    for main in range(0, 12):
+        for sub in range(0, 11):
+            custom_mode = (main << 16) | (sub << 24)
+            assert codec.mode_name("px4", custom_mode) == mock_vehicle.mode_name("px4", custom_mode), (main, sub)
+    for number in range(0, 40):  # the client names more ArduCopter modes than the mock flies
+        mock_name = mock_vehicle.mode_name("ardupilot", number)
+        if mock_name != f"mode {number}":
+            assert codec.mode_name("ardupilot", number) == mock_name, number
+    assert codec.mode_name("ardupilot", 99) == mock_vehicle.mode_name("ardupilot", 99) == "mode 99"

@@ -83,8 +83,27 @@ PX4_MAIN_MODE_ACRO = 5
 PX4_MAIN_MODE_OFFBOARD = 6
 PX4_MAIN_MODE_STABILIZED = 7
 PX4_SUB_MODE_AUTO_LOITER = 3
-PX4_MAIN_MODE_NAMES = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED"}
-PX4_AUTO_SUB_MODE_NAMES = {1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND"}
+#: PX4's main and AUTO sub modes (px4_custom_mode.h), for messages.
+PX4_MAIN_MODE_NAMES = {
+    1: "MANUAL",
+    2: "ALTCTL",
+    3: "POSCTL",
+    4: "AUTO",
+    5: "ACRO",
+    6: "OFFBOARD",
+    7: "STABILIZED",
+    8: "RATTITUDE",
+}
+PX4_AUTO_SUB_MODE_NAMES = {
+    1: "READY",
+    2: "TAKEOFF",
+    3: "LOITER",
+    4: "MISSION",
+    5: "RTL",
+    6: "LAND",
+    8: "FOLLOW",
+    9: "PRECLAND",
+}
 
 # ArduPilot Copter flight-mode numbers (custom_mode).
 ARDUPILOT_MODE_STABILIZE = 0
@@ -107,7 +126,24 @@ ARDUPILOT_MODE_NUMBERS = {
     "BRAKE": 17,
     "GUIDED_NOGPS": 20,
 }
-ARDUPILOT_MODE_NAMES = {v: k for k, v in ARDUPILOT_MODE_NUMBERS.items()}
+#: ArduCopter's flight modes (ArduCopter/mode.h), for messages.
+ARDUPILOT_MODE_NAMES = {v: k for k, v in ARDUPILOT_MODE_NUMBERS.items()} | {
+    7: "CIRCLE",
+    11: "DRIFT",
+    13: "SPORT",
+    14: "FLIP",
+    15: "AUTOTUNE",
+    18: "THROW",
+    19: "AVOID_ADSB",
+    21: "SMART_RTL",
+    22: "FLOWHOLD",
+    23: "FOLLOW",
+    24: "ZIGZAG",
+    25: "SYSTEMID",
+    26: "AUTOROTATE",
+    27: "AUTO_RTL",
+    28: "TURTLE",
+}
 #: Modes in which ArduPilot Copter follows SET_ATTITUDE_TARGET.
 ARDUPILOT_GUIDED_MODES = frozenset({ARDUPILOT_MODE_GUIDED, ARDUPILOT_MODE_GUIDED_NOGPS})
 
