@@ -16,6 +16,7 @@ import sys
 import threading
 import time
 import traceback
+from collections.abc import Callable
 
 #: Whether ``start_forked`` may be used: Linux only (macOS frameworks are not fork-safe; Windows has no fork).
 FORK_START = sys.platform.startswith("linux")
@@ -56,7 +57,7 @@ def start(
         text=True,
         cwd=cwd,
     )
-    _check_started(proc, proc.stdout.readline() if proc.stdout else "")
+    _await_start(proc, proc.stdout.readline if proc.stdout else str)
     return proc
 
 
@@ -80,14 +81,18 @@ class ForkedMock:
         for stream in (sys.stdout, sys.stderr):  # what is buffered here must not be written twice
             if stream is not None:
                 stream.flush()
+        # Ctrl-C and SIGTERM held over the fork: one arriving in the fork's own hooks (logging's) would be lost
+        # there, and one before this object exists would leave the child without a parent that stops it
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
         try:
             pid = os.fork()
         except OSError:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
             for fd in (out_r, out_w, err_r, err_w):
                 os.close(fd)
             raise
         if pid == 0:  # the child: never returns
-            _run_child(argv, out_w, err_w)
+            _run_child(argv, out_w, err_w, mask)
         os.close(out_w)
         os.close(err_w)
         self.pid = pid
@@ -96,6 +101,12 @@ class ForkedMock:
         self._pipes = (out_r, err_r)
         self._fds = [out_r, err_r]  # the pipes not yet at their end
         self._read: dict[int, list[bytes]] = {out_r: [], err_r: []}
+        try:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # a signal held meanwhile is raised here
+        except BaseException:
+            self.kill()
+            self.wait()
+            raise
 
     def readline(self) -> str:
         """The child's next stdout line, read a byte at a time ("" at its end)."""
@@ -171,15 +182,17 @@ def _pidfd_open(pid: int) -> int | None:
         return None
 
 
-def _run_child(argv: list[str], out_w: int, err_w: int) -> None:
+def _run_child(argv: list[str], out_w: int, err_w: int, mask: set) -> None:
     """In the forked child: stdout and stderr to the pipes (fds 1 and 2, and new ``sys.stdout``/``sys.stderr`` on
     them: the parent's may be a capture that writes nowhere near fd 1), every other inherited fd closed (the
-    client's socket among them), the default signal handlers back, then the mock's ``main``; ``os._exit`` with its
-    status, so nothing of the parent (atexit, finalizers, buffered files) runs here."""
+    client's socket among them), the default signal handlers back and then the parent's signal ``mask``, then the
+    mock's ``main``; ``os._exit`` with its status, so nothing of the parent (atexit, finalizers, buffered files)
+    runs here."""
     code = 1
     try:
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, signal.SIG_DFL)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         os.dup2(out_w, 1)
         os.dup2(err_w, 2)
         os.closerange(3, os.sysconf("SC_OPEN_MAX"))
@@ -205,8 +218,20 @@ def _run_child(argv: list[str], out_w: int, err_w: int) -> None:
 def start_forked(flavor: str, target_port: int, *extra: str, lockstep: bool = True) -> ForkedMock:
     """As ``start``, in a forked child of this process (where ``can_fork()``); RuntimeError if it fails."""
     proc = ForkedMock(mock_argv(flavor, target_port, *extra, lockstep=lockstep)[3:])
-    _check_started(proc, proc.readline())
+    _await_start(proc, proc.readline)
     return proc
+
+
+def _await_start(proc: subprocess.Popen | ForkedMock, readline: Callable[[], str]) -> None:
+    """``_check_started`` on the mock's first line; a Ctrl-C or SIGTERM while waiting for it stops the mock first."""
+    try:
+        line = readline()
+    except BaseException:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        raise
+    _check_started(proc, line)
 
 
 def stop(proc: subprocess.Popen | ForkedMock, timeout_s: float = 10.0) -> str:

@@ -184,3 +184,41 @@ def test_demo_interrupted_during_the_offline_run_keeps_the_flight(tmp_path, monk
     out = capsys.readouterr().out
     assert status == 0
     assert "stopped (duration)" in out and "offline comparison skipped (interrupted)" in out
+
+
+@pytest.mark.parametrize("delay_s", [0.15, 0.3, 0.45, 0.6])
+def test_demo_interrupted_while_starting_leaves_no_mock_behind(tmp_path, delay_s):
+    """A Ctrl-C at any moment of the demo's start (importing, forking the mock, waiting for its first line, the
+    handshake) ends the demo, and no mock outlives it (the demo runs in its own process group, which must be
+    empty afterwards). Before, one landing in the fork's hooks was lost, and one before the mock's first line left
+    it running, orphaned."""
+    import os
+    import signal
+    import time
+
+    demo = subprocess.Popen(
+        cli_argv("demo", "--duration", "600"),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=tmp_path,
+        start_new_session=True,
+    )
+    time.sleep(delay_s)
+    demo.send_signal(signal.SIGINT)
+    try:
+        _, stderr = demo.communicate(timeout=60)  # a lost Ctrl-C would fly the 600 s: about 30 s here, then more
+    finally:
+        if demo.poll() is None:
+            os.killpg(demo.pid, signal.SIGKILL)
+    assert demo.returncode in (0, 130, -signal.SIGINT), stderr
+    deadline = time.monotonic() + 5.0
+    while True:
+        try:
+            os.killpg(demo.pid, 0)  # anyone left in the demo's process group?
+        except ProcessLookupError:
+            break
+        if time.monotonic() > deadline:
+            os.killpg(demo.pid, signal.SIGKILL)
+            raise AssertionError("a process of the demo outlived it (the mock, orphaned)")
+        time.sleep(0.05)
