@@ -773,3 +773,21 @@ def test_no_hand_back_to_an_autopilot_seen_rebooting(tmp_path):
     assert flight["stop_reason"] == "stale-telemetry"
     assert flight["link"]["rejected_by"].get("attitude-reboot", 0) >= 1
     assert flight["handback"].startswith("none (the autopilot rebooted")
+
+
+@pytest.mark.skipif(not _mock_has_faults(), reason="the mock has no fault injection")
+def test_no_hand_back_to_an_ardupilot_seen_disarmed_after_a_reboot(tmp_path):
+    """ArduPilot streams no ATTITUDE after a reboot, so no clock is seen going back; its HEARTBEAT (0.8 s of boot
+    silence: after the hand-back's first try, before its retry) shows it disarmed after it flew armed: the retry
+    is not sent, its boot mode is left."""
+    import json
+
+    code, out, err = _fly_against_mock(
+        tmp_path,
+        "--duration", "8", "--json",
+        mock_args=("--mock", "reboot_at_s=4", "--mock", "reboot_boot_s=0.8"), flavor="ardupilot",
+    )  # fmt: skip
+    assert code == 1, err
+    flight = json.loads(out)["flight"]
+    assert flight["stop_reason"] == "stale-telemetry"
+    assert flight["handback"].startswith("none (the vehicle is disarmed"), flight["handback"]

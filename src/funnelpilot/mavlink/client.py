@@ -96,6 +96,8 @@ REBOOT_BACKSTEP_MS = 1000
 REBOOT_BACKSTEP_AFTER_LOSS_MS = 100
 #: The hand-back after a reboot was seen: the client does not switch the mode of a rebooted autopilot.
 REBOOTED_HANDBACK = "none (the autopilot rebooted: it is in its boot mode, not the one the client asked for)"
+#: The hand-back when the HEARTBEAT shows the vehicle disarmed after it flew armed.
+DISARMED_HANDBACK = "none (the vehicle is disarmed: rebooted or landed; its mode is left as it is)"
 #: Re-engagements after autopilot reboots before the flight ends (``autopilot-reboot``).
 MAX_REENGAGEMENTS = 3
 #: A value (3,) a law's status lacks.
@@ -661,6 +663,7 @@ class OffboardClient:
         self._target_heartbeats += 1
         self._custom_mode = int(msg.custom_mode)
         self._armed = bool(msg.base_mode & codec.MAV_MODE_FLAG_SAFETY_ARMED)
+        self._armed_in_flight = self._armed_in_flight or (self._armed and self._phase is _Phase.ENGAGED)
         offboard = codec.is_offboard_mode(self.autopilot, self._custom_mode)
         flying = self._phase in (_Phase.SETUP, _Phase.ENGAGING, _Phase.ENGAGED)
         if offboard:
@@ -916,8 +919,8 @@ class OffboardClient:
 
     def _hand_back(self) -> None:
         s = self.settings
-        if self._reboot_seen:  # the rebooted autopilot is in its boot mode, disarmed: not the client's to change
-            self._handback = REBOOTED_HANDBACK
+        if self._left_alone() is not None:  # a rebooted or disarmed autopilot: its mode is not the client's
+            self._handback = self._left_alone()
             self._phase = _Phase.DONE
             return
         if not self._mode_requested or self._stop_reason is StopReason.MODE_LEFT or self.autopilot is None:
@@ -958,10 +961,10 @@ class OffboardClient:
             name = codec.mode_name(self.autopilot, mode)
             params = codec.set_mode_params(self.autopilot, mode)
             result = self._command(
-                codec.MAV_CMD_DO_SET_MODE, params, attempts=2, quiet=True, unless=lambda: self._reboot_seen
+                codec.MAV_CMD_DO_SET_MODE, params, attempts=2, quiet=True, unless=lambda: self._left_alone() is not None
             )
-            if self._reboot_seen:  # e.g. the retry of a hand-back begun on the reboot's silence
-                self._handback = REBOOTED_HANDBACK
+            if self._left_alone() is not None:  # e.g. the retry of a hand-back begun in a reboot's silence
+                self._handback = self._left_alone()
                 return
             if result == codec.MAV_RESULT_ACCEPTED:
                 self._handback = f"hold: {name} accepted"
@@ -969,6 +972,16 @@ class OffboardClient:
             tried.append(f"{name}: {self._refusal(result)}")
         self._handback = "hold failed (" + "; ".join(tried) + "); the autopilot's offboard-loss failsafe applies"
         self._warn(self._handback)
+
+    def _left_alone(self) -> str | None:
+        """Why the hand-back must leave the autopilot's mode alone, or None: a reboot was seen (``time_boot_ms``
+        went back), or its HEARTBEAT shows it disarmed after it flew armed (an ArduPilot reboot streams no
+        ATTITUDE to see it by; or it landed)."""
+        if self._reboot_seen:
+            return REBOOTED_HANDBACK
+        if self._armed_in_flight and not self._armed:
+            return DISARMED_HANDBACK
+        return None
 
     def _pump_quietly(self, timeout_s: float, done: Callable[[], bool] | None = None) -> None:
         """Serve the link during hand-back for ``timeout_s`` [s], ignoring stale telemetry (the link may be gone);
@@ -1023,6 +1036,7 @@ class OffboardClient:
         self._target_heartbeats = 0  #: HEARTBEATs heard from the autopilot flown
         self._awaiting_reboot = False  #: in ``_await_reboot``: a shorter step back of time_boot_ms is a reboot
         self._reboot_seen = False  #: time_boot_ms went back since the last engagement (the hand-back is skipped)
+        self._armed_in_flight = False  #: a HEARTBEAT showed the vehicle armed while engaged
         self._heartbeat_sent = -math.inf
         self._unwrap = codec.BootTimeUnwrapper()
         self._attitude_t: float | None = None
