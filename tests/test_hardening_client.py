@@ -791,3 +791,28 @@ def test_no_hand_back_to_an_ardupilot_seen_disarmed_after_a_reboot(tmp_path):
     flight = json.loads(out)["flight"]
     assert flight["stop_reason"] == "stale-telemetry"
     assert flight["handback"].startswith("none (the vehicle is disarmed"), flight["handback"]
+
+
+@pytest.mark.skipif(not _mock_has_faults(), reason="the mock has no fault injection")
+def test_reengaging_after_a_reboot_goes_on_from_the_present_heading(tmp_path):
+    """Re-engaged after a reboot, the reference goes on from where it was, relative to the heading then: the yaw
+    error stays as small as before the reboot. Before, the yaw the reference had turned was counted twice (a
+    9.5 deg step at 2.5 s into the demo's 20 sin(0.2 t) deg yaw)."""
+    import csv
+    import json
+
+    log = tmp_path / "f.tlog"
+    code, out, err = _fly_against_mock(
+        tmp_path,
+        "--duration", "6", "--json", "--reboot-wait", "10", "--log", str(log),
+        mock_args=("--mock", "reboot_at_s=4"),
+    )  # fmt: skip
+    assert code == 0, err
+    assert json.loads(out)["flight"]["link"]["reengaged"] == 1
+    with open(log.with_suffix(".csv"), newline="") as f:
+        rows = list(csv.DictReader(f))
+    boot_ms = [int(r["time_boot_ms"]) for r in rows]
+    first_after = next(i for i in range(1, len(rows)) if boot_ms[i] < boot_ms[i - 1])  # the rebooted clock
+    yaw_before = abs(float(rows[first_after - 1]["e_yaw"]))
+    yaw_after = max(abs(float(r["e_yaw"])) for r in rows[first_after : first_after + 25])
+    assert yaw_before < 0.01 and yaw_after < 0.02, (yaw_before, yaw_after)  # [rad]

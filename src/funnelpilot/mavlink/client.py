@@ -761,8 +761,8 @@ class OffboardClient:
 
     def _engage(self, t_s: float, state: VehicleState) -> None:
         self._t0 = t_s - self._flown_s
-        self._yaw0 = float(state.euler_rad[2]) if self.settings.relative_yaw else 0.0
         try:
+            self._yaw0 = self._heading_offset(float(state.euler_rad[2])) if self.settings.relative_yaw else 0.0
             self._law.reset(t_s, state, self._reference(self._flown_s))
         except Exception as err:  # noqa: BLE001 - any law failure ends the flight as law-error
             raise _LawError(err) from err
@@ -772,6 +772,16 @@ class OffboardClient:
         if not self._armed:
             self._warn(f"engaged in {self._mode_name()} but the heartbeat shows the vehicle disarmed")
         log.info("engaged at t = %.3f s (%s); widened at start: %s", t_s, self._mode_name(), self._widened)
+
+    def _heading_offset(self, heading_rad: float) -> float:
+        """The yaw [rad] added to the reference (``relative_yaw``): the heading at engagement, so that the reference
+        yaw starts there; re-engaging after a reboot at ``_flown_s``, the heading less the reference yaw's change
+        since the start, so that the reference goes on from the present heading as it began (not counting the
+        yaw it has turned twice)."""
+        if self._flown_s <= 0.0:
+            return heading_rad
+        turned = self._reference_fn(self._flown_s).euler_rad[2] - self._reference_fn(0.0).euler_rad[2]
+        return heading_rad - float(turned)
 
     def _reference(self, t_since_engage: float) -> Reference:
         ref = self._reference_fn(t_since_engage)
