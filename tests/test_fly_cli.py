@@ -222,3 +222,14 @@ def test_demo_interrupted_while_starting_leaves_no_mock_behind(tmp_path, delay_s
             os.killpg(demo.pid, signal.SIGKILL)
             raise AssertionError("a process of the demo outlived it (the mock, orphaned)")
         time.sleep(0.05)
+
+
+@pytest.mark.parametrize("duration_s", ["2", "4"])
+def test_a_flight_stops_at_its_duration_whatever_the_rounding(tmp_path, duration_s):
+    """duration / period steps: the time since engagement is a difference of whole-millisecond times (6.028 -
+    2.028 = 3.9999999999999996 s), which flew one step more at 2 s and 4 s before."""
+    out = subprocess.run(
+        cli_argv("demo", "--duration", duration_s, "--json"), capture_output=True, text=True, timeout=120, cwd=tmp_path
+    )
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout)["flight"]["steps"] == round(float(duration_s) * 250)

@@ -98,6 +98,9 @@ REBOOT_BACKSTEP_AFTER_LOSS_MS = 100
 REBOOTED_HANDBACK = "none (the autopilot rebooted: it is in its boot mode, not the one the client asked for)"
 #: The hand-back when the HEARTBEAT shows the vehicle disarmed after it flew armed.
 DISARMED_HANDBACK = "none (the vehicle is disarmed: rebooted or landed; its mode is left as it is)"
+#: Slack on the duration [s]: the time since engagement is a difference of times made from whole milliseconds
+#: (6.028 - 2.028 = 3.9999999999999996), and a flight of 4 s must stop at 4 s, not one step later.
+DURATION_SLACK_S = 1e-9
 #: Re-engagements after autopilot reboots before the flight ends (``autopilot-reboot``).
 MAX_REENGAGEMENTS = 3
 #: A value (3,) a law's status lacks.
@@ -741,7 +744,7 @@ class OffboardClient:
             self._engage(t_s, state)
             phase = _Phase.ENGAGED
         if phase is _Phase.ENGAGED:
-            if t_s - self._t0 >= self._duration:
+            if t_s - self._t0 >= self._duration - DURATION_SLACK_S:
                 self._phase = _Phase.HANDBACK
                 self._pending_stop = _Stop(StopReason.DURATION, f"{self._duration:g} s flown")
                 self._send_neutral(msg.time_boot_ms, state)
@@ -851,7 +854,7 @@ class OffboardClient:
         if period <= 0 or ms + period >= codec.UINT32_RANGE:
             return
         t_rel = self._unwrap.peek(ms + period) - self._t0
-        if t_rel < self._duration:  # the step after the last is never flown: do not ask for it
+        if t_rel < self._duration - DURATION_SLACK_S:  # the step after the last is never flown: do not ask for it
             try:
                 self._ref_ahead = (t_rel, self._reference(t_rel))
             except Exception as err:  # noqa: BLE001 - a failing reference is a law error
