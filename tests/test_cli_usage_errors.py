@@ -260,3 +260,11 @@ def test_replay_plot_without_matplotlib_is_refused(tmp_path, monkeypatch, capsys
     assert status == 2
     assert "--plot: the figures need matplotlib, not installed" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("command", [["fly", "--url", "udpin:127.0.0.1:0"], ["demo"]])
+def test_a_log_path_with_no_name_is_a_directory_error(tmp_path, command):
+    """``--log .`` names no file (pathlib's with_suffix raised 'has an empty name': fly printed it, demo crashed)."""
+    out = run(*command, "--log", ".", cwd=tmp_path, timeout=30)
+    assert out.returncode == 2, out.stderr
+    assert "--log .: is a directory" in out.stderr and "Traceback" not in out.stderr

@@ -228,14 +228,13 @@ def log_paths(path: str | Path) -> tuple[Path, Path]:
     f.csv). ``ClientError`` naming FILE when the two would be one file, FILE is a directory, or its directory is
     missing; nothing is created."""
     tlog = Path(path)
-    csv_path = tlog.with_suffix(".csv")
+    if tlog.is_dir() or not tlog.name:  # "." and "/" have no name to put a suffix on
+        raise ClientError(f"--log {path}: is a directory; give a file name such as {tlog / 'flight.tlog'}")
     if tlog.suffix.lower() == ".csv":
         raise ClientError(f"--log {path}: the internals' CSV would overwrite it; give the .tlog's name (f.tlog: f.csv)")
-    if tlog.is_dir():
-        raise ClientError(f"--log {path}: is a directory; give a file name such as {tlog / 'flight.tlog'}")
     if not tlog.parent.is_dir():
         raise ClientError(f"--log {path}: no such directory {str(tlog.parent)!r}")
-    return tlog, csv_path
+    return tlog, tlog.with_suffix(".csv")
 
 
 class TlogWriter:
