@@ -659,7 +659,21 @@ def test_mock_ardupilot_thrust_as_climb_rate_is_refused():
 
 
 @needs_mock
-def test_mock_zero_rates_exit():
-    result = _fly_mock("px4", 1.0, on_exit="zero-rates")
+def test_mock_zero_rates_exit(tmp_path):
+    """The zero-rates hand-back sends about exit_setpoints zero-rate setpoints (one an ATTITUDE; in lockstep it
+    used to answer every ATTITUDE of its 12 ms windows: 93 for 5) and says how many it sent."""
+    from pymavlink import mavutil
+
+    log = tmp_path / "f.tlog"
+    result = _fly_mock("px4", 1.0, on_exit="zero-rates", exit_setpoints=5, log_path=log)
     assert result.stop_reason is StopReason.DURATION, result.message
-    assert result.handback.startswith("zero rates")
+    conn = mavutil.mavlink_connection(str(log))
+    sent = [m for m in iter(conn.recv_match, None) if m.get_type() == "SET_ATTITUDE_TARGET"]
+    tail = 0
+    for m in reversed(sent):  # the zero-rate setpoints after the last command
+        if (m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate) != (0.0, 0.0, 0.0):
+            break
+        tail += 1
+    n = tail - 1  # the first answered the ATTITUDE at which the duration was reached, before the hand-back
+    assert 5 <= n <= 7, tail
+    assert result.handback == f"zero rates at hover thrust, tilt-compensated ({n} setpoints)"

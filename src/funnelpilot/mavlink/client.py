@@ -953,16 +953,18 @@ class OffboardClient:
 
     def _exit_zero_rates(self) -> None:
         s = self.settings
-        target = self._neutral_sent + s.exit_setpoints
+        start = self._neutral_sent
+        target = start + s.exit_setpoints
         period = 1.0 / s.attitude_rate_hz
         deadline = time.monotonic() + 1.0
         while self._neutral_sent < target and time.monotonic() < deadline:
             before = self._neutral_sent
-            self._pump_quietly(max(3.0 * period, 0.01))
+            self._pump_quietly(max(3.0 * period, 0.01), lambda: self._neutral_sent >= target)
             if self._neutral_sent == before:  # telemetry silent: send on a timer
                 t_ms = 0 if self._attitude_t is None else int(round(self._attitude_t * 1000.0))
                 self._send_neutral(t_ms, None)
-        self._handback = f"zero rates at hover thrust {s.hover_thrust:g} ({s.exit_setpoints} setpoints)"
+        thrust = "hover thrust, tilt-compensated" if s.tilt_compensation else f"hover thrust {s.hover_thrust:g}"
+        self._handback = f"zero rates at {thrust} ({self._neutral_sent - start} setpoints)"
 
     def _exit_hold(self) -> None:
         if self.autopilot == "px4":
