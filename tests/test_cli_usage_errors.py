@@ -268,3 +268,34 @@ def test_a_log_path_with_no_name_is_a_directory_error(tmp_path, command):
     out = run(*command, "--log", ".", cwd=tmp_path, timeout=30)
     assert out.returncode == 2, out.stderr
     assert "--log .: is a directory" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_prestream_zero_still_streams_setpoints_before_the_mode_request(tmp_path):
+    """offboard.prestream_s: 0 sends the minimum of setpoints first (PX4 refuses OFFBOARD without them); before,
+    the first request was always refused and the retry's 0.5 s wall delay cost ~14 s of sim time in lockstep."""
+    port = free_udp_port()
+    mock = start_mock("px4", port)
+    log = tmp_path / "f.tlog"
+    try:
+        cfg = config_with(tmp_path / "p0.yaml", prestream_s=0.0)
+        out = run("fly", "--url", f"udpin:127.0.0.1:{port}", "--arm", "--duration", "1", "--json", "--config", cfg,
+                  "--log", str(log))  # fmt: skip
+    finally:
+        mock.terminate()
+        mock.wait(timeout=10)
+    assert out.returncode == 0, out.stderr
+    conn = mavutil.mavlink_connection(str(log))
+    requests = acks = 0
+    setpoints_before = None
+    n_setpoints = 0
+    while (msg := conn.recv_match()) is not None:
+        kind = msg.get_type()
+        if kind == "SET_ATTITUDE_TARGET":
+            n_setpoints += 1
+        elif kind == "COMMAND_LONG" and msg.command == 176 and int(msg.param2) == 6:
+            requests += 1
+            setpoints_before = n_setpoints if setpoints_before is None else setpoints_before
+        elif kind == "COMMAND_ACK" and msg.command == 176 and requests and acks == 0:
+            acks += 1
+            assert msg.result == 0  # ACCEPTED the first time
+    assert requests == 1 and setpoints_before >= 5

@@ -87,6 +87,8 @@ SPIN_WINDOW_S = 0.5e-3 if _CPUS > 1 else 0.0
 PRESTREAM_MIN_SETPOINTS = 5
 #: The pre-stream ends after at most this many times ``prestream_s`` of wall time (a stalled autopilot clock).
 PRESTREAM_WALL_FACTOR = 10.0
+#: The shortest wall-clock bound of the pre-stream [s] (``prestream_s`` 0 still streams its minimum setpoints).
+PRESTREAM_MIN_WALL_S = 0.5
 #: The .tlog and CSV are flushed to the OS at least this often [s wall] (at most this much is lost on SIGKILL).
 LOG_FLUSH_INTERVAL_S = 0.5
 #: time_boot_ms going back by more than this [ms] (and less than half the uint32 range) is an autopilot reboot.
@@ -412,12 +414,11 @@ class OffboardClient:
 
         PX4 refuses OFFBOARD unless setpoints stream; it judges the stream on its own clock, so the stream is timed
         on the ATTITUDE time: on a real vehicle that is the wall clock, in a lockstep SITL it runs faster. At least
-        ``PRESTREAM_MIN_SETPOINTS`` are sent, and the wall clock bounds the wait (``PRESTREAM_WALL_FACTOR``) should
-        the autopilot's clock stall while its telemetry still flows.
+        ``PRESTREAM_MIN_SETPOINTS`` are sent, even with ``prestream_s`` 0 (a mode request before any setpoint is
+        refused), and the wall clock bounds the wait (``PRESTREAM_WALL_FACTOR``, at least ``PRESTREAM_MIN_WALL_S``)
+        should the autopilot's clock stall while its telemetry still flows.
         """
         s = self.settings
-        if not s.prestream_s > 0:
-            return
         t_start, sent = self._attitude_t, self._neutral_sent
 
         def streamed() -> bool:
@@ -426,7 +427,7 @@ class OffboardClient:
                 and self._neutral_sent - sent >= PRESTREAM_MIN_SETPOINTS
             )
 
-        self._pump_until(streamed, PRESTREAM_WALL_FACTOR * s.prestream_s)
+        self._pump_until(streamed, max(PRESTREAM_WALL_FACTOR * s.prestream_s, PRESTREAM_MIN_WALL_S))
 
     def _offboard_mode_name(self) -> str:
         return codec.mode_name(self.autopilot, self._offboard_mode())
