@@ -299,3 +299,13 @@ def test_prestream_zero_still_streams_setpoints_before_the_mode_request(tmp_path
             acks += 1
             assert msg.result == 0  # ACCEPTED the first time
     assert requests == 1 and setpoints_before >= 5
+
+
+def test_replay_out_onto_a_file_is_a_usage_error(tmp_path, capsys):
+    from funnelpilot.replay.cli import main as replay_main
+
+    target = tmp_path / "out.txt"
+    target.write_text("keep me\n")
+    assert replay_main([str(tmp_path / "any.tlog"), "--out", str(target), "--json"]) == 2
+    assert f"--out {target}: is a file, not a directory" in capsys.readouterr().err
+    assert target.read_text() == "keep me\n"

@@ -108,6 +108,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
         cfg = load_config(args.config)
     except ConfigError as exc:
         return _fail(f"config error: {exc}")
+    if Path(args.out).exists() and not Path(args.out).is_dir():
+        return _fail(f"--out {args.out}: is a file, not a directory")
     if args.plot and importlib.util.find_spec("matplotlib") is None:
         return _fail("--plot: the figures need matplotlib, not installed: pip install 'funnelpilot[plots]'")
     lo, hi = RATE_RANGE_HZ
