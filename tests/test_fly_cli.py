@@ -47,15 +47,13 @@ def test_demo_json(flavor, mock_start, tmp_path):
     assert names == {"demo_attitude.png", "demo_funnel.png", "demo_disturbance.png", "demo_rate_commands.png"}
 
 
-def test_fly_against_the_mock_with_log(tmp_path):
+def fly_the_mock(*fly_args: str, mock_args: tuple[str, ...] = ()) -> subprocess.CompletedProcess:
+    """``funnelpilot fly --url udpin:... --arm FLY_ARGS`` against a PX4 mock (lockstep) started with MOCK_ARGS."""
     port = free_udp_port()
-    mock = start_mock("px4", port)
+    mock = start_mock("px4", port, *mock_args)
     try:
-        log = tmp_path / "flight.tlog"
-        out = subprocess.run(
-            cli_argv(
-                "fly", "--url", f"udpin:127.0.0.1:{port}", "--duration", "2", "--arm", "--json", "--log", str(log)
-            ),
+        return subprocess.run(
+            cli_argv("fly", "--url", f"udpin:127.0.0.1:{port}", "--arm", *fly_args),
             capture_output=True,
             text=True,
             timeout=120,
@@ -63,6 +61,11 @@ def test_fly_against_the_mock_with_log(tmp_path):
     finally:
         mock.terminate()
         mock.wait(timeout=10)
+
+
+def test_fly_against_the_mock_with_log(tmp_path):
+    log = tmp_path / "flight.tlog"
+    out = fly_the_mock("--duration", "2", "--json", "--log", str(log))
     assert out.returncode == 0, out.stderr
     flight = json.loads(out.stdout)["flight"]
     assert flight["autopilot"] == "px4" and flight["funnel_held"] is True
@@ -114,19 +117,13 @@ def test_text_summary_says_when_the_configured_funnel_was_left(tmp_path):
     cfg = yaml.safe_load(resources.files("funnelpilot").joinpath("data", "demo.yaml").read_text())
     cfg["controller"]["funnel"].update(alpha_deg=0.3, gamma_deg=0.05)  # tighter than the mock's 0.5 deg noise
     (tmp_path / "tight.yaml").write_text(yaml.safe_dump(cfg))
-    port = free_udp_port()
-    mock = start_mock("px4", port, "--mock", "noise_deg=0.5", "--mock", "seed=5")
-    try:
-        out = subprocess.run(
-            cli_argv("fly", "--url", f"udpin:127.0.0.1:{port}", "--arm", "--duration", "2")
-            + ["--config", str(tmp_path / "tight.yaml")],
-            capture_output=True,
-            text=True,
-            timeout=120,
-        )
-    finally:
-        mock.terminate()
-        mock.wait(timeout=10)
+    out = fly_the_mock(
+        "--duration",
+        "2",
+        "--config",
+        str(tmp_path / "tight.yaml"),
+        mock_args=("--mock", "noise_deg=0.5", "--mock", "seed=5"),
+    )
     assert out.returncode == 0, out.stderr
     own = next(line for line in out.stdout.splitlines() if line.startswith("max |e|/theta_b against the law's own"))
     restarts = own.split("restarts r/p/y ")[1].split(")")[0].split("/")
