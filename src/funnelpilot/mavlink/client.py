@@ -347,7 +347,6 @@ class OffboardClient:
             params,
             target_system=self.target_system,
             target_component=self.target_component,
-            confirmation=0,
         )
         self._link.send(self._link.mav.command_long_encode(**fields_))
 
@@ -933,8 +932,9 @@ class OffboardClient:
 
     def _hand_back(self) -> None:
         s = self.settings
-        if self._left_alone() is not None:  # a rebooted or disarmed autopilot: its mode is not the client's
-            self._handback = self._left_alone()
+        left_alone = self._left_alone()
+        if left_alone is not None:  # a rebooted or disarmed autopilot: its mode is not the client's
+            self._handback = left_alone
             self._phase = _Phase.DONE
             return
         if not self._mode_requested or self._stop_reason is StopReason.MODE_LEFT or self.autopilot is None:
@@ -979,8 +979,9 @@ class OffboardClient:
             result = self._command(
                 codec.MAV_CMD_DO_SET_MODE, params, attempts=2, quiet=True, unless=lambda: self._left_alone() is not None
             )
-            if self._left_alone() is not None:  # e.g. the retry of a hand-back begun in a reboot's silence
-                self._handback = self._left_alone()
+            left_alone = self._left_alone()
+            if left_alone is not None:  # e.g. the retry of a hand-back begun in a reboot's silence
+                self._handback = left_alone
                 return
             if result == codec.MAV_RESULT_ACCEPTED:
                 self._handback = f"hold: {name} accepted"
@@ -1106,13 +1107,7 @@ class OffboardClient:
                 f"ATTITUDE rate dropped to {watch.rate_hz:.1f} Hz (requested {s.attitude_rate_hz:g} Hz); "
                 "SET_MESSAGE_INTERVAL sent again"
             )
-            fields_ = codec.command_long_fields(
-                codec.MAV_CMD_SET_MESSAGE_INTERVAL,
-                codec.message_interval_params(codec.MSG_ID_ATTITUDE, s.attitude_rate_hz),
-                target_system=self.target_system,
-                target_component=self.target_component,
-            )
-            self._link.send(self._link.mav.command_long_encode(**fields_))
+            self._request_attitude_stream()
         elif verdict == STOP:
             dropped = self._out_of_order + self._rejected  # arrived, but not counted in the rate
             hint = (
