@@ -11,7 +11,19 @@ from funnelpilot.units import DEG
 
 
 class PlotError(ValueError):
-    """A ``--plot`` directory that cannot hold the figures."""
+    """An output directory (``--plot``, the replay's ``--out``) that cannot hold the figures, or no matplotlib."""
+
+
+def check_output_dir(path: str, option: str) -> None:
+    """``PlotError`` naming ``option`` when ``path`` is an existing file (a directory, or nothing yet, is fine)."""
+    if Path(path).exists() and not Path(path).is_dir():
+        raise PlotError(f"{option} {path}: is a file, not a directory")
+
+
+def require_matplotlib(what: str) -> None:
+    """``PlotError`` naming ``what`` (the option asking for figures) when matplotlib is not installed."""
+    if importlib.util.find_spec("matplotlib") is None:
+        raise PlotError(f"{what}: the figures need matplotlib, not installed: pip install 'funnelpilot[plots]'")
 
 
 def checked_plot_dir(path: str | None) -> str | None:
@@ -19,10 +31,8 @@ def checked_plot_dir(path: str | None) -> str | None:
     run, whose figures would otherwise be lost after it."""
     if path is None:
         return None
-    if Path(path).exists() and not Path(path).is_dir():
-        raise PlotError(f"--plot {path}: is a file, not a directory")
-    if importlib.util.find_spec("matplotlib") is None:
-        raise PlotError(f"--plot {path}: the figures need matplotlib, not installed: pip install 'funnelpilot[plots]'")
+    check_output_dir(path, "--plot")
+    require_matplotlib(f"--plot {path}")
     return path
 
 

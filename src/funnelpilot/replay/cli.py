@@ -8,13 +8,13 @@ one line on stderr; the others are still replayed and summarised.
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import sys
 from pathlib import Path
 from typing import Any
 
 from funnelpilot import jsonout
 from funnelpilot.config import ConfigError, load_config
+from funnelpilot.plots import PlotError, check_output_dir, require_matplotlib
 from funnelpilot.replay.estimate import DEFAULT_TARGET_ERROR, Settings, estimate
 from funnelpilot.replay.output import UNITS, out_stem, summary_entry, summary_table, write_csv, write_figures
 from funnelpilot.replay.readers import FORMATS, read_log
@@ -108,10 +108,12 @@ def cmd_replay(args: argparse.Namespace) -> int:
         cfg = load_config(args.config)
     except ConfigError as exc:
         return _fail(f"config error: {exc}")
-    if Path(args.out).exists() and not Path(args.out).is_dir():
-        return _fail(f"--out {args.out}: is a file, not a directory")
-    if args.plot and importlib.util.find_spec("matplotlib") is None:
-        return _fail("--plot: the figures need matplotlib, not installed: pip install 'funnelpilot[plots]'")
+    try:
+        check_output_dir(args.out, "--out")
+        if args.plot:
+            require_matplotlib("--plot")
+    except PlotError as exc:
+        return _fail(str(exc))
     lo, hi = RATE_RANGE_HZ
     if not (lo <= args.rate <= hi):
         return _fail(f"--rate must lie in [{lo:g}, {hi:g}] Hz, got {args.rate:g}")
