@@ -54,7 +54,8 @@ class MockSettings:
     initial_body_rates_rad_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
     rate_gains: dict[str, tuple[float, float, float]] = field(default_factory=lambda: dict(PX4_RATE_GAINS))
     torque_per_unit_nm: tuple[float, float, float] = (3.0, 3.0, 1.0)  #: torque at normalized torque 1 [N m]
-    rate_limit_deg_s: tuple[float, float, float] = rate_loop.PX4_RATE_MAX_DEG_S  #: body-rate setpoint limits [deg/s]
+    #: PX4's MC_*RATE_MAX at boot [deg/s]: the attitude loop's output limit (body-rate setpoints fly unclipped)
+    rate_limit_deg_s: tuple[float, float, float] = rate_loop.PX4_RATE_MAX_DEG_S
     hover_thrust: float = 0.5  #: normalized hover thrust [-]
     noise_deg: float = 0.0  #: 1-sigma noise on the reported attitude angles [deg]
     latency_s: float = 0.0  #: age of the reported attitude [s] (rounded to whole steps)
