@@ -11,9 +11,10 @@ import sys
 
 from funnelpilot.config import ConfigError, load_config, parse_yaml, validate
 from funnelpilot.expressions import ExpressionError
+from sitl_mock.params import ParamTable, problem, unknown
 from sitl_mock.server import Address, MockServer, ServerOptions, parse_address, read_signing_key
 from sitl_mock.settings import ARDUPILOT, FLAVORS, PX4, settings_from_config
-from sitl_mock.vehicle import MockVehicle, default_params, param_problem
+from sitl_mock.vehicle import MockVehicle, default_params
 
 #: Default (bind, target) per flavour: PX4 SITL's offboard/API link; ArduPilot SITL's usual GCS output.
 DEFAULT_ADDRESSES = {
@@ -69,11 +70,10 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def parse_params(
-    items: list[str], known: dict[str, tuple[float, int]] | None = None, flavor: str = ""
-) -> dict[str, float]:
-    """["NAME=VALUE", ...] -> {NAME: VALUE} (names upper-cased, the last of a name kept); with ``known`` (as
-    ``default_params`` returns) the names and values are checked against it. ValueError naming the item."""
+def parse_params(items: list[str], known: ParamTable | None = None, flavor: str = "") -> dict[str, float]:
+    """["NAME=VALUE", ...] -> {NAME: VALUE} (names upper-cased, the last of a name kept); with ``known`` (the
+    flavour's table, ``default_params``) the names and values are checked against their declarations. ValueError
+    naming the item."""
     out = {}
     for item in items:
         name, sep, text = item.partition("=")
@@ -85,11 +85,12 @@ def parse_params(
         except ValueError:
             raise ValueError(f"--param {item}: {text.strip()!r} is not a number") from None
         if known is not None:
-            if name not in known:
-                raise ValueError(f"--param {item}: unknown {flavor} parameter {name!r} (known: {', '.join(known)})")
-            problem = param_problem(name, value, known[name][1])
-            if problem is not None:
-                raise ValueError(f"--param {item}: {problem}")
+            spec = known.specs.get(name)
+            if spec is None:
+                raise ValueError(f"--param {item}: {unknown(flavor, name, known.specs)}")
+            why = problem(spec, value)
+            if why is not None:
+                raise ValueError(f"--param {item}: {why}")
         out[name] = value
     return out
 

@@ -44,17 +44,9 @@ from pymavlink.dialects.v20 import common as mavlink  # the constants; wire.Code
 
 from funnelpilot.polling import poll
 from sitl_mock.faults import LinkFaults
-from sitl_mock.vehicle import (
-    MAV_CMD_COMPONENT_ARM_DISARM,
-    MAV_CMD_DO_SET_MODE,
-    MSG_ATTITUDE,
-    STREAMABLE,
-    MockVehicle,
-    StepRecord,
-    param_int,
-    px4_mode_of,
-    px4_requested_mode,
-)
+from sitl_mock.protocol import MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_DO_SET_MODE, MSG_ATTITUDE, STREAMABLE, param_int
+from sitl_mock.px4.modes import px4_mode_of, px4_requested_mode
+from sitl_mock.vehicle import MockVehicle, StepRecord
 from sitl_mock.wire import (
     MAV_CMD_GET_MESSAGE_INTERVAL,
     MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,

@@ -25,8 +25,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from funnelpilot import mavframe
 from funnelpilot.vehicle.kinematics import euler_to_quaternion
-from sitl_mock.settings import ARDUPILOT, PX4
-from sitl_mock.vehicle import (
+from sitl_mock.protocol import (
     MASK_ATTITUDE_IGNORE,
     MSG_ATTITUDE,
     MSG_ATTITUDE_QUATERNION,
@@ -34,8 +33,9 @@ from sitl_mock.vehicle import (
     MSG_HEARTBEAT,
     MSG_SYS_STATUS,
     PARAM_INT32,
-    MockVehicle,
 )
+from sitl_mock.settings import ARDUPILOT, PX4
+from sitl_mock.vehicle import MockVehicle
 
 MAV_COMP_ID_AUTOPILOT1 = mavlink.MAV_COMP_ID_AUTOPILOT1  # 1
 MAV_TYPE_QUADROTOR = mavlink.MAV_TYPE_QUADROTOR  # 2

@@ -342,14 +342,15 @@ def test_three_floats_passes_three_floats_through_and_converts_the_rest():
 def test_client_and_mock_name_the_modes_alike():
     """The client (codec) and the mock keep their own mode tables (independent implementations); every mode the
     mock flies or reports has the client's name, and an unknown one is written the same way."""
-    from sitl_mock import vehicle as mock_vehicle
+    from sitl_mock.ardupilot.modes import ardupilot_mode_name
+    from sitl_mock.px4.modes import px4_mode_name
 
     for main in range(0, 12):
         for sub in range(0, 11):
             custom_mode = (main << 16) | (sub << 24)
-            assert codec.mode_name("px4", custom_mode) == mock_vehicle.mode_name("px4", custom_mode), (main, sub)
+            assert codec.mode_name("px4", custom_mode) == px4_mode_name(custom_mode), (main, sub)
     for number in range(0, 40):  # the client names more ArduCopter modes than the mock flies
-        mock_name = mock_vehicle.mode_name("ardupilot", number)
+        mock_name = ardupilot_mode_name(number)
         if mock_name != f"mode {number}":
             assert codec.mode_name("ardupilot", number) == mock_name, number
-    assert codec.mode_name("ardupilot", 99) == mock_vehicle.mode_name("ardupilot", 99) == "mode 99"
+    assert codec.mode_name("ardupilot", 99) == ardupilot_mode_name(99) == "mode 99"

@@ -19,15 +19,15 @@ import pytest
 from pymavlink import mavutil
 
 from funnelpilot.config import load_config
-from sitl_mock.settings import ARDUPILOT, PX4, settings_from_config
-from sitl_mock.vehicle import (
+from sitl_mock.protocol import (
     MAV_RESULT_ACCEPTED,
     MAV_RESULT_TEMPORARILY_REJECTED,
     MSG_ATTITUDE,
     MSG_ATTITUDE_QUATERNION,
-    MockVehicle,
-    px4_custom_mode,
 )
+from sitl_mock.px4.modes import px4_custom_mode
+from sitl_mock.settings import ARDUPILOT, PX4, settings_from_config
+from sitl_mock.vehicle import MockVehicle
 
 ROOT = Path(__file__).resolve().parents[1]
 DT_MS = 4  # scenario.dt_s of the demo config [ms]
@@ -480,7 +480,7 @@ def test_mavsdk_style_commands_over_the_wire(mock):
 def test_fast_telemetry_frames_are_pymavlinks_bytes(demo_cfg):
     """ATTITUDE, ATTITUDE_QUATERNION and ATTITUDE_TARGET (rates flown, and an attitude flown) packed by
     ``Codec.telemetry_frame``: byte for byte pymavlink's frames, sequence numbers included, over random states."""
-    from sitl_mock.vehicle import MSG_ATTITUDE, MSG_ATTITUDE_QUATERNION, MSG_ATTITUDE_TARGET
+    from sitl_mock.protocol import MSG_ATTITUDE, MSG_ATTITUDE_QUATERNION, MSG_ATTITUDE_TARGET
     from sitl_mock.wire import Codec
 
     rng = np.random.default_rng(5)

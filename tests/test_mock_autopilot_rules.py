@@ -27,13 +27,10 @@ import pytest
 
 from funnelpilot.config import load_config
 from funnelpilot.vehicle.kinematics import euler_to_quaternion, quaternion_to_euler
+from sitl_mock.ardupilot.attitude_control import ang_vel_limit
+from sitl_mock.protocol import MAV_RESULT_ACCEPTED, MAV_RESULT_TEMPORARILY_REJECTED
+from sitl_mock.px4.modes import px4_custom_mode
 from sitl_mock.settings import ARDUPILOT, PX4
-from sitl_mock.vehicle import (
-    MAV_RESULT_ACCEPTED,
-    MAV_RESULT_TEMPORARILY_REJECTED,
-    ardupilot_ang_vel_limit,
-    px4_custom_mode,
-)
 from tests.test_mock import AUTO_LOITER, DT_MS, OFFBOARD, POSCTL, RATES_ONLY, Mock, make_vehicle, run_for
 
 ALTCTL, STABILIZED = px4_custom_mode(2), px4_custom_mode(7)
@@ -123,9 +120,9 @@ def test_ardupilot_rate_limits_default_to_zero_range_to_1080_and_leave_rates_alo
 def test_ardupilot_angle_correction_is_limited_as_ang_vel_limit_does(demo_cfg):
     """ArduPilot's attitude_controller_run_quat limits the angle correction (ang_vel_limit), then adds the rate
     feed-forward: 0 no limit; one of roll/pitch set, that axis clipped; both set, scaled together."""
-    assert ardupilot_ang_vel_limit(np.array((5.0, -5.0, 5.0)), (0.0, 0.0, 0.0)).tolist() == [5.0, -5.0, 5.0]
-    assert ardupilot_ang_vel_limit(np.array((5.0, -5.0, 5.0)), (1.0, 0.0, 2.0)).tolist() == [1.0, -5.0, 2.0]
-    both = ardupilot_ang_vel_limit(np.array((3.0, -4.0, 0.0)), (1.0, 1.0, 0.0))
+    assert list(ang_vel_limit((5.0, -5.0, 5.0), 0.0, 0.0, 0.0)) == [5.0, -5.0, 5.0]
+    assert list(ang_vel_limit((5.0, -5.0, 5.0), 1.0, 0.0, 2.0)) == [1.0, -5.0, 2.0]
+    both = np.array(ang_vel_limit((3.0, -4.0, 0.0), 1.0, 1.0, 0.0))
     assert both.tolist() == pytest.approx([0.6, -0.8, 0.0])  # on the unit circle, direction kept
     v = make_vehicle(demo_cfg, ARDUPILOT, armed_at_boot=True)
     assert v.command(176, (1, GUIDED_NOGPS, 0)) == MAV_RESULT_ACCEPTED

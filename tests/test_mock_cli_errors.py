@@ -16,7 +16,7 @@ from funnelpilot.config import load_config
 from funnelpilot.expressions import MAX_LENGTH
 from funnelpilot.scenario import disturbance
 from sitl_mock.settings import ARDUPILOT, PX4, settings_from_config
-from sitl_mock.vehicle import MockVehicle
+from sitl_mock.vehicle import MockVehicle, default_params
 
 ROOT = Path(__file__).resolve().parents[1]
 #: A host name that never resolves (RFC 6761 reserves .invalid).
@@ -110,13 +110,13 @@ def test_an_unusable_address_is_refused_naming_the_option(args, message):
         (" =3", "--param expects NAME=VALUE, got ' =3'"),
         (
             "COM_OF_LOSS_T=1",
-            "--param COM_OF_LOSS_T=1: unknown ardupilot parameter 'COM_OF_LOSS_T' (known: GUID_OPTIONS, GUID_TIMEOUT, "
-            "ATC_RATE_R_MAX, ATC_RATE_P_MAX, ATC_RATE_Y_MAX, MOT_THST_HOVER)",
+            "--param COM_OF_LOSS_T=1: unknown ardupilot parameter 'COM_OF_LOSS_T' (the mock knows "
+            f"{len(default_params(settings_from_config(load_config(None), ARDUPILOT)).specs)}: docs/mock.md lists them)",
         ),
         ("GUID_TIMEOUT=nan", "--param GUID_TIMEOUT=nan: must be a finite number"),
         ("ATC_RATE_R_MAX=1e400", "--param ATC_RATE_R_MAX=1e400: must be a finite number"),
         ("ATC_RATE_R_MAX=1081", "--param ATC_RATE_R_MAX=1081: must be in 0..1080"),
-        ("MOT_THST_HOVER=-0.1", "--param MOT_THST_HOVER=-0.1: must be in 0..1"),
+        ("MOT_THST_HOVER=0.1", "--param MOT_THST_HOVER=0.1: must be in 0.2..0.8"),
         ("GUID_OPTIONS=8.5", "--param GUID_OPTIONS=8.5: must be an integer"),
     ],
     ids=["not-a-number", "empty", "no-equals", "no-name", "unknown", "nan", "inf", "above", "below", "fraction"],

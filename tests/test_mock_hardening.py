@@ -16,15 +16,15 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from funnelpilot.config import load_config
+from sitl_mock.px4.params import HARD_RATE_LIMIT_DEG_S
 from sitl_mock.server import SIGNING_EPOCH_S, MockServer, ServerOptions
 from sitl_mock.settings import settings_from_config
-from sitl_mock.vehicle import HARD_RATE_LIMIT_DEG_S, MockVehicle
+from sitl_mock.vehicle import MockVehicle
 
 ROOT = Path(__file__).resolve().parents[1]
 PEER_A, PEER_B = ("127.0.0.1", 9), ("127.0.0.1", 10)
@@ -250,12 +250,14 @@ def test_parameters_are_range_checked(servers):
     assert not v.set_param("MPC_THR_HOVER", 2.0) and v.params_rejected == 5
     assert not v.set_param("COM_OBL_RC_ACT", 6.0) and v.params_rejected == 6  # Terminate: not simulated
     assert v.set_param("MC_ROLLRATE_MAX", 0.0)
-    assert v.rate_limit_rad_s[0] == pytest.approx(math.radians(HARD_RATE_LIMIT_DEG_S))
+    assert v.autopilot.control_loops.rate_limits()[0][0] == pytest.approx(math.radians(HARD_RATE_LIMIT_DEG_S))
     ap, _ = servers("ardupilot")
     w = ap.vehicle
-    assert w.param("ATC_RATE_R_MAX") == 0.0 and np.all(np.isinf(w.rate_limit_rad_s))
+    assert w.param("ATC_RATE_R_MAX") == 0.0
     assert not w.set_param("ATC_RATE_R_MAX", 1081.0) and w.set_param("ATC_RATE_R_MAX", 1080.0)
-    assert w.rate_limit_rad_s[0] == pytest.approx(math.radians(1080.0)) and np.isinf(w.rate_limit_rad_s[1])
+    w.arm_disarm(1.0)
+    w.step()  # the attitude controller reads its parameters in SI when one changed
+    assert w.autopilot.attitude_control.rate_max == pytest.approx((math.radians(1080.0), 0.0, 0.0))
 
 
 def _fuzz_module():

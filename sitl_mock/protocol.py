@@ -1,0 +1,55 @@
+"""The MAVLink numbers both flavours share: message ids, command ids, results, mode flags, type_mask bits and
+parameter types, named once (from pymavlink's ``common``; the wire codec speaks the flavour's dialect)."""
+
+from __future__ import annotations
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+MSG_HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT  # 0
+MSG_SYS_STATUS = mavlink.MAVLINK_MSG_ID_SYS_STATUS  # 1
+MSG_ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE  # 30
+MSG_ATTITUDE_QUATERNION = mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION  # 31
+MSG_ATTITUDE_TARGET = mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET  # 83
+#: Messages whose rate MAV_CMD_SET_MESSAGE_INTERVAL can change.
+STREAMABLE = (MSG_ATTITUDE, MSG_ATTITUDE_QUATERNION, MSG_ATTITUDE_TARGET)
+#: Messages the lockstep waits on, by preference: after one is sent, the next step waits for a setpoint.
+ATTITUDE_MESSAGES = (MSG_ATTITUDE, MSG_ATTITUDE_QUATERNION)
+
+MAV_RESULT_ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
+MAV_RESULT_TEMPORARILY_REJECTED = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+MAV_RESULT_DENIED = mavlink.MAV_RESULT_DENIED
+MAV_RESULT_UNSUPPORTED = mavlink.MAV_RESULT_UNSUPPORTED
+MAV_RESULT_FAILED = mavlink.MAV_RESULT_FAILED
+
+MAV_CMD_COMPONENT_ARM_DISARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM  # 400
+MAV_CMD_DO_SET_MODE = mavlink.MAV_CMD_DO_SET_MODE  # 176
+MAV_CMD_SET_MESSAGE_INTERVAL = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL  # 511
+
+FLAG_CUSTOM = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED  # 1
+FLAG_AUTO = mavlink.MAV_MODE_FLAG_AUTO_ENABLED  # 4
+FLAG_GUIDED = mavlink.MAV_MODE_FLAG_GUIDED_ENABLED  # 8
+FLAG_STABILIZE = mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED  # 16
+FLAG_MANUAL = mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED  # 64
+FLAG_ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED  # 128
+
+MASK_ROLL_RATE_IGNORE = mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE  # 1
+MASK_PITCH_RATE_IGNORE = mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE  # 2
+MASK_YAW_RATE_IGNORE = mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE  # 4
+MASK_THROTTLE_IGNORE = mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE  # 64
+MASK_ATTITUDE_IGNORE = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE  # 128
+RATE_IGNORE_BITS = (MASK_ROLL_RATE_IGNORE, MASK_PITCH_RATE_IGNORE, MASK_YAW_RATE_IGNORE)
+RATE_IGNORE_MASK = MASK_ROLL_RATE_IGNORE | MASK_PITCH_RATE_IGNORE | MASK_YAW_RATE_IGNORE
+#: (roll, pitch, yaw) rate ignored, per value of ``type_mask & RATE_IGNORE_MASK`` (the bits are 1, 2 and 4)
+RATE_IGNORED = tuple(tuple(bool(m & bit) for bit in RATE_IGNORE_BITS) for m in range(RATE_IGNORE_MASK + 1))
+
+PARAM_REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
+PARAM_INT32 = mavlink.MAV_PARAM_TYPE_INT32
+
+#: Longest message interval accepted [us] (MESSAGE_INTERVAL.interval_us is an int32).
+MAX_INTERVAL_US = 2**31 - 1
+
+
+def param_int(value: float) -> int:
+    """A COMMAND_LONG/INT param as an integer; NaN or inf (MAVLink's "unused": MAVSDK sends NaN) -> 0."""
+    return int(value) if np.isfinite(value) else 0
