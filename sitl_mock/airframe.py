@@ -1,12 +1,24 @@
-"""The airframe the autopilot flies: its actuators and the rigid body of eq. (1) (``funnelpilot.vehicle``, the one
-physics the offline simulator uses too).
+"""The airframe the autopilot flies: four motors on a quadrotor frame, and the rigid body of eq. (1)
+(``funnelpilot.vehicle.RigidBody``, the one physics the offline simulator uses too).
 
-The autopilot's controllers hand it a normalized torque command per body axis (PX4's torque setpoint, ArduPilot's
-roll/pitch/yaw outputs), each in [-1, 1]; the actuators turn it into a torque [N m] (``torque_per_unit_nm`` at 1),
-saturated at ``plant.torque_limit_nm``; the rigid body integrates it with the disturbance over one step.
+The autopilot's mixer (its own rules, in the flavour's room) commands each motor a thrust fraction u_i in [0, 1].
+Each motor follows its command with a first-order lag of ``motor_time_constant_s`` (stepped as PX4's SIH steps it,
+u_i += min(dt/tau, 1) (u_sp,i - u_i); 0: no lag, as ArduPilot's SITL motors, whose 150/s slew is not felt at a 4 ms
+step). The torques are linear in the motor outputs, per body axis
+
+    torque_a = torque_per_unit_nm[a] * (m_a . u) / (m_a . m_a)                         [N m]
+
+with m_a the frame's mix column of axis a (``FRAMES``): a mixer that adds c m_a to the collective (PX4's
+allocation, ArduPilot's ``output_armed_stabilizing``) gets c * torque_per_unit_nm[a], and a motor at 0 or 1 limits
+the torque it can give, which is what leaves a quadrotor its weak yaw (the yaw column asks all four motors for
+a share; roll and pitch go first). A viscous damper -angular_damping_nm_s * omega (SIH_KDW) acts too, then the
+disturbance and ``plant.torque_limit_nm``. The gyro the autopilot reads is the true body rate plus seeded Gaussian
+noise (``gyro_noise_deg_s``, SIH_* noise, 0 by default).
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -14,9 +26,22 @@ from funnelpilot.types import VehicleState
 from funnelpilot.vehicle.rigid_body import Disturbance, RigidBody
 from sitl_mock.settings import MockSettings
 
+_R2 = 1.0 / math.sqrt(2.0)
+
+#: Mix columns (roll, pitch, yaw) per frame, one entry per motor, in the autopilot's own motor order:
+#: "x": PX4's quad X as SIH and ActuatorEffectivenessRotors build it (sihsim_quadx: front right, rear left, front
+#: left, rear right; roll (-1, 1, 1, -1)/sqrt 2, pitch (1, -1, 1, -1)/sqrt 2, yaw (1, 1, -1, -1));
+#: "+": ArduCopter's quad '+' (AP_MotorsMatrix ``setup_quad_matrix``, ``normalise_rpy_factors``: right, left,
+#: front, back; factors at most 0.5), the frame of ``sim_vehicle.py --model +``.
+FRAMES: dict[str, tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]] = {
+    "x": ((-_R2, _R2, _R2, -_R2), (_R2, -_R2, _R2, -_R2), (1.0, 1.0, -1.0, -1.0)),
+    "+": ((-0.5, 0.5, 0.0, 0.0), (0.0, 0.0, 0.5, -0.5), (0.5, 0.5, -0.5, -0.5)),
+}
+
 
 class Airframe:
-    """Actuators and rigid body. ``body`` is the ``RigidBody`` (the log's truth reads it)."""
+    """Motors and rigid body of one vehicle. ``body`` is the ``RigidBody`` (the log's truth reads it); ``motors``
+    the motor outputs u_i [0..1] after their lag; ``columns`` the frame's mix columns (roll, pitch, yaw)."""
 
     def __init__(self, settings: MockSettings, disturbance: Disturbance) -> None:
         self.body = RigidBody(
@@ -26,15 +51,63 @@ class Airframe:
             disturbance_kind=settings.disturbance_kind,
             torque_limit_nm=None if settings.torque_limit_nm is None else np.array(settings.torque_limit_nm),
         )
-        self.torque_per_unit_nm = np.array(settings.torque_per_unit_nm, dtype=float)
-
-    def step(
-        self, state: VehicleState, command: np.ndarray, t_s: float, dt_s: float
-    ) -> tuple[VehicleState, np.ndarray]:
-        """The state after one step of ``dt_s`` [s] from ``t_s`` under the normalized torque ``command`` (3,), and
-        the torque applied [N m]."""
-        torque = self.body.saturate(command * self.torque_per_unit_nm)
-        return self.body.step_applied(state, torque, t_s, dt_s), torque
+        if settings.frame not in FRAMES:
+            raise ValueError(f"mock.frame: must be one of {', '.join(FRAMES)}, got {settings.frame!r}")
+        self.frame = settings.frame
+        self.columns = FRAMES[settings.frame]
+        per_unit = settings.torque_per_unit_nm
+        #: torque per unit of m_a . u on each axis [N m]
+        self._gain = tuple(g / sum(m * m for m in col) for g, col in zip(per_unit, self.columns))
+        self.tau_s = float(settings.motor_time_constant_s)
+        self.damping = float(settings.angular_damping_nm_s)
+        self.gyro_noise_rad_s = tuple(math.radians(x) for x in settings.gyro_noise_deg_s)
+        self._noise = None
+        if any(self.gyro_noise_rad_s):
+            self._noise = np.random.default_rng(np.random.SeedSequence(int(settings.seed)).spawn(4)[3])
+        self.motors = (0.0, 0.0, 0.0, 0.0)
 
     def rest(self) -> None:
-        """Disarmed: the actuators are off."""
+        """Disarmed: the motors stop."""
+        self.motors = (0.0, 0.0, 0.0, 0.0)
+
+    def spin_at(self, collective: float) -> None:
+        """Start the motors at ``collective`` (arming in the air: the mock has no vertical model or spool-up)."""
+        self.motors = (collective,) * 4
+
+    def torque(self, motors: tuple) -> tuple[float, float, float]:
+        """The motors' torque (roll, pitch, yaw) [N m]."""
+        r, p, y = self.columns
+        g = self._gain
+        return (
+            g[0] * (r[0] * motors[0] + r[1] * motors[1] + r[2] * motors[2] + r[3] * motors[3]),
+            g[1] * (p[0] * motors[0] + p[1] * motors[1] + p[2] * motors[2] + p[3] * motors[3]),
+            g[2] * (y[0] * motors[0] + y[1] * motors[1] + y[2] * motors[2] + y[3] * motors[3]),
+        )
+
+    def step(self, state: VehicleState, motor_sp: tuple, t_s: float, dt_s: float) -> tuple[VehicleState, np.ndarray]:
+        """The state after one step of ``dt_s`` [s] from ``t_s`` with the motor commands ``motor_sp`` (four floats
+        in [0, 1]), and the torque applied [N m] (after the damper and the plant's saturation)."""
+        k = 1.0 if self.tau_s <= 0.0 else min(dt_s / self.tau_s, 1.0)
+        m = self.motors
+        m = self.motors = (
+            m[0] + k * (motor_sp[0] - m[0]),
+            m[1] + k * (motor_sp[1] - m[1]),
+            m[2] + k * (motor_sp[2] - m[2]),
+            m[3] + k * (motor_sp[3] - m[3]),
+        )
+        tx, ty, tz = self.torque(m)
+        if self.damping:
+            w0, w1, w2 = state.body_rates_rad_s.tolist()
+            c = self.damping
+            tx, ty, tz = tx - c * w0, ty - c * w1, tz - c * w2
+        torque = self.body.saturate(np.array((tx, ty, tz)))
+        return self.body.step_applied(state, torque, t_s, dt_s), torque
+
+    def gyro(self, state: VehicleState) -> tuple[float, float, float]:
+        """What the autopilot's gyro reads: the body rates [rad/s], plus noise when ``gyro_noise_deg_s`` is set."""
+        w0, w1, w2 = state.body_rates_rad_s.tolist()
+        if self._noise is None:
+            return (w0, w1, w2)
+        n0, n1, n2 = self._noise.standard_normal(3).tolist()
+        s = self.gyro_noise_rad_s
+        return (w0 + s[0] * n0, w1 + s[1] * n1, w2 + s[2] * n2)

@@ -11,7 +11,9 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 
 from funnelpilot.types import VehicleState
+from funnelpilot.vehicle.kinematics import euler_to_quaternion
 from sitl_mock.params import ParamTable
+from sitl_mock.protocol import MASK_ATTITUDE_IGNORE
 
 if TYPE_CHECKING:
     from sitl_mock.vehicle import MockVehicle
@@ -27,6 +29,7 @@ class Target(NamedTuple):
     attitude_q: np.ndarray | None
     t_s: float  #: sim time it arrived [s]
     climb_rate_m_s: float | None = None  #: ArduPilot, thrust read as a climb rate
+    body_rates_set: bool = True  #: PX4: roll and pitch rates not ignored (the rates are a rate setpoint)
 
 
 class Autopilot:
@@ -76,13 +79,32 @@ class Autopilot:
     def failsafes(self, vehicle: MockVehicle) -> None:
         """Run before each step: the flavour's timeouts (may switch mode or change what is flown)."""
 
-    def control(self, vehicle: MockVehicle, state: VehicleState, dt_s: float) -> tuple:
-        """One control step while armed: (normalized torque command (3,) for the airframe, the body-rate setpoint
-        of the rate loop [rad/s] (3,), thrust [-], the attitude flown (w, x, y, z) or None)."""
+    def control(self, vehicle: MockVehicle, state: VehicleState, gyro: tuple, dt_s: float) -> tuple:
+        """One control tick while armed, on the state just reached and the gyro sample (three floats, rad/s):
+        (the four motor commands [0..1] for the next physics step, the rate loop's body-rate setpoint [rad/s]
+        (3,), the thrust [-], the attitude flown (w, x, y, z) or None)."""
         raise NotImplementedError
 
-    def prepare(self, state: VehicleState, dt_s: float) -> None:
-        """Work of the next ``control`` that needs no setpoint (optional)."""
+    def target_report(self, vehicle: MockVehicle) -> tuple[int, list[float], list[float], float]:
+        """ATTITUDE_TARGET's (type_mask, q (w, x, y, z), body rates [rad/s], thrust): what the flavour reports it
+        flies. By default the rate setpoint and thrust, with the attitude flown (type_mask 0) or the measured one
+        (ATTITUDE_IGNORE)."""
+        q_sp = vehicle.attitude_sp_q
+        rates = [float(x) for x in vehicle.rate_sp_rad_s]
+        if q_sp is not None:
+            return 0, [float(x) for x in q_sp], rates, float(vehicle.thrust)
+        q = euler_to_quaternion(vehicle.measured.euler_rad).tolist()
+        return MASK_ATTITUDE_IGNORE, q, rates, float(vehicle.thrust)
+
+    @property
+    def hover_thrust(self) -> float:
+        """The hover thrust parameter (PX4 MPC_THR_HOVER, ArduPilot MOT_THST_HOVER) [0..1]."""
+        raise NotImplementedError
+
+    @property
+    def reported_rates(self) -> tuple:
+        """The body rates ATTITUDE reports [rad/s]: the autopilot's filtered gyro of the last tick."""
+        raise NotImplementedError
 
     def reset(self, state: VehicleState) -> None:
         """Arming, disarming or a reboot: the controllers start again from ``state``."""

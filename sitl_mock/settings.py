@@ -37,6 +37,38 @@ PX4_RATE_GAINS: dict[str, tuple[float, float, float]] = {
     "int_limit": rate_loop.PX4_RATE_INT_LIM,
 }
 _GAIN_KEYS = ("p", "i", "d", "ff", "int_limit")
+#: The airframe of each flavour's SITL vehicle where the config leaves it open (``mock.frame``,
+#: ``mock.motor_time_constant_s`` null): PX4's SIH ``sihsim_quadx`` (quad X, SIH_T_TAU 0.05 s) and ArduPilot's
+#: ``sim_vehicle.py --model +`` (quad +, motors slewed at 150/s, no lag: SIM_Motor.cpp).
+#: The vehicles of the SITLs the mock is compared with (``mock.airframe``), replacing ``plant.inertia`` (J_Theta + J*,
+#: the true inertia), ``mock.torque_per_unit_nm`` and the frame keys:
+#: PX4's SIH ``sihsim_quadx`` (sih_params.c, the 10040 airframe): 1 kg, I 0.025/0.025/0.030, arms 0.2 m, 5 N and
+#: 0.1 N m per rotor (torque per unit of PX4's normalized torque: 2 sqrt2 L T_MAX, 4 Q_MAX), SIH_T_TAU 0.05 s,
+#: SIH_KDW 0.025, gyro noise 0.14/0.07/0.03 rad/s; ArduPilot's ``--model +`` (SIM_Frame.cpp default_model): 3 kg,
+#: I 0.0230/0.0230/0.0459 (the "50 % on a ring" estimate), 7.62/7.62/0.699 N m per unit of the mixer's input at
+#: hover (18.86 N per motor at full command, arm 0.35 m, yaw 0.0175 c T per motor), no motor lag.
+NAMED_AIRFRAMES: dict[str, dict[str, Any]] = {
+    "px4-sih-quadx": {
+        "inertia": (0.025, 0.025, 0.030),
+        "torque_per_unit_nm": (2.828, 2.828, 0.4),
+        "frame": "x",
+        "motor_time_constant_s": 0.05,
+        "angular_damping_nm_s": 0.025,
+        "gyro_noise_deg_s": (8.02, 4.01, 1.72),
+    },
+    "ardupilot-sitl-quad": {
+        "inertia": (0.0229688, 0.0229688, 0.0459375),
+        "torque_per_unit_nm": (7.62, 7.62, 0.699),
+        "frame": "+",
+        "motor_time_constant_s": 0.0,
+        "angular_damping_nm_s": 0.0,
+        "gyro_noise_deg_s": (0.0, 0.0, 0.0),
+    },
+}
+FLAVOR_AIRFRAME: dict[str, dict[str, Any]] = {
+    PX4: {"frame": "x", "motor_time_constant_s": 0.05},
+    ARDUPILOT: {"frame": "+", "motor_time_constant_s": 0.0},
+}
 
 
 @dataclass(frozen=True)
@@ -54,6 +86,10 @@ class MockSettings:
     initial_body_rates_rad_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
     rate_gains: dict[str, tuple[float, float, float]] = field(default_factory=lambda: dict(PX4_RATE_GAINS))
     torque_per_unit_nm: tuple[float, float, float] = (3.0, 3.0, 1.0)  #: torque at normalized torque 1 [N m]
+    frame: str = "x"  #: motor layout (``airframe.FRAMES``): "x" (PX4 SIH quadx) or "+" (ArduPilot SITL --model +)
+    motor_time_constant_s: float = 0.05  #: first-order lag of each motor [s] (0: none)
+    angular_damping_nm_s: float = 0.0  #: viscous angular damper [N m s]
+    gyro_noise_deg_s: tuple[float, float, float] = (0.0, 0.0, 0.0)  #: noise on the gyro the autopilot reads [deg/s]
     #: PX4's MC_*RATE_MAX at boot [deg/s]: the attitude loop's output limit (body-rate setpoints fly unclipped)
     rate_limit_deg_s: tuple[float, float, float] = rate_loop.PX4_RATE_MAX_DEG_S
     hover_thrust: float = 0.5  #: normalized hover thrust [-]
@@ -141,6 +177,14 @@ def settings_from_config(cfg: dict[str, Any], flavor: str, **overrides: Any) -> 
         "initial_body_rates_rad_s": tuple(math.radians(x) for x in sc.get("initial_body_rates_deg_s", [0, 0, 0])),
         "rate_gains": rate_gains_for(flavor, mock.get("rate_gains")),
         "torque_per_unit_nm": _vec3("mock.torque_per_unit_nm", mock.get("torque_per_unit_nm", [3.0, 3.0, 1.0])),
+        "frame": mock.get("frame") or FLAVOR_AIRFRAME[flavor]["frame"],
+        "motor_time_constant_s": float(
+            FLAVOR_AIRFRAME[flavor]["motor_time_constant_s"]
+            if mock.get("motor_time_constant_s") is None
+            else mock["motor_time_constant_s"]
+        ),
+        "angular_damping_nm_s": float(mock.get("angular_damping_nm_s", 0.0)),
+        "gyro_noise_deg_s": _vec3("mock.gyro_noise_deg_s", mock.get("gyro_noise_deg_s", [0.0, 0.0, 0.0])),
         "rate_limit_deg_s": _vec3(
             "offboard.rate_limit_deg_s", off.get("rate_limit_deg_s", list(rate_loop.PX4_RATE_MAX_DEG_S))
         ),
@@ -153,6 +197,9 @@ def settings_from_config(cfg: dict[str, Any], flavor: str, **overrides: Any) -> 
         "faults": faults_from_config(mock),
         "accept_any_peer": bool(mock.get("accept_any_peer", False)),
     }
+    named = mock.get("airframe", "config")
+    if named != "config":
+        values.update(NAMED_AIRFRAMES[named], inertia_uncertainty=(0.0, 0.0, 0.0))
     values.update(overrides)
     return MockSettings(**values)
 

@@ -49,6 +49,8 @@ from sitl_mock.protocol import (
 )
 from sitl_mock.settings import ARDUPILOT, PX4, MockSettings
 
+#: What a disarmed vehicle flies: motors off, no rate setpoint, no thrust.
+_IDLE = ((0.0, 0.0, 0.0, 0.0), np.zeros(3), 0.0)
 HALF_PI = 0.5 * math.pi
 TWO_PI = 2.0 * math.pi
 
@@ -170,8 +172,14 @@ class MockVehicle:
             self.intervals_steps[msg_id] = _interval_steps(interval_s, self.dt_s)
         self._heartbeat_steps = self._steps(1.0)
         self._rngs: tuple[np.random.Generator, ...] | None = None  #: (noise, outgoing loss, incoming loss), lazily
+        self._held = _IDLE  #: (motor commands, rate setpoint [rad/s], thrust) the next physics step flies
+        self._reported = self.state  #: the state ATTITUDE reports now (true attitude, the autopilot's gyro)
+        if self.armed:
+            self.autopilot.reset(self.state)
+            self.airframe.spin_at(self.autopilot.hover_thrust)
+            self._control()
         latency_steps = max(0, round(settings.latency_s / self.dt_s))
-        self._history: deque[VehicleState] = deque([self.state] * (latency_steps + 1), maxlen=latency_steps + 1)
+        self._history: deque[VehicleState] = deque([self._reported] * (latency_steps + 1), maxlen=latency_steps + 1)
         self.measured = self._measure()
 
     # ------------------------------------------------------------------ clock and status
@@ -203,6 +211,7 @@ class MockVehicle:
         self.target = self.attitude_sp_q = None
         self.last_setpoint_t = None
         self.autopilot.reset(self.state)
+        self._control()
         defaults = self.autopilot.default_intervals_s
         self.intervals_steps = {m: _interval_steps(i, self.dt_s) for m, i in defaults.items()}
 
@@ -299,6 +308,9 @@ class MockVehicle:
         if arm != self.armed:
             self.armed = arm
             self.autopilot.reset(self.state)
+            if arm:  # the mock has no ground or spool-up: the motors start at hover thrust, the controllers at once
+                self.airframe.spin_at(self.autopilot.hover_thrust)
+            self._control()
             forced = " (forced)" if param2 == self.autopilot.force_arm_magic else ""
             self._event(("armed" if arm else "disarmed") + forced)
         return MAV_RESULT_ACCEPTED
@@ -386,21 +398,26 @@ class MockVehicle:
 
     def step(self, truth: bool = False) -> StepRecord:
         """Advance the sim by one physics step dt_s; ``truth`` also computes the true d and Delta for the log
-        (``with_truth`` does it later, from the record)."""
+        (``with_truth`` does it later, from the record).
+
+        The physics step flies the motor commands of the last control tick; the autopilot's controllers then run
+        on the state reached and the setpoint at hand, and their commands are held over the next step. So a
+        setpoint answering the ATTITUDE of step k moves the motors in step k + 1, as on PX4's lockstep SITL (and
+        within ArduPilot's one to two 400 Hz loops)."""
         self.autopilot.failsafes(self)
         t = self.t_s
         state = self.state
+        motors, rate_sp, thrust = self._held
         if self.armed:
-            command, rate_sp, thrust, self.attitude_sp_q = self.autopilot.control(self, state, self.dt_s)
-            self.state, torque = self.airframe.step(state, command, t, self.dt_s)
+            self.state, torque = self.airframe.step(state, motors, t, self.dt_s)
         else:
-            rate_sp, thrust, self.attitude_sp_q = np.zeros(3), 0.0, None
             torque = np.zeros(3)
             self.airframe.rest()
             self.state = VehicleState(state.euler_rad, np.zeros(3))  # on the ground: nothing moves
         self.rate_sp_rad_s, self.thrust, self.torque_nm = rate_sp, thrust, torque
         self.step_index += 1
-        self._history.append(self.state)
+        self._control()
+        self._history.append(self._reported)
         self.measured = self._measure()
         # t_s, euler_rad, body_rates_rad_s, rate_sp_rad_s, torque_nm, disturbance_nm, delta_rad_s2, armed, custom_mode
         record = StepRecord(
@@ -444,10 +461,22 @@ class MockVehicle:
             plant.update(memo)
         return dist, delta
 
+    def _control(self) -> None:
+        """The autopilot's control tick on the state just reached: the motor commands held over the next step, and
+        the state ATTITUDE reports (the true attitude, the autopilot's filtered gyro)."""
+        state = self.state
+        if self.armed:
+            gyro = self.airframe.gyro(state)
+            motors, rate_sp, thrust, self.attitude_sp_q = self.autopilot.control(self, state, gyro, self.dt_s)
+            self._held = (motors, rate_sp, thrust)
+            self._reported = VehicleState(state.euler_rad, np.array(self.autopilot.reported_rates))
+        else:
+            self._held, self.attitude_sp_q = _IDLE, None
+            self._reported = state
+
     def prepare_step(self) -> None:
-        """Work of the next ``step`` that does not depend on the client (the rate loop's integral, the disturbance
-        within the step); call it while waiting for a setpoint. Optional: ``step`` gives the same result without it."""
-        self.autopilot.prepare(self.state, self.dt_s)
+        """Work of the next ``step`` that does not depend on the client (the disturbance within the step); call it
+        while waiting for a setpoint. Optional: ``step`` gives the same result without it."""
         self.plant.prepare_disturbance(self.t_s, self.dt_s, self.state.body_rates_rad_s)  # d/J within the step
 
     def due_messages(self) -> list[int]:

@@ -26,7 +26,6 @@ from pymavlink.dialects.v20 import common as mavlink
 from funnelpilot import mavframe
 from funnelpilot.vehicle.kinematics import euler_to_quaternion
 from sitl_mock.protocol import (
-    MASK_ATTITUDE_IGNORE,
     MSG_ATTITUDE,
     MSG_ATTITUDE_QUATERNION,
     MSG_ATTITUDE_TARGET,
@@ -205,9 +204,8 @@ class Codec:
         w = v.measured.body_rates_rad_s.tolist()
         if msg_id == MSG_ATTITUDE_QUATERNION:  # repr_offset_q (an extension) zero: trimmed off the wire
             return self._frame(msg_id, v.time_boot_ms, *euler_to_quaternion(v.measured.euler_rad).tolist(), *w, *_ZERO4)
-        mask, q = self._target_attitude(v)
-        r = v.rate_sp_rad_s.tolist()
-        return self._frame(msg_id, v.time_boot_ms, *q, *r, float(v.thrust), mask)  # wire order: type_mask last
+        mask, q, r, thrust = v.autopilot.target_report(v)
+        return self._frame(msg_id, v.time_boot_ms, *q, *r, thrust, mask)  # wire order: type_mask last
 
     def _frame(self, msg_id: int, *values: Any) -> bytes:
         """The MAVLink 2 frame of message ``msg_id`` (one of ``_FRAMES``) with its payload fields in wire order
@@ -272,21 +270,9 @@ class Codec:
         return self.mav.attitude_quaternion_encode(v.time_boot_ms, *(float(x) for x in q), *(float(x) for x in w))
 
     def attitude_target(self, v: MockVehicle) -> Any:
-        """The flown setpoint: body rates and thrust, type_mask ATTITUDE_IGNORE (128) unless flying an attitude."""
-        mask, q = self._target_attitude(v)
-        r = v.rate_sp_rad_s
-        return self.mav.attitude_target_encode(
-            v.time_boot_ms, mask, q, float(r[0]), float(r[1]), float(r[2]), float(v.thrust)
-        )
-
-    @staticmethod
-    def _target_attitude(v: MockVehicle) -> tuple[int, list[float]]:
-        """ATTITUDE_TARGET's type_mask and q: the attitude flown (a setpoint's, or ArduPilot's level target after
-        GUID_TIMEOUT), or the measured one with ATTITUDE_IGNORE."""
-        q_sp = v.attitude_sp_q
-        if q_sp is not None:
-            return 0, [float(x) for x in q_sp]
-        return MASK_ATTITUDE_IGNORE, euler_to_quaternion(v.measured.euler_rad).tolist()
+        """What the flavour reports it flies (``Autopilot.target_report``)."""
+        mask, q, r, thrust = v.autopilot.target_report(v)
+        return self.mav.attitude_target_encode(v.time_boot_ms, mask, q, *r, thrust)
 
     def telemetry(self, v: MockVehicle, msg_id: int) -> Any | None:
         """The message ``msg_id`` of the vehicle's state, or None if not one the mock can send."""

@@ -24,6 +24,7 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
+from funnelpilot.control.interface import PARAMS as INTERFACE_PARAMS
 from funnelpilot.mavlink import codec
 from funnelpilot.mavlink.client import OffboardClient, fly
 from funnelpilot.mavlink.flight import CSV_COLUMNS, AutopilotNotFoundError, ClientError, OffboardSettings, StopReason
@@ -247,6 +248,9 @@ class FakeAutopilot(threading.Thread):
                 self._ack(msg.command, codec.MAV_RESULT_UNSUPPORTED)
         elif kind == "PARAM_REQUEST_READ" and msg.param_id == "GUID_OPTIONS":
             self.mav.send(self.mav.param_value_encode(b"GUID_OPTIONS", float(self.guid_options), 6, 900, 123))
+        elif kind == "PARAM_REQUEST_READ" and msg.param_id in INTERFACE_PARAMS[self.flavor]:
+            value = float(INTERFACE_PARAMS[self.flavor][msg.param_id])  # the autopilot's defaults
+            self.mav.send(self.mav.param_value_encode(msg.param_id.encode(), value, 9, 900, 124))
 
 
 def _client_and_fake(flavor: str, settings: OffboardSettings, cls=None, **fake_kw):

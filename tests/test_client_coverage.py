@@ -24,6 +24,8 @@ import pytest
 from pymavlink import mavutil
 
 from funnelpilot.config import load_config
+from funnelpilot.control.interface import PARAMS as INTERFACE_PARAMS
+from funnelpilot.control.interface import Interface
 from funnelpilot.control.usde import USDE
 from funnelpilot.mavlink import codec
 from funnelpilot.mavlink.client import OffboardClient
@@ -219,8 +221,8 @@ def test_client_heartbeat_is_1_hz_of_wall_time_in_a_lockstep_flight(tmp_path):
 
 def test_clipped_rate_setpoint_feeds_the_usde_the_u_it_realises(tmp_path):
     """A rate limit of 25 deg/s against a step of the reference clips the setpoint: the CSV's u is (M2) of the
-    clipped omega_sp (not the law's u), the law's USDE holds that u over the next period (``hold_input``), and the
-    flown Delta_hat is the USDE of eqs. (4)-(6) fed with it."""
+    clipped omega_sp (not the law's u), the law's USDE holds that u through PX4's filter lags (M4) over the next
+    period (``hold_input``), and the flown Delta_hat is the USDE of eqs. (4)-(6) fed with it."""
     cfg = load_config(None)
     limit = 25.0 * DEG
     spy = HeldInputSpy(build_law(cfg))
@@ -251,9 +253,13 @@ def test_clipped_rate_setpoint_feeds_the_usde_the_u_it_realises(tmp_path):
     commanded = np.array(spy.commanded)
     assert np.max(np.abs(u[clipped] - commanded[clipped])) > 1.0  # [rad/s^2]: the clip made a difference
     np.testing.assert_array_equal(u[~clipped], commanded[~clipped])
-    # the law's USDE holds, over each period, the u applied at the step before (not the u it commanded)
+    # the law's USDE holds, over each period, the u applied at the step before (not the u it commanded) through the
+    # autopilot's lags (M4): PX4's gyro filter and one period on every axis, its yaw torque low-pass on yaw
+    mapping = Interface.px4(INTERFACE_PARAMS["px4"], tuple(t_r), (limit,) * 3, 0.004, True).mapping()
+    lagged = np.array([mapping._lag(row, 0.004) for row in u])
     held = np.array(spy.held)
-    np.testing.assert_allclose(held[1:], u[:-1], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(held[1:], lagged[:-1], rtol=1e-12, atol=1e-12)
+    assert np.max(np.abs(lagged - u)) > 0.5  # [rad/s^2]: the lags made a difference
     # and so the flown Delta_hat is the USDE's of Omega2 = Gamma omega and u_applied, step by step
     k_s = cfg["controller"]["usde"]["k"]
     usde = USDE(k_s)
@@ -262,7 +268,7 @@ def test_clipped_rate_setpoint_feeds_the_usde_the_u_it_realises(tmp_path):
     usde.reset(t_abs[0], omega2[0])
     replay = [np.zeros(3)]
     for i in range(1, n):
-        usde.hold_input(u[i - 1])
+        usde.hold_input(lagged[i - 1])
         replay.append(np.array(usde.update(t_abs[i], omega2[i])))
     np.testing.assert_allclose(flight.block("delta_hat"), np.array(replay), rtol=1e-7, atol=1e-7)
 
@@ -542,10 +548,11 @@ def test_flies_over_udpout_to_a_mock_that_answers_the_sender(tmp_path):
 
 
 #: The flown per-axis tracking RMS lies between these multiples of the offline simulation's (same scenario, same
-#: 5 s). Measured here: px4 0.068/0.026/0.0084 deg flown vs 0.103/0.039/0.0151 offline (0.66/0.67/0.56 x),
-#: ardupilot 0.083/0.033/0.0086 (0.80/0.85/0.57 x); the audit's 0.069/0.026/0.011 vs 0.094/0.049/0.015 lies inside.
-#: (T_r halved in the client's mapping gives 1.35-1.7 x, doubled 0.32-0.43 x, the USDE fed u = 0 13-33 x.)
-DEMO_RMS_RATIO = (0.4, 1.5)
+#: 5 s; offline, the law drives the rigid body's torque directly). Measured with the mock's flavours as the SITLs
+#: fly (motor lag, PX4's 2 Hz yaw torque filter, ArduPilot's shaping and angle loop): px4 0.088/0.035/0.030 deg
+#: flown vs 0.103/0.039/0.015 offline (0.86/0.90/2.0 x: PX4's yaw filter and motor lag cost yaw), ardupilot
+#: 0.076/0.014/0.006 (0.73/0.36/0.40 x: ArduPilot's own attitude loop adds to the law's).
+DEMO_RMS_RATIO = (0.25, 3.0)
 
 
 @pytest.mark.parametrize("flavor", ["px4", "ardupilot"])

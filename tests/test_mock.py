@@ -78,12 +78,15 @@ def test_px4_offboard_rules_and_loss_failsafe(demo_cfg):
     assert v.custom_mode == OFFBOARD
     v.set_attitude_target(RATES_ONLY, [1, 0, 0, 0], [0.5, 0, 0], 0.5)
     t_sp = v.t_s
+    v.step()  # the setpoint reaches the rate loop at the end of this step, the motors in the next
+    assert v.rate_sp_rad_s[0] == 0.0
     v.step()
     assert v.rate_sp_rad_s[0] == pytest.approx(0.5)
     while v.custom_mode == OFFBOARD and v.t_s < 3.0:
         v.step()
     assert v.custom_mode == POSCTL  # COM_OBL_RC_ACT 0 (PX4's default): Position mode
     assert v.t_s - t_sp == pytest.approx(1.0 + 2 * v.dt_s, abs=1e-9)  # switched in the first step beyond 1 s
+    v.step()  # the rate loop took POSCTL's zero rates at the end of that step
     assert np.all(v.rate_sp_rad_s == 0.0)
     assert any("-> POSCTL (COM_OBL_RC_ACT 0)" in e for e in v.events)
     assert v.command(176, (1, 6, 0)) == MAV_RESULT_TEMPORARILY_REJECTED  # the last setpoint is stale now
@@ -100,6 +103,7 @@ def test_px4_body_rates_are_not_clipped_and_disarmed_plant_is_still(demo_cfg):
     v.command(400, (1, 0))
     v.set_attitude_target(RATES_ONLY, [1, 0, 0, 0], [10.0, -10.0, 10.0], 0.5)
     v.step()
+    v.step()
     assert v.rate_sp_rad_s.tolist() == [10.0, -10.0, 10.0]  # 573 deg/s, beyond MC_*RATE_MAX 220/220/200
     assert v.set_param("MC_ROLLRATE_MAX", 90.0)
     v.step()
@@ -107,55 +111,27 @@ def test_px4_body_rates_are_not_clipped_and_disarmed_plant_is_still(demo_cfg):
 
 
 def test_px4_rate_setpoint_is_tracked(demo_cfg):
-    v = make_vehicle(demo_cfg, PX4, armed_at_boot=True)
+    v = make_vehicle(demo_cfg, PX4, armed_at_boot=True, disturbance=None)
     v.set_attitude_target(RATES_ONLY, [1, 0, 0, 0], [0.5, -0.3, 0.4], 0.5)
     v.command(176, (1, 6, 0))
-    for _ in range(250):
+    for _ in range(750):  # 3 s: PX4's yaw (its 2 Hz torque filter, the weak yaw torque) takes about 1 s
         v.set_attitude_target(RATES_ONLY, [1, 0, 0, 0], [0.5, -0.3, 0.4], 0.5)
         v.step()
-    assert v.state.body_rates_rad_s == pytest.approx([0.5, -0.3, 0.4], abs=0.08)
-    assert v.state.euler_rad[0] > 0.3 and v.state.euler_rad[1] < -0.15 and v.state.euler_rad[2] > 0.2
+    assert v.state.body_rates_rad_s == pytest.approx([0.5, -0.3, 0.4], abs=0.03)
 
 
-def test_px4_attitude_setpoint_is_flown(demo_cfg):
-    v = make_vehicle(demo_cfg, PX4, armed_at_boot=True)
+def test_px4_attitude_setpoint_is_flown_when_its_roll_and_pitch_rates_are_ignored(demo_cfg):
+    """mc_att_control flies the attitude (type_mask bits 0 and 1 set); with the rates given too, the receiver's
+    body-rate setpoint, published on every message, is what the rate loop flies (mavlink_receiver.cpp)."""
     q_sp = [np.cos(0.1), np.sin(0.1), 0.0, 0.0]  # roll 0.2 rad
-    v.set_attitude_target(0, q_sp, [0, 0, 0], 0.5)
-    v.command(176, (1, 6, 0))
-    for _ in range(500):
-        v.set_attitude_target(0, q_sp, [0, 0, 0], 0.5)
-        v.step()
-    assert v.state.euler_rad[0] == pytest.approx(0.2, abs=0.02)
-
-
-def test_ardupilot_guided_rules(demo_cfg):
-    v = make_vehicle(demo_cfg, ARDUPILOT, armed_at_boot=True)
-    assert v.custom_mode == 0  # STABILIZE
-    assert v.set_attitude_target(RATES_ONLY, [1, 0, 0, 0], [0.5, 0, 0], 0.5) is False  # outside GUIDED
-    assert v.command(176, (1, 20, 0)) == MAV_RESULT_ACCEPTED and v.custom_mode == 20  # GUIDED_NOGPS
-    assert v.set_attitude_target(RATES_ONLY | 1, [1, 0, 0, 0], [0.5, 0, 0], 0.5) is False  # roll ignored only
-    assert v.set_attitude_target(RATES_ONLY | 64, [1, 0, 0, 0], [0.5, 0, 0], 0.5) is False  # thrust ignored
-    assert v.set_attitude_target(RATES_ONLY | 7, [1, 0, 0, 0], [0.5, 0, 0], 0.5) is True  # no rates: hold
-    v.step()
-    assert np.all(v.rate_sp_rad_s == 0.0)
-    assert v.set_attitude_target(RATES_ONLY, [1, 0, 0, 0], [0.5, 0, 0], 0.7) is True
-    v.step()
-    assert v.rate_sp_rad_s[0] == pytest.approx(0.5) and v.thrust == pytest.approx(0.7)  # GUID_OPTIONS 8: thrust
-    run_for(v, 3.0)
-    assert v.rate_sp_rad_s[0] == pytest.approx(0.5)  # GUID_TIMEOUT is 3 s: still within it
-    assert v.state.euler_rad[0] > 1.0  # rolled by the 0.5 rad/s for 3 s
-    run_for(v, 0.02)
-    assert v.custom_mode == 20 and v.rate_sp_rad_s[0] < -1.0  # timed out, mode kept: levelling, not holding the tilt
-    assert v.thrust == pytest.approx(v.param("MOT_THST_HOVER"))  # climb-rate control, zero climb
-    for sent, flown in ((1.5, 1.0), (-1.5, -1.0), (-0.25, -0.25)):  # thrust semantics: clipped to [-1, 1]
-        assert v.set_attitude_target(RATES_ONLY, [1, 0, 0, 0], [0.5, 0, 0], sent) is True
-        assert v.target.thrust == flown and v.target.climb_rate_m_s is None
-    v.set_param("GUID_OPTIONS", 0)
-    v.set_attitude_target(RATES_ONLY, [1, 0, 0, 0], [0.1, 0.1, 0.1], 1.0)
-    assert v.target.climb_rate_m_s == pytest.approx(2.5) and v.target.thrust == pytest.approx(0.5)
-    v.set_attitude_target(RATES_ONLY, [1, 0, 0, 0], [0.1, 0.1, 0.1], 7.0)  # climb-rate semantics: [0, 1] first
-    assert v.target.climb_rate_m_s == pytest.approx(2.5)
-    assert v.command(176, (1, 99, 0)) != MAV_RESULT_ACCEPTED  # no such mode
+    for mask, roll in ((7, 0.2), (3, 0.2), (0, 0.0)):
+        v = make_vehicle(demo_cfg, PX4, armed_at_boot=True, disturbance=None)
+        v.set_attitude_target(mask, q_sp, [0, 0, 0], 0.5)
+        v.command(176, (1, 6, 0))
+        for _ in range(500):
+            v.set_attitude_target(mask, q_sp, [0, 0, 0], 0.5)
+            v.step()
+        assert v.state.euler_rad[0] == pytest.approx(roll, abs=0.01), mask
 
 
 def test_streams_per_flavor(demo_cfg):

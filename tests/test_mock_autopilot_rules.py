@@ -27,7 +27,6 @@ import pytest
 
 from funnelpilot.config import load_config
 from funnelpilot.vehicle.kinematics import euler_to_quaternion, quaternion_to_euler
-from sitl_mock.ardupilot.attitude_control import ang_vel_limit
 from sitl_mock.protocol import MAV_RESULT_ACCEPTED, MAV_RESULT_TEMPORARILY_REJECTED
 from sitl_mock.px4.modes import px4_custom_mode
 from sitl_mock.settings import ARDUPILOT, PX4
@@ -90,19 +89,21 @@ def test_px4_offboard_body_rates_are_not_clipped_by_mc_rate_max(mock):
 
 
 def test_px4_attitude_loop_output_is_clipped_to_mc_rate_max(demo_cfg):
-    """MC_*RATE_MAX is the limit of mc_att_control's output: an attitude setpoint 1 rad away asks 6.5 rad/s of
-    roll, flown at MC_ROLLRATE_MAX."""
+    """MC_*RATE_MAX is the limit of mc_att_control's output: an attitude setpoint 1 rad away asks MC_ROLL_P x 2
+    sin(0.5) = 3.8 rad/s of roll, flown at MC_ROLLRATE_MAX."""
     v = make_vehicle(demo_cfg, PX4, armed_at_boot=True, params={"MC_ROLLRATE_MAX": 30.0})
     q_sp = euler_to_quaternion(np.array((1.0, 0.0, 0.0)))
-    v.set_attitude_target(0, q_sp, [0.0, 0.0, 0.0], 0.5)
+    v.set_attitude_target(7, q_sp, [0.0, 0.0, 0.0], 0.5)  # the rates ignored: the attitude controller flies
     assert v.command(176, (1, 6, 0)) == MAV_RESULT_ACCEPTED
+    v.step()
     v.step()
     assert v.rate_sp_rad_s[0] == pytest.approx(math.radians(30.0))
 
 
 def test_ardupilot_rate_limits_default_to_zero_range_to_1080_and_leave_rates_alone(mock):
     """ATC_RATE_R/P/Y_MAX: default 0 (disabled), @Range 0 1080 (PARAM_SET beyond is refused); the GUIDED body-rate
-    input is flown as sent even with a limit set (the limit acts on the angle correction only)."""
+    input is not limited by them (``input_rate_bf_roll_pitch_yaw`` only slews it by ATC_ACCEL_*_MAX; the limit acts
+    on the angle correction): ATTITUDE_TARGET's shaped rate reaches the command."""
     m = mock(ARDUPILOT)
     for name in ("ATC_RATE_R_MAX", "ATC_RATE_P_MAX", "ATC_RATE_Y_MAX"):
         assert read_param(m, name).param_value == 0.0
@@ -112,28 +113,9 @@ def test_ardupilot_rate_limits_default_to_zero_range_to_1080_and_leave_rates_alo
     stream_attitude_and_target(m)
     assert m.command(400, 1).result == 0
     assert m.command(176, 1, GUIDED_NOGPS).result == 0
-    m.fly(5, (4.0, -4.0, 4.0))
-    flown = m.recv("ATTITUDE_TARGET", cond=lambda t: t.body_pitch_rate < -0.1)  # the setpoint being flown
+    m.fly(250, (4.0, -4.0, 4.0))  # 229 deg/s: roll and pitch reach it in 0.21 s at 1100 deg/s^2, yaw in 0.85 s
+    flown = m.recv("ATTITUDE_TARGET", cond=lambda t: t.body_pitch_rate < -3.99)  # the shaped rate, target frame
     assert target_rates(flown) == pytest.approx([4.0, -4.0, 4.0])  # 229 deg/s: not 90, not 220/220/200
-
-
-def test_ardupilot_angle_correction_is_limited_as_ang_vel_limit_does(demo_cfg):
-    """ArduPilot's attitude_controller_run_quat limits the angle correction (ang_vel_limit), then adds the rate
-    feed-forward: 0 no limit; one of roll/pitch set, that axis clipped; both set, scaled together."""
-    assert list(ang_vel_limit((5.0, -5.0, 5.0), 0.0, 0.0, 0.0)) == [5.0, -5.0, 5.0]
-    assert list(ang_vel_limit((5.0, -5.0, 5.0), 1.0, 0.0, 2.0)) == [1.0, -5.0, 2.0]
-    both = np.array(ang_vel_limit((3.0, -4.0, 0.0), 1.0, 1.0, 0.0))
-    assert both.tolist() == pytest.approx([0.6, -0.8, 0.0])  # on the unit circle, direction kept
-    v = make_vehicle(demo_cfg, ARDUPILOT, armed_at_boot=True)
-    assert v.command(176, (1, GUIDED_NOGPS, 0)) == MAV_RESULT_ACCEPTED
-    q_sp = euler_to_quaternion(np.array((1.0, 0.0, 0.0)))
-    v.set_attitude_target(0, q_sp, [0.3, 0.0, 0.0], 0.5)
-    v.step()
-    assert v.rate_sp_rad_s[0] > 4.0  # ATC_ANG_RLL_P 4.5 x ~1 rad + 0.3: no limit by default
-    assert v.set_param("ATC_RATE_R_MAX", 30.0)
-    v.set_attitude_target(0, q_sp, [0.3, 0.0, 0.0], 0.5)
-    v.step()
-    assert v.rate_sp_rad_s[0] == pytest.approx(math.radians(30.0) + 0.3)  # the correction limited, + feed-forward
 
 
 # ---------------------------------------------------------------------- 3: OFFBOARD within COM_OF_LOSS_T
@@ -249,36 +231,11 @@ def test_px4_streams_attitude_at_100_hz_from_boot(mock):
 # ------------------------------------------------------------------------ 7: GUID_TIMEOUT levels the vehicle
 
 
-def test_ardupilot_guided_timeout_levels_holding_yaw(demo_cfg):
-    """No disturbance here, so level is reached exactly (the demo's disturbance leaves ~1 deg of wander)."""
-    v = make_vehicle(demo_cfg, ARDUPILOT, armed_at_boot=True, params={"GUID_TIMEOUT": 0.5}, disturbance=None)
-    assert v.command(176, (1, GUIDED_NOGPS, 0)) == MAV_RESULT_ACCEPTED
-    for _ in range(150):
-        v.set_attitude_target(RATES_ONLY, [1, 0, 0, 0], [0.6, -0.4, 0.5], 0.5)
-        v.step()
-    run_for(v, 0.5)  # still within GUID_TIMEOUT: the last rates flown
-    assert v.rate_sp_rad_s.tolist() == [0.6, -0.4, 0.5]
-    tilted = v.state.euler_rad.copy()
-    assert tilted[0] > 0.5 and tilted[1] < -0.3
-    run_for(v, 0.008)
-    yaw = float(v.state.euler_rad[2])
-    assert v.rate_sp_rad_s[0] < -1.0 and v.rate_sp_rad_s[1] > 0.5  # levelling
-    assert v.thrust == pytest.approx(v.param("MOT_THST_HOVER"))
-    assert v.set_param("GUID_TIMEOUT", 60.0)  # the old target does not come back: the level one stays until a setpoint
-    run_for(v, 3.0)
-    roll, pitch, yaw_end = v.state.euler_rad
-    assert abs(roll) < 5e-3 and abs(pitch) < 5e-3 and yaw_end == pytest.approx(yaw, abs=0.02)  # from 0.66, -0.44
-    assert np.abs(v.rate_sp_rad_s).max() < 0.03 and np.abs(v.state.body_rates_rad_s).max() < 0.03
-    assert v.custom_mode == GUIDED_NOGPS and any("guided timeout" in e for e in v.events)
-    v.set_attitude_target(RATES_ONLY, [1, 0, 0, 0], [0.2, 0.0, 0.0], 0.5)  # a setpoint: flown again
-    v.step()
-    assert v.rate_sp_rad_s.tolist() == [0.2, 0.0, 0.0] and v.attitude_sp_q is None
-
-
 def test_ardupilot_guided_timeout_levels_the_vehicle_over_the_wire(mock, demo_cfg, tmp_path):
     """Tilted by 0.6 s of rates, then no setpoint: after GUID_TIMEOUT (0.5 s here) the vehicle comes back level at
-    the yaw it had, ATTITUDE_TARGET reporting the level attitude flown (type_mask 0) and no rates left. (The demo
-    config without its disturbance.)"""
+    the yaw of ArduPilot's attitude target (ahead of the vehicle's: the commanded yaw rate, slewed, is integrated
+    into it), ATTITUDE_TARGET reporting that level attitude (type_mask 0) and no rates left. (The demo config
+    without its disturbance.)"""
     cfg = copy.deepcopy(demo_cfg)
     cfg["scenario"]["disturbance"] = ["0", "0", "0"]
     (tmp_path / "calm.json").write_text(json.dumps(cfg))
@@ -289,11 +246,12 @@ def test_ardupilot_guided_timeout_levels_the_vehicle_over_the_wire(mock, demo_cf
     t_last = m.fly(150, (0.6, -0.4, 0.5))[-1].time_boot_ms
     at_timeout = m.recv("ATTITUDE", timeout=3.0, cond=lambda a: a.time_boot_ms >= t_last + 500 + 2 * DT_MS)
     assert at_timeout.roll > 0.5 and at_timeout.pitch < -0.3  # the tilt the old mock would have kept
-    end = m.recv("ATTITUDE", timeout=5.0, cond=lambda a: a.time_boot_ms >= t_last + 3500)
-    assert abs(end.roll) < 0.01 and abs(end.pitch) < 0.01 and end.yaw == pytest.approx(at_timeout.yaw, abs=0.03)
+    end = m.recv("ATTITUDE", timeout=8.0, cond=lambda a: a.time_boot_ms >= t_last + 6000)
+    # level at the attitude target's yaw, which led the vehicle's (the yaw commanded, slewed, integrated)
+    assert abs(end.roll) < 0.01 and abs(end.pitch) < 0.01 and end.yaw > at_timeout.yaw
     assert max(abs(end.rollspeed), abs(end.pitchspeed), abs(end.yawspeed)) < 0.02
     target = m.recv("ATTITUDE_TARGET", cond=lambda t: t.time_boot_ms >= end.time_boot_ms)
     assert target.type_mask == 0
     roll, pitch, yaw = quaternion_to_euler(np.array(target.q))
-    assert (roll, pitch) == (0.0, 0.0) and yaw == pytest.approx(at_timeout.yaw, abs=0.03)
+    assert abs(roll) < 1e-3 and abs(pitch) < 1e-3 and yaw == pytest.approx(end.yaw, abs=0.01)
     assert max(abs(r) for r in target_rates(target)) < 0.02

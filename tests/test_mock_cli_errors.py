@@ -22,6 +22,9 @@ ROOT = Path(__file__).resolve().parents[1]
 #: A host name that never resolves (RFC 6761 reserves .invalid).
 NO_HOST = "nohost.invalid"
 
+#: the ArduPilot flavour's declared parameters
+AP_DECLARED = default_params(settings_from_config(load_config(None), ARDUPILOT)).specs
+
 
 def run_mock(*args: str, flavor: str = ARDUPILOT) -> subprocess.CompletedProcess:
     """``python -m sitl_mock`` on any free loopback port, no target, 0.2 s of sim time, fast, unless ``args`` say."""
@@ -111,7 +114,7 @@ def test_an_unusable_address_is_refused_naming_the_option(args, message):
         (
             "COM_OF_LOSS_T=1",
             "--param COM_OF_LOSS_T=1: unknown ardupilot parameter 'COM_OF_LOSS_T' (the mock knows "
-            f"{len(default_params(settings_from_config(load_config(None), ARDUPILOT)).specs)}: docs/mock.md lists them)",
+            f"{len(AP_DECLARED)}: docs/mock.md lists them)",
         ),
         ("GUID_TIMEOUT=nan", "--param GUID_TIMEOUT=nan: must be a finite number"),
         ("ATC_RATE_R_MAX=1e400", "--param ATC_RATE_R_MAX=1e400: must be a finite number"),

@@ -250,7 +250,9 @@ def test_parameters_are_range_checked(servers):
     assert not v.set_param("MPC_THR_HOVER", 2.0) and v.params_rejected == 5
     assert not v.set_param("COM_OBL_RC_ACT", 6.0) and v.params_rejected == 6  # Terminate: not simulated
     assert v.set_param("MC_ROLLRATE_MAX", 0.0)
-    assert v.autopilot.control_loops.rate_limits()[0][0] == pytest.approx(math.radians(HARD_RATE_LIMIT_DEG_S))
+    v.arm_disarm(1.0)  # armed, the controllers run and read their parameters in SI when one changed
+    v.step()
+    assert v.autopilot.control_loops.rate_max[0] == pytest.approx(math.radians(HARD_RATE_LIMIT_DEG_S))
     ap, _ = servers("ardupilot")
     w = ap.vehicle
     assert w.param("ATC_RATE_R_MAX") == 0.0

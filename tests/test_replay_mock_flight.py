@@ -91,5 +91,8 @@ def test_replayed_mock_flight_estimates_the_true_disturbance(tmp_path):
         scales.append(np.sqrt(np.mean(true_i**2)))
     rel = np.array(errs) / np.array(scales)
     print("replayed Delta_hat vs the mock's truth: RMS error", np.round(errs, 4), "rad/s^2; relative", np.round(rel, 3))
-    # measured on a quiet machine: 5 %, 2 %, 4 % (roll, pitch, yaw)
-    assert np.all(rel < (0.10 if timeouts == 0 else 0.30)), (rel, timeouts)
+    # measured: 5 %, 5 %, 22 % (roll, pitch, yaw). On yaw the mock flies PX4's 2 Hz yaw torque filter and 50 ms
+    # motors, which (M3) puts into Delta: a Delta that changes faster than the USDE's k resolves, and the replay
+    # (which knows neither) sees the setpoint a step before the motors do (before issue 16: 5 %, 2 %, 4 %)
+    bound = np.array((0.10, 0.10, 0.30)) if timeouts == 0 else 0.40
+    assert np.all(rel < bound), (rel, timeouts)

@@ -19,7 +19,11 @@ Its state is an **attitude target** q_t and its angular velocity ω_t (body fram
    limited to ATC_RATE_*_MAX; the rate demand is that plus ω_t rotated into the body frame; above 30 deg of tilt
    error the yaw feed-forward is faded out, above 60 deg the yaw demand is the measured yaw rate; then q_t
    advances by ω_t dt (feed-forward enabled).
-3. The rate PIDs (``rate_control``) turn the demand into the normalized roll, pitch and yaw outputs.
+3. The rate PIDs (``rate_control``) turn the demand and the gyro filtered at INS_GYRO_FILTER into the normalized
+   roll, pitch and yaw outputs for the mixer (``motors``).
+
+The mock runs all of it once per physics step (4 ms) where ArduPilot's loop runs at 400 Hz; the limits and filters
+are per second, so the step changes only the discretisation.
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ import numpy as np
 from funnelpilot.types import VehicleState
 from funnelpilot.vehicle.kinematics import euler_to_quaternion
 from sitl_mock.ardupilot.rate_control import RateControl
+from sitl_mock.filters import Butterworth2
 from sitl_mock.params import ParamTable
 from sitl_mock.quaternion import from_axis_angle, from_euler, qinv, qmul, qnormalize, qrotate, to_axis_angle, yaw_of
 
@@ -144,6 +149,8 @@ class AttitudeControl:
 
     def __init__(self, params: ParamTable, dt_s: float) -> None:
         self.params = params
+        self.dt_s = dt_s
+        self.gyro_f = (0.0, 0.0, 0.0)  #: the filtered gyro of the last step [rad/s]
         self.rate = RateControl(params)
         self._version = -1
         self.attitude_target = (1.0, 0.0, 0.0, 0.0)  #: q_t (w, x, y, z)
@@ -175,6 +182,10 @@ class AttitudeControl:
             if yaw_rate_p != 0.0
             else math.inf
         )
+        cutoff = p["INS_GYRO_FILTER"]
+        if self._version < 0 or cutoff != self._gyro_cutoff:
+            self._gyro_cutoff = cutoff
+            self.gyro_filters = tuple(Butterworth2(1.0 / self.dt_s, cutoff) for _ in range(3))
         self._version = p.version
 
     # --------------------------------------------------------------------- state
@@ -186,7 +197,10 @@ class AttitudeControl:
             self.ang_vel_target = tuple(state.body_rates_rad_s.tolist())
         self.thrust_error_angle = 0.0
         self._desired = self._desired_from = None
+        self.limited = (False, False, False)
         self.rate.reset()
+        for f in self.gyro_filters:
+            f.reset()
 
     def level_at_target_yaw(self) -> tuple:
         """Level at the attitude target's yaw (the guided hold of ``angle_control_start`` and the timeout)."""
@@ -202,20 +216,27 @@ class AttitudeControl:
 
     # --------------------------------------------------------------------- one step
 
-    def update(self, state: VehicleState, q_sp, rates, dt_s: float) -> np.ndarray:
-        """The normalized (roll, pitch, yaw) outputs for this step: the setpoint's attitude (w, x, y, z) or None
-        (rates only) and body rates [rad/s] or None (zero)."""
+    def filter_gyro(self, gyro: tuple) -> tuple:
+        """The INS gyro (INS_GYRO_FILTER, a 2nd-order Butterworth) of this step's sample [rad/s]: what the rate PIDs
+        use and ATTITUDE reports (``ahrs.get_gyro``)."""
         if self._version != self.params.version:
             self._read_params()
-        body = tuple(euler_to_quaternion(state.euler_rad).tolist())
-        gyro = tuple(state.body_rates_rad_s.tolist())
+        f0, f1, f2 = self.gyro_filters
+        self.gyro_f = (f0.apply(gyro[0]), f1.apply(gyro[1]), f2.apply(gyro[2]))
+        return self.gyro_f
+
+    def update(self, body: tuple, q_sp, rates, dt_s: float) -> tuple[float, float, float]:
+        """The rate PIDs' (roll, pitch, yaw) outputs for this step, at the body attitude (w, x, y, z), for the
+        setpoint's attitude (w, x, y, z) or None (rates only) and body rates [rad/s] or None (zero); call
+        ``filter_gyro`` first."""
+        gyro = self.gyro_f
         cmd = (0.0, 0.0, 0.0) if rates is None else tuple(float(x) for x in rates)
         if q_sp is None:
             self._input_rate_bf(cmd, dt_s)
         else:
             self._input_quaternion(q_sp, cmd, dt_s)
         self.rate_demand = self._run_quat(body, gyro, dt_s)
-        return np.array(self.rate.update(self.rate_demand, gyro, dt_s, self.limited))
+        return self.rate.update(self.rate_demand, gyro, dt_s, self.limited)
 
     def _input_rate_bf(self, cmd: tuple, dt_s: float) -> None:
         """``input_rate_bf_roll_pitch_yaw``."""

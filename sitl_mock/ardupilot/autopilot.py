@@ -20,6 +20,8 @@ from __future__ import annotations
 import numpy as np
 
 from funnelpilot.types import VehicleState
+from funnelpilot.vehicle.kinematics import euler_to_quaternion
+from sitl_mock.airframe import FRAMES
 from sitl_mock.ardupilot.attitude_control import AttitudeControl
 from sitl_mock.ardupilot.modes import (
     AP_GUIDED_MODES,
@@ -28,6 +30,7 @@ from sitl_mock.ardupilot.modes import (
     ardupilot_mode_flags,
     ardupilot_mode_name,
 )
+from sitl_mock.ardupilot.motors import boosted_throttle, mix
 from sitl_mock.ardupilot.params import ardupilot_params
 from sitl_mock.autopilot import Autopilot, Target
 from sitl_mock.params import ParamTable
@@ -53,6 +56,7 @@ class ArduPilotAutopilot(Autopilot):
     def __init__(self, settings: MockSettings) -> None:
         self.params = ParamTable(ardupilot_params(settings), settings.params, ARDUPILOT)
         self.attitude_control = AttitudeControl(self.params, settings.dt_s)
+        self.columns = FRAMES[settings.frame]
         self._hold_since_t: float | None = None  #: the guided timeout's level hold started here (or None)
 
     def mode_name(self, custom_mode: int) -> str:
@@ -106,17 +110,37 @@ class ArduPilotAutopilot(Autopilot):
             vehicle._event(f"guided timeout (no setpoint for {self.params['GUID_TIMEOUT']:g} s) -> level, yaw held")
         return self._hold_since_t is not None
 
-    def control(self, vehicle, state: VehicleState, dt_s: float) -> tuple:
+    def control(self, vehicle, state: VehicleState, gyro: tuple, dt_s: float) -> tuple:
         ac = self.attitude_control
-        hover = self.params["MOT_THST_HOVER"]
+        p = self.params
+        hover = p["MOT_THST_HOVER"]
+        ac.filter_gyro(gyro)
         if not self.in_offboard(vehicle.custom_mode) or self._guided_hold(vehicle):
             q_sp, rates, thrust = ac.level_at_target_yaw(), None, hover
         else:
             target = vehicle.target
             q_sp, rates, thrust = target.attitude_q, target.body_rates_rad_s, target.thrust
-        command = ac.update(state, q_sp, rates, dt_s)
+        body = tuple(euler_to_quaternion(state.euler_rad).tolist())
+        rpy = ac.update(body, q_sp, rates, dt_s)
+        throttle = boosted_throttle(thrust, body, p["ATC_ANGLE_BOOST"] != 0.0)
+        motors, ac.limited = mix(self.columns, rpy, throttle, hover, p["MOT_YAW_HEADROOM"])
         shown = ac.attitude_target_q if q_sp is not None else None
-        return command, ac.rate_demand_rad_s, thrust, shown
+        return motors, ac.rate_demand_rad_s, thrust, shown
+
+    def target_report(self, vehicle) -> tuple[int, list[float], list[float], float]:
+        """``send_attitude_target``: type_mask 0, the attitude target q_t, its shaped rate omega_t (the target's
+        frame), the thrust asked for (before the angle boost)."""
+        ac = self.attitude_control
+        return 0, list(ac.attitude_target), list(ac.ang_vel_target), float(vehicle.thrust)
+
+    @property
+    def hover_thrust(self) -> float:
+        return self.params["MOT_THST_HOVER"]
+
+    @property
+    def reported_rates(self) -> tuple:
+        """ATTITUDE's body rates: the INS-filtered gyro [rad/s]."""
+        return self.attitude_control.gyro_f
 
     def reset(self, state: VehicleState) -> None:
         self.attitude_control.reset(state)

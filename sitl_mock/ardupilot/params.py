@@ -59,6 +59,8 @@ def ardupilot_params(settings: MockSettings) -> tuple[Param, ...]:
         *_rate_pid("PIT", 0.135, 0.135, 0.0036, 0.0, _RP_RANGES),
         *_rate_pid("YAW", 0.18, 0.018, 0.0, 2.5, _YAW_RANGES),
         real("MOT_THST_HOVER", settings.hover_thrust, 0.2, 0.8, "", "AP_MotorsMulticopter.cpp: hover thrust"),
+        real("MOT_YAW_HEADROOM", 200.0, 0.0, 500.0, "PWM", "AP_MotorsMulticopter.cpp: yaw kept at full roll/pitch"),
+        real("INS_GYRO_FILTER", 20.0, 0.0, 256.0, "Hz", "AP_InertialSensor.cpp: gyro low-pass (Butterworth, 0: off)"),
         real("WPNAV_SPEED_UP", 250.0, 10.0, 1000.0, "cm/s", "AC_WPNav.cpp: climb speed"),
         real("WPNAV_SPEED_DN", 150.0, 10.0, 500.0, "cm/s", "AC_WPNav.cpp: descent speed"),
     )

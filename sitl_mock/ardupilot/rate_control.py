@@ -22,16 +22,10 @@ from __future__ import annotations
 
 import math
 
+from sitl_mock.filters import lowpass_alpha
 from sitl_mock.params import ParamTable
 
 AXES = ("RLL", "PIT", "YAW")
-
-
-def lowpass_alpha(dt_s: float, cutoff_hz: float) -> float:
-    """``calc_lowpass_alpha_dt``: dt / (dt + 1/(2 pi f)); 1 (no filter) for f <= 0 or dt <= 0."""
-    if cutoff_hz <= 0.0 or dt_s <= 0.0:
-        return 1.0
-    return dt_s / (dt_s + 1.0 / (2.0 * math.pi * cutoff_hz))
 
 
 class RatePid:

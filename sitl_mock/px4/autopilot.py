@@ -6,7 +6,8 @@
   COM_OBL_RC_ACT names (failsafe.cpp ``fromOffboardLossActParam``; 0, the default: POSCTL), where, as in every
   non-offboard mode, the body-rate setpoint is zero. A mode change Commander refuses is TEMPORARILY_REJECTED; one
   naming no mode it handles is ACCEPTED and changes nothing (Commander.cpp ``handle_command``).
-- Ignored rate axes fly 0; THROTTLE_IGNORE keeps the last thrust; thrust is clipped to [0, 1].
+- Rates are a rate setpoint only with the roll and pitch rates given; an ignored yaw rate holds the yaw rate;
+  THROTTLE_IGNORE commands zero thrust; thrust is clipped to [0, 1].
 - Streams at boot: the onboard MAVLink instance PX4 SITL starts on 14580 -> 14540 (``-m onboard``,
   mavlink_main.cpp ``MAVLINK_MODE_ONBOARD``): ATTITUDE 100 Hz, ATTITUDE_QUATERNION 50 Hz, ATTITUDE_TARGET 10 Hz.
 - Controllers: ``sitl_mock.px4.control``.
@@ -14,9 +15,13 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from funnelpilot.types import VehicleState
+from funnelpilot.vehicle.kinematics import euler_to_quaternion
+from sitl_mock.airframe import FRAMES
 from sitl_mock.autopilot import Autopilot, Target
 from sitl_mock.params import ParamTable
 from sitl_mock.protocol import (
@@ -43,8 +48,7 @@ from sitl_mock.px4.modes import (
 from sitl_mock.px4.params import px4_params
 from sitl_mock.settings import PX4, MockSettings
 
-_ZERO3 = np.zeros(3)
-_ZERO3.flags.writeable = False
+_ZERO_RATES = (0.0, 0.0, 0.0)
 
 
 class Px4Autopilot(Autopilot):
@@ -54,8 +58,9 @@ class Px4Autopilot(Autopilot):
     default_intervals_s = {MSG_ATTITUDE: 0.01, MSG_ATTITUDE_QUATERNION: 0.02, MSG_ATTITUDE_TARGET: 0.1}
 
     def __init__(self, settings: MockSettings) -> None:
-        self.params = ParamTable(px4_params(settings.rate_limit_deg_s, settings.hover_thrust), settings.params, PX4)
-        self.control_loops = Px4Control(settings, self.params)
+        self.params = ParamTable(px4_params(settings), settings.params, PX4)
+        self.control_loops = Px4Control(self.params, settings.dt_s, FRAMES[settings.frame])
+        self._last_seen_t = -math.inf  #: arrival time of the last setpoint the controllers saw [s]
 
     def mode_name(self, custom_mode: int) -> str:
         return px4_mode_name(custom_mode)
@@ -90,12 +95,18 @@ class Px4Autopilot(Autopilot):
         last = vehicle.last_setpoint_t
         return last is not None and vehicle.t_s - last <= self.params["COM_OF_LOSS_T"] + 1e-9
 
-    def setpoint(self, vehicle, type_mask, attitude, rates, ignored, thrust) -> Target:
-        if any(ignored):
-            rates = np.where(ignored, 0.0, rates)
-        keep = vehicle.target.thrust if vehicle.target is not None else self.params["MPC_THR_HOVER"]
-        thrust = keep if type_mask & MASK_THROTTLE_IGNORE else min(max(thrust, 0.0), 1.0)
-        return Target(rates, thrust, attitude, vehicle.t_s)
+    def setpoint(self, vehicle, type_mask, attitude, rates, ignored, thrust) -> Target | None:
+        """``handle_message_set_attitude_target``: an attitude (bit 7 clear) and/or body rates (bits 0 and 1 clear;
+        an ignored yaw rate is NaN: the rate loop holds the yaw rate it has) are kept, and count as the offboard
+        signal; a message with neither does nothing. THROTTLE_IGNORE commands zero thrust (``fill_thrust`` is not
+        called); thrust is clipped to [0, 1]."""
+        body_rates = not (ignored[0] or ignored[1])
+        if attitude is None and not body_rates:
+            return None
+        if ignored[2]:
+            rates = np.array((rates[0], rates[1], math.nan))
+        thrust = 0.0 if type_mask & MASK_THROTTLE_IGNORE else min(max(thrust, 0.0), 1.0)
+        return Target(rates, thrust, attitude, vehicle.t_s, None, body_rates)
 
     def failsafes(self, vehicle) -> None:
         if self.in_offboard(vehicle.custom_mode):
@@ -108,17 +119,35 @@ class Px4Autopilot(Autopilot):
                 vehicle._event(f"offboard lost (no setpoint for {loss_s:g} s) -> {name} (COM_OBL_RC_ACT {action})")
                 vehicle.custom_mode = custom_mode
 
-    def control(self, vehicle, state: VehicleState, dt_s: float) -> tuple:
+    def control(self, vehicle, state: VehicleState, gyro: tuple, dt_s: float) -> tuple:
+        """The rate setpoint of the tick: outside OFFBOARD (or before a setpoint) zero rates at MPC_THR_HOVER; body
+        rates as sent; an attitude through ``attitude_rates``, unless body rates came with it and a message arrived
+        since the last tick (both publish the rate setpoint: the receiver's is the newer)."""
+        loops = self.control_loops
+        loops.filter_gyro(gyro)
         target = vehicle.target
+        q_sp = None
         if target is None or not self.in_offboard(vehicle.custom_mode):
-            rates, q_sp, thrust = _ZERO3, None, self.params["MPC_THR_HOVER"]
+            rate_sp, thrust = _ZERO_RATES, self.params["MPC_THR_HOVER"]
         else:
-            rates, q_sp, thrust = target.body_rates_rad_s, target.attitude_q, target.thrust
-        command, rate_sp = self.control_loops.update(state, rates, q_sp, dt_s)
-        return command, rate_sp, thrust, q_sp
+            fresh = target.t_s > self._last_seen_t
+            self._last_seen_t = target.t_s
+            rate_sp, thrust, q_sp = tuple(target.body_rates_rad_s.tolist()), target.thrust, target.attitude_q
+            if q_sp is not None and not (target.body_rates_set and fresh):
+                q = tuple(euler_to_quaternion(state.euler_rad).tolist())
+                rate_sp = loops.attitude_rates(q, tuple(q_sp.tolist()), rate_sp[2])  # yaw rate: NaN if ignored
+        motors = loops.rates_to_motors(rate_sp, thrust)
+        return motors, np.array(loops.rate_sp), thrust, q_sp
 
-    def prepare(self, state: VehicleState, dt_s: float) -> None:
-        self.control_loops.prepare(state, dt_s)
+    @property
+    def hover_thrust(self) -> float:
+        return self.params["MPC_THR_HOVER"]
+
+    @property
+    def reported_rates(self) -> tuple:
+        """ATTITUDE's body rates: ``vehicle_angular_velocity``, the filtered gyro [rad/s]."""
+        return self.control_loops.rate_f
 
     def reset(self, state: VehicleState) -> None:
         self.control_loops.reset()
+        self._last_seen_t = -math.inf

@@ -172,6 +172,36 @@ SCHEMA: dict[str, dict[str, Any]] = {
         "torque_per_unit_nm": Param(
             "vec3", [3.0, 3.0, 1.0], "N m", "torque at normalized torque 1", low=0.0, low_open=True
         ),
+        "airframe": Param(
+            "enum",
+            "config",
+            "",
+            "the mock's vehicle: config (plant.* and the mock.* below), or a SITL's own (docs/mock.md)",
+            choices=("config", "px4-sih-quadx", "ardupilot-sitl-quad"),
+        ),
+        "frame": Param(
+            "enum",
+            None,
+            "",
+            "the mock's motor layout (null: the flavour's SITL vehicle, PX4 x, ArduPilot +)",
+            choices=("x", "+"),
+            nullable=True,
+        ),
+        "motor_time_constant_s": Param(
+            "float",
+            None,
+            "s",
+            "first-order lag of each motor (null: the flavour's SITL vehicle, PX4 SIH 0.05, ArduPilot 0)",
+            low=0.0,
+            high=1.0,
+            nullable=True,
+        ),
+        "angular_damping_nm_s": Param(
+            "float", 0.0, "N m s", "viscous angular damper on every axis (PX4 SIH_KDW: 0.025)", low=0.0, high=10.0
+        ),
+        "gyro_noise_deg_s": Param(
+            "vec3", _V0, "deg/s", "Gaussian noise on the gyro the autopilot reads (1 sigma; SIH: 8, 4, 1.7)", low=0.0
+        ),
         "noise_deg": Param("float", 0.0, "deg", "attitude noise (1 sigma)", low=0.0),
         "latency_s": Param("float", 0.0, "s", "telemetry latency", low=0.0, high=1.0),
         "loss_ratio": Param("float", 0.0, "", "packet loss ratio", low=0.0, high=0.9),

@@ -51,7 +51,9 @@ from typing import Any
 
 import numpy as np
 
-from funnelpilot.control.rate_mapping import body_rate_setpoint, thrust_setpoint
+from funnelpilot.control.interface import PARAMS as INTERFACE_PARAMS
+from funnelpilot.control.interface import Interface, InterfaceError
+from funnelpilot.control.rate_mapping import thrust_setpoint
 from funnelpilot.mavlink import codec
 from funnelpilot.mavlink.flight import (
     AXES,
@@ -386,6 +388,7 @@ class OffboardClient:
             raise _Stop(StopReason.STALE_TELEMETRY, f"no ATTITUDE within {s.first_attitude_timeout_s:g} s")
         if self.autopilot == "ardupilot":
             self._check_guid_options()
+        self._build_interface()
         self._prestream()
         if not codec.is_offboard_mode(self.autopilot, self._custom_mode):
             self._mode_before = self._custom_mode  # the one mode a HEARTBEAT built before the switch can show
@@ -466,6 +469,33 @@ class OffboardClient:
             raise _Stop(StopReason.UNSAFE_CONFIG, text)
         self._warn(text + " (allowed: flying with thrust read as a climb rate)")
 
+    def _build_interface(self) -> None:
+        """Read the parameters the mapping is built from (``interface.PARAMS``) and build it; a parameter the
+        autopilot does not answer takes its default, with a warning; a value the mapping cannot fly stops the flight
+        (UNSAFE_CONFIG) naming it."""
+        s = self.settings
+        defaults = INTERFACE_PARAMS[self.autopilot]
+        values = self._read_params(list(defaults))
+        missing = [n for n in defaults if n not in values]
+        if missing:
+            self._warn(
+                "parameters not answered, their defaults used: " + ", ".join(f"{n} {defaults[n]:g}" for n in missing)
+            )
+        period = 1.0 / s.attitude_rate_hz
+        try:
+            self._interface = Interface.from_params(
+                self.autopilot,
+                {**defaults, **values},
+                s.rate_loop_time_constant_s,
+                s.rate_limit_rad_s,
+                period,
+                s.tilt_compensation,
+            )
+        except InterfaceError as err:
+            raise _Stop(StopReason.UNSAFE_CONFIG, f"the {self.autopilot} interface: {err}") from None
+        self._rate_limit = self._interface.rate_limit_rad_s
+        log.info("interface: %s", "; ".join(self._interface.sources))
+
     def _set_mode(self, custom_mode: int, purpose: str) -> None:
         """DO_SET_MODE with retries on TEMPORARILY_REJECTED; raises _Stop(AUTOPILOT_REFUSED) on refusal."""
         s = self.settings
@@ -538,6 +568,27 @@ class OffboardClient:
                 return False
             self._pump_quietly(0.01, done)
         return True
+
+    def _read_params(self, names: list[str]) -> dict[str, float]:
+        """PARAM_REQUEST_READ of every name at once, then of those not answered again (``command_retries``
+        times), each round waiting up to ``command_timeout_s``; the values answered, by name."""
+        s = self.settings
+        for name in names:
+            self._params.pop(name, None)
+        left = list(names)
+        for _ in range(s.command_retries + 1):
+            for name in left:
+                self._link.send(
+                    self._link.mav.param_request_read_encode(
+                        self.target_system, self.target_component, name.encode("ascii"), -1
+                    )
+                )
+            asked = tuple(left)
+            self._pump_until(lambda asked=asked: all(n in self._params for n in asked), s.command_timeout_s)
+            left = [n for n in left if n not in self._params]
+            if not left:
+                break
+        return {n: self._params[n] for n in names if n in self._params}
 
     def _read_param(self, name: str) -> float | None:
         s = self.settings
@@ -770,6 +821,7 @@ class OffboardClient:
         except Exception as err:  # noqa: BLE001 - any law failure ends the flight as law-error
             raise _LawError(err) from err
         self._widened = np.asarray(getattr(self._law, "widened_at_start", np.zeros(3, bool)), dtype=bool)
+        self._mapping = self._interface.mapping()  # the slew from the neutral setpoint, the lags from rest
         self._engaged_rows.append(self._track.n)
         self._phase = _Phase.ENGAGED
         if not self._armed:
@@ -805,15 +857,11 @@ class OffboardClient:
             command = self._law.step(t_s, state, ref)
         except Exception as err:  # noqa: BLE001 - any law failure ends the flight as law-error
             raise _LawError(err) from err
-        omega_sp, u_applied = body_rate_setpoint(
-            state.euler_rad,
-            state.body_rates_rad_s,
-            command.euler_accel_rad_s2,
-            self._time_constant,
-            self._rate_limit,
-            self._pitch_limit,
+        period = self._period_ms * 1e-3 if self._period_ms > 0 else 1.0 / s.attitude_rate_hz
+        omega_sp, u_applied, self._u_estimator = self._mapping.setpoint(
+            state.euler_rad, state.body_rates_rad_s, command.euler_accel_rad_s2, period
         )
-        thrust = thrust_setpoint(state.euler_rad, s.hover_thrust, s.tilt_compensation)
+        thrust = thrust_setpoint(state.euler_rad, s.hover_thrust, self._interface.tilt_compensation)
         return ref, omega_sp, u_applied, thrust
 
     def _record(
@@ -828,7 +876,7 @@ class OffboardClient:
         law = self._law
         hold_input = getattr(law, "hold_input", None)  # the law's USDE (baselines have none)
         if hold_input is not None:
-            hold_input(u_applied)  # the USDE must see the u the clipped setpoint realises
+            hold_input(self._u_estimator)  # (M2) the u the setpoint realises, through the autopilot's lags (M4)
         status = None if self._step_values is not None and self._csv is None else law.status()
         values = status if self._step_values is None else self._step_values()
         e, theta_b, delta_hat = values.get("e", NAN3), values.get("theta_b", NAN3), values.get("delta_hat", NAN3)
@@ -916,7 +964,7 @@ class OffboardClient:
         s = self.settings
         thrust = s.hover_thrust
         if state is not None:
-            thrust = thrust_setpoint(state.euler_rad, s.hover_thrust, s.tilt_compensation)
+            thrust = thrust_setpoint(state.euler_rad, s.hover_thrust, self._interface.tilt_compensation)
         self._send_rates(time_boot_ms, np.zeros(3), thrust)
         self._neutral_sent += 1
 
@@ -1025,7 +1073,14 @@ class OffboardClient:
         s = self.settings
         #: T_r [s] and omega_max [rad/s], three floats each (the settings' tuples, read as they are by the rate
         #: mapping and by the send guard)
-        self._time_constant, self._rate_limit = s.rate_loop_time_constant_s, s.rate_limit_rad_s
+        self._rate_limit = s.rate_limit_rad_s  #: the send guard's limits [rad/s] (the interface's, once built)
+        #: the autopilot's interface (``_build_interface``); until then PX4's, with its defaults
+        self._interface = Interface.px4(
+            INTERFACE_PARAMS["px4"], s.rate_loop_time_constant_s, s.rate_limit_rad_s, 1.0 / s.attitude_rate_hz, True
+        )
+        self._interface = replace(self._interface, tilt_compensation=s.tilt_compensation)
+        self._mapping = self._interface.mapping()
+        self._u_estimator = np.zeros(3)  #: the u of (M4) the USDE holds after the last command [rad/s^2]
         #: a longer step between two ATTITUDE is a gap [s]; 1 us over 3 periods, so that a step of exactly 3 periods
         #: in whole milliseconds (12 ms at 250 Hz) is none, whatever the rounding of its seconds
         self._gap_s = 3.0 / s.attitude_rate_hz + 1e-6

@@ -1,0 +1,160 @@
+"""The mock beside the real SITLs: the client of before issue 16 (mapping (M1)/(M2), the USDE fed u_applied) flown
+on the mock's flavours with the configs of the SITL flights in ``../shared/sitl/``, and the same figures read off
+those flights' logs.
+
+Each flight: 20 s, the flight's own config, the mock's airframe of that SITL (``mock.airframe``: PX4's SIH quad X,
+ArduPilot's ``--model +``) and the parameters the SITL ran with (ArduPilot's copter.parm yaw gains, and
+ATC_ACCEL_Y_MAX 0 for the third flight), no disturbance (the SITLs had none), the vehicle hovering level when the
+client engages. Figures per axis: the tracking std over the second half [deg] (what ``fly --json`` reports), the
+share of steps after the first second with the rate command at the client's limit (220/220/200 deg/s), and the
+sign changes of the yaw command per second.
+
+Run: ``python benchmarks/mock_vs_sitl.py [--shared ../shared]`` (prints the table of docs/mock.md). The test
+``tests/test_mock_vs_sitl.py`` runs the same flights.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from funnelpilot.config import load_config
+from funnelpilot.control.rate_mapping import body_rate_setpoint
+from funnelpilot.scenario import ReferenceSignal, build_law
+from funnelpilot.types import Reference
+from sitl_mock.settings import settings_from_config
+from sitl_mock.vehicle import MockVehicle
+
+ROOT = Path(__file__).resolve().parents[1]
+#: ArduPilot's SITL loads Tools/autotest/default_params/copter.parm over the firmware's defaults
+COPTER_PARM = {"ATC_RAT_YAW_P": 0.3, "ATC_RAT_YAW_I": 0.02}
+#: name -> (flavour, the mock's airframe, parameters)
+FLIGHTS = {
+    "arducopter-4.5-air-nogps": ("ardupilot", "ardupilot-sitl-quad", COPTER_PARM),
+    "arducopter-4.5-nogps-yawaccel0": ("ardupilot", "ardupilot-sitl-quad", {**COPTER_PARM, "ATC_ACCEL_Y_MAX": 0.0}),
+    "px4-1.17-sih-air": ("px4", "px4-sih-quadx", {}),
+}
+AXES = ("roll", "pitch", "yaw")
+
+
+def mock_flight(cfg: dict, flavor: str, airframe: str, params: dict, duration_s: float = 20.0) -> dict:
+    """Fly the pre-issue-16 client's law and mapping on the mock, in-process, one ATTITUDE answered per step; the
+    figures of ``figures``."""
+    cfg = json.loads(json.dumps(cfg))
+    cfg["mock"]["airframe"] = airframe
+    settings = settings_from_config(cfg, flavor, armed_at_boot=True, params=dict(params), disturbance=None)
+    v = MockVehicle(settings)
+    offboard = (1, 6, 0) if flavor == "px4" else (1, 20, 0)
+    hover = settings.hover_thrust
+    v.set_attitude_target(128, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), hover)
+    v.command(176, offboard)
+    for _ in range(125):  # 0.5 s of neutral setpoints, as the client's prestream
+        v.set_attitude_target(128, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), hover)
+        v.step()
+    law = build_law(cfg)
+    reference = ReferenceSignal(cfg["scenario"]["reference_deg"])
+    t_r = tuple(cfg["offboard"]["rate_loop_time_constant_s"])
+    limit = tuple(math.radians(x) for x in cfg["offboard"]["rate_limit_deg_s"])
+    state, t0 = v.measured, v.t_s
+    yaw0 = float(state.euler_rad[2])
+
+    def ref(t: float) -> Reference:
+        r = reference(t)
+        return Reference(np.asarray(r.euler_rad) + (0.0, 0.0, yaw0), r.euler_rates_rad_s, r.euler_accel_rad_s2)
+
+    law.reset(t0, state, ref(0.0))
+    e, omega_sp, t = [], [], []
+    for _ in range(round(duration_s / v.dt_s)):
+        state, now = v.measured, v.t_s
+        command = law.step(now, state, ref(now - t0))
+        w, u_applied = body_rate_setpoint(
+            state.euler_rad, state.body_rates_rad_s, command.euler_accel_rad_s2, t_r, limit
+        )
+        law.hold_input(u_applied)  # the pre-issue-16 client: u_applied, no lags (M4), no slew
+        v.set_attitude_target(128, (1.0, 0.0, 0.0, 0.0), tuple(w.tolist()), hover)
+        v.step()
+        t.append(now - t0)
+        e.append(law.status()["e"])
+        omega_sp.append(w)
+    return figures(np.array(t), np.array(e), np.array(omega_sp), np.array(limit))
+
+
+def figures(t: np.ndarray, e: np.ndarray, omega_sp: np.ndarray, limit: np.ndarray) -> dict:
+    """Per axis: tracking std over the second half [deg], share of steps after 1 s at the rate limit; the yaw
+    command's sign changes per second after 1 s."""
+    half, after = t >= t[-1] / 2, t > 1.0
+    at_limit = np.abs(omega_sp[after]) >= limit - 1e-6
+    signs = np.sign(omega_sp[after, 2])
+    return {
+        "tracking_std_deg": np.degrees(e[half].std(axis=0)).tolist(),
+        "at_limit": at_limit.mean(axis=0).tolist(),
+        "yaw_sign_changes_per_s": float(np.count_nonzero(np.diff(signs) != 0) / (t[after][-1] - t[after][0])),
+    }
+
+
+def sitl_flight(folder: Path) -> dict:
+    """The same figures of a SITL flight: the tracking std from its ``fly.json``, the rest from its client.tlog's
+    SET_ATTITUDE_TARGET (the engaged ones: after the first non-zero rate)."""
+    from pymavlink import mavutil
+
+    flight = json.loads((folder / "fly.json").read_text())["flight"]
+    conn = mavutil.mavlink_connection(str(folder / "client.tlog"), dialect="ardupilotmega")
+    rows = []
+    while (msg := conn.recv_match(type="SET_ATTITUDE_TARGET")) is not None:
+        rows.append((msg.time_boot_ms * 1e-3, msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate))
+    r = np.array(rows)
+    start = np.flatnonzero(np.any(r[:, 1:] != 0.0, axis=1))[0]
+    r = r[start:]
+    t = r[:, 0] - r[0, 0]
+    cfg = load_config(str(folder / "config.yaml"))
+    limit = np.radians(cfg["offboard"]["rate_limit_deg_s"])
+    out = figures(t, np.zeros((len(t), 3)), r[:, 1:], limit)
+    out["tracking_std_deg"] = [flight["axes"][a]["tracking_std_deg"] for a in AXES]
+    return out
+
+
+def compare(shared: Path | None) -> dict[str, dict]:
+    """{flight: {"mock": figures, "sitl": figures or None}} for the three flights."""
+    out = {}
+    for name, (flavor, airframe, params) in FLIGHTS.items():
+        folder = None if shared is None else shared / "sitl" / name
+        if folder is not None and (folder / "config.yaml").exists():
+            cfg = load_config(str(folder / "config.yaml"))
+        else:  # the configs differ from the demo's only in offboard.hover_thrust
+            cfg = load_config(None)
+            cfg["offboard"]["hover_thrust"] = 0.5 if flavor == "px4" else 0.3386
+        sitl = sitl_flight(folder) if folder is not None and (folder / "client.tlog").exists() else None
+        out[name] = {"mock": mock_flight(cfg, flavor, airframe, params), "sitl": sitl}
+    return out
+
+
+def table(results: dict[str, dict]) -> str:
+    lines = [
+        "| flight | | tracking std r/p/y [deg] | at rate limit r/p/y | yaw sign changes /s |",
+        "|---|---|---|---|---|",
+    ]
+    for name, pair in results.items():
+        for who in ("sitl", "mock"):
+            f = pair[who]
+            if f is None:
+                continue
+            std = " / ".join(f"{x:.2f}" for x in f["tracking_std_deg"])
+            lim = " / ".join(f"{100 * x:.0f} %" for x in f["at_limit"])
+            lines.append(f"| `{name}` | {who} | {std} | {lim} | {f['yaw_sign_changes_per_s']:.1f} |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--shared", default=str(ROOT.parent / "shared"), help="the folder holding sitl/ (../shared)")
+    a = ap.parse_args()
+    shared = Path(a.shared)
+    print(table(compare(shared if shared.is_dir() else None)))
+
+
+if __name__ == "__main__":
+    main()
