@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import os
 from pathlib import Path
 
 import pytest
@@ -12,7 +13,8 @@ from sitl_mock import process as mock_process
 from sitl_mock.process import mock_argv  # noqa: F401 - re-exported for the tests
 
 ROOT = Path(__file__).resolve().parents[1]
-SHARED = ROOT.parent / "shared"
+#: The paper and the shared logs: ../shared beside the clone, or $FUNNELPILOT_SHARED (a git worktree elsewhere)
+SHARED = Path(os.environ.get("FUNNELPILOT_SHARED") or ROOT.parent / "shared")
 
 
 @pytest.fixture(scope="session")
@@ -31,7 +33,10 @@ def shared_path(*parts: str) -> Path:
     """A file under ../shared, or skip the test with the reason."""
     path = SHARED.joinpath(*parts)
     if not path.exists():
-        pytest.skip(f"{path} is absent (../shared holds the paper and the shared logs; a user's clone has none)")
+        pytest.skip(
+            f"{path} is absent (../shared, or $FUNNELPILOT_SHARED, holds the paper and the shared logs; a user's clone "
+            "has none)"
+        )
     return path
 
 
