@@ -126,6 +126,7 @@ def test_fuzz_receive_path_short():
     for category in ("bad-crc", "bad-frame", "unknown-id", "attitude-non-finite", "attitude-range"):
         assert report.rejected_by.get(category, 0) > 0, report.rejected_by
     assert report.rejected_by.get("attitude-out-of-order", 0) > 0 and report.ignored_peers > 0
+    assert report.unknown_messages > 0  # the autopilot's own frames of ids outside the dialect: counted apart
 
 
 class _NanLaw:

@@ -58,6 +58,8 @@ def flight_summary(result: FlightResult, cfg: dict[str, Any]) -> dict[str, Any]:
             "guarded_commands": result.guarded_commands,
             "reengaged": result.reengaged,
             "signed": result.signed,
+            "unknown_messages": result.unknown_messages,
+            "unknown_by_id": {str(k): v for k, v in sorted(result.unknown_by_id.items())},
             "attitude_rate_hz": round(result.attitude_rate_hz, 3),  # measured; float noise (249.99999999999997) off
             "latency_ms_median": result.latency_ms_median,
             "latency_ms_p99": result.latency_ms_p99,

@@ -2,8 +2,9 @@
 
 The hot paths of both ends pack and check frames this way: the client's ``mavlink.codec`` (SET_ATTITUDE_TARGET
 out, ATTITUDE in) and the mock's ``sitl_mock.wire`` (ATTITUDE and its other streams out, SET_ATTITUDE_TARGET in).
-Unsigned frames only; anything else goes through pymavlink. No dialect is imported here: the callers pass each
-message's payload struct and crc_extra from their own.
+Unsigned frames only; anything else goes through pymavlink. ``source_and_id`` reads any frame's sender and
+message id from its header (the client's frames of unknown ids, the replay's sources). No dialect is imported
+here: the callers pass each message's payload struct and crc_extra from their own.
 """
 
 from __future__ import annotations
@@ -17,9 +18,23 @@ except ImportError:  # pragma: no cover - fastcrc comes with pymavlink's wheels
     from pymavlink.generator.mavcrc import x25crc as _x25crc
 
 MAGIC = 0xFD  # 253
+MAGIC_V1 = 0xFE  # 254
 #: MAVLink 2 header: magic, len, incompat_flags, compat_flags, seq, sysid, compid, msgid (24 bit: 16 + 8).
 _HEADER = struct.Struct("<BBBBBBBHB")
 _CRC = struct.Struct("<H")
+#: incompat_flags bit of a signed MAVLink 2 frame, and the bytes its signature adds (link id, timestamp, hash).
+IFLAG_SIGNED = 1
+SIGNATURE_LEN = 13
+
+
+def source_and_id(data: bytes) -> tuple[int, int, int] | None:
+    """(system, component, message id) from the header of a MAVLink 2 (magic 0xFD) or MAVLink 1 (0xFE) frame;
+    None when ``data`` is too short to hold the header or starts with another byte. Nothing else is checked."""
+    if len(data) >= 10 and data[0] == MAGIC:
+        return data[5], data[6], data[7] | data[8] << 8 | data[9] << 16
+    if len(data) >= 6 and data[0] == MAGIC_V1:
+        return data[3], data[4], data[5]
+    return None
 
 
 def crc(body: bytes, crc_extra: bytes) -> int:

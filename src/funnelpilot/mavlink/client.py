@@ -66,6 +66,7 @@ from funnelpilot.mavlink.flight import (
     StopReason,
     Terminated,
     TlogWriter,
+    attribute_unknown,
     log_paths,
 )
 from funnelpilot.mavlink.link import Link
@@ -589,7 +590,8 @@ class OffboardClient:
                     self._reject(bad_data_category(str(getattr(msg, "reason", ""))))
                     continue
                 if kind.startswith("UNKNOWN_"):  # pymavlink's message of an id outside the dialect
-                    self._reject("unknown-id")
+                    if self._on_unknown(msg.get_msgbuf()) and link.tlog is not None:
+                        link.tlog.write(msg.get_msgbuf())
                     continue
                 if link.tlog is not None:
                     link.tlog.write(msg.get_msgbuf())
@@ -615,6 +617,21 @@ class OffboardClient:
 
     def _reject(self, category: str, count: int = 1) -> None:
         self._rejected_by[category] = self._rejected_by.get(category, 0) + count
+
+    def _on_unknown(self, frame: bytes) -> bool:
+        """A frame of an id outside the dialect (its checksum cannot be checked): a sender's own traffic, counted by
+        sender and id (True), when it is one whole MAVLink 2 frame (``codec.unknown_frame``) from a sender whose
+        checked frames this link has heard, signed with the key when signing is on; else refused, ``unknown-id``
+        or ``bad-signature`` (False). ``_result`` splits the count: the autopilot's, the peers'."""
+        head = codec.unknown_frame(frame)
+        if head is None or not self._link.heard_from(head[0], head[1]):
+            self._reject("unknown-id")
+            return False
+        if not self._link.signature_ok(frame, head[0], head[1]):
+            self._reject("bad-signature")
+            return False
+        self._unknown_from[head] = self._unknown_from.get(head, 0) + 1
+        return True
 
     def _ignore(self, msg: Any) -> None:
         key = f"{msg.get_srcSystem()}/{msg.get_srcComponent()}"
@@ -1063,6 +1080,7 @@ class OffboardClient:
         self._attitude_in_run = 0  #: valid ATTITUDE since the last (re-)start of the autopilot's clock
         self._rejected_by: dict[str, int] = {}
         self._ignored_by: dict[str, int] = {}
+        self._unknown_from: dict[tuple[int, int, int], int] = {}  #: frames of unknown ids by (sys, comp, msgid)
         self._guarded = self._reengaged = 0
         self._flown_s = 0.0  #: engaged time flown before the last autopilot reboot [s]
         self._flush_due = -math.inf
@@ -1148,6 +1166,8 @@ class OffboardClient:
         track = self._track.columns()
         latency_s = sorted(self._latency)
         restarts = self._law.status().get("restarts", np.zeros(3)) if n else np.zeros(3)
+        autopilot = (self.target_system, self.target_component)
+        unknown_by_id, ignored_by = attribute_unknown(self._unknown_from, autopilot, self._ignored_by)
         return FlightResult(
             autopilot=self.autopilot or "unknown",
             stop_reason=self._stop_reason,
@@ -1169,12 +1189,14 @@ class OffboardClient:
             handback=self._handback,
             warnings=list(self._warnings),
             rejected_by=dict(self._rejected_by),
-            ignored_peers=sum(self._ignored_by.values()),
-            ignored_by=dict(self._ignored_by),
+            ignored_peers=sum(ignored_by.values()),
+            ignored_by=ignored_by,
             guarded_commands=self._guarded,
             reengaged=self._reengaged,
             engaged_rows=list(self._engaged_rows),
             signed=self._signing_key is not None,
+            unknown_messages=sum(unknown_by_id.values()),
+            unknown_by_id=unknown_by_id,
         )
 
 

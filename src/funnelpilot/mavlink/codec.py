@@ -459,6 +459,22 @@ def unused_frame(data: bytes, used: frozenset[int] | set[int]) -> bool:
     return mavframe.crc_ok(data, n - 2, bytes((msg_type.crc_extra,)))
 
 
+def unknown_frame(data: bytes) -> tuple[int, int, int] | None:
+    """(system, component, message id) when ``data`` is one whole MAVLink 2 frame of an id the dialect does not
+    know: its length byte matches its size (with the signature when it is flagged signed), no incompat flag but
+    signing, at least one payload byte (MAVLink 2 never truncates the first); None for anything else (a known id,
+    MAVLink 1, a frame cut short or too long). Its checksum cannot be tested: that takes the message's CRC_EXTRA,
+    which only a dialect that defines the message has."""
+    head = mavframe.source_and_id(data)
+    if head is None or data[0] != mavframe.MAGIC or head[2] in mavlink2.mavlink_map:
+        return None
+    flags, plen = data[2], data[1]
+    if flags & ~mavframe.IFLAG_SIGNED or plen == 0:
+        return None
+    size = plen + 12 + (mavframe.SIGNATURE_LEN if flags & mavframe.IFLAG_SIGNED else 0)
+    return head if len(data) == size else None
+
+
 def set_attitude_target_frame(fields: dict[str, Any], seq: int, src_system: int, src_component: int) -> bytes:
     """The wire bytes of the ``SET_ATTITUDE_TARGET`` of ``fields`` (``rates_command_fields``): unsigned MAVLink 2
     from ``src_system``/``src_component`` with sequence number ``seq``, byte for byte what pymavlink packs

@@ -142,6 +142,27 @@ class OffboardSettings:
         return cls(**values)
 
 
+#: Message ids named in the summary's line on the autopilot's messages unknown to the dialect (the most frequent).
+UNKNOWN_IDS_SHOWN = 5
+
+
+def attribute_unknown(
+    counts: Mapping[tuple[int, int, int], int], autopilot: tuple[int | None, int], ignored_by: Mapping[str, int]
+) -> tuple[dict[int, int], dict[str, int]]:
+    """Frames of ids outside the dialect, counted by (system, component, message id) over a flight, split by
+    sender: (the autopilot's by message id, ``ignored_by`` with every other sender's added under "sys/comp").
+    Split when the flight ends, so that frames heard before the autopilot's first HEARTBEAT go to their sender."""
+    mine: dict[int, int] = {}
+    others = dict(ignored_by)
+    for (system, component, msg_id), n in sorted(counts.items()):
+        if (system, component) == autopilot:
+            mine[msg_id] = mine.get(msg_id, 0) + n
+        else:
+            key = f"{system}/{component}"
+            others[key] = others.get(key, 0) + n
+    return mine, others
+
+
 @dataclass
 class FlightResult:
     """What a flight did. Arrays are time-first, one row per engaged control step; ``t`` [s] since engagement."""
@@ -176,12 +197,19 @@ class FlightResult:
     handback: str  #: what was done on exit
     warnings: list[str] = field(default_factory=list)
     rejected_by: dict[str, int] = field(default_factory=dict)  #: refused inputs by category
-    ignored_peers: int = 0  #: messages from another system/component than the engaged autopilot (ignored)
+    #: messages from another system/component than the engaged autopilot (ignored): those the client would act
+    #: on (``client.PEER_CHECKED``) and those of ids outside the dialect
+    ignored_peers: int = 0
     ignored_by: dict[str, int] = field(default_factory=dict)  #: ignored messages by "sys/comp"
     guarded_commands: int = 0  #: setpoints replaced by a safe one at the send point (non-finite / out of limit)
     reengaged: int = 0  #: re-engagements after an autopilot reboot
     engaged_rows: list[int] = field(default_factory=list)  #: first row of each engagement (one per re-engagement)
     signed: bool = False  #: MAVLink 2 signing was on
+    #: the autopilot's own frames (its system and component) of message ids the dialect does not know, e.g. a newer
+    #: autopilot's messages (their checksum cannot be tested without the message's CRC_EXTRA): its traffic, not bad
+    #: input, so not in ``rejected``; logged, otherwise unused. ``unknown_by_id``: the same by message id
+    unknown_messages: int = 0
+    unknown_by_id: dict[int, int] = field(default_factory=dict)
 
     @property
     def widened_axes(self) -> list[str]:
@@ -211,6 +239,15 @@ class FlightResult:
                 f"safety: rejected by {by}; {self.ignored_peers} from other peers ignored; "
                 f"{self.guarded_commands} commands guarded; {self.reengaged} re-engaged; "
                 f"signing {'on' if self.signed else 'off'}"
+            )
+        if self.unknown_messages:
+            ids = sorted(self.unknown_by_id.items(), key=lambda kv: (-kv[1], kv[0]))
+            by_id = ", ".join(f"{k} x{v}" for k, v in ids[:UNKNOWN_IDS_SHOWN]) + (
+                ", ..." if len(ids) > UNKNOWN_IDS_SHOWN else ""
+            )
+            lines.append(
+                f"unknown to the dialect: {self.unknown_messages} of the autopilot's own messages (ids {by_id}); "
+                "not used, not counted as rejected"
             )
         if self.t.size:
             ratio = ", ".join(f"{a} {r:.2f}" for a, r in zip(AXES, self.funnel_ratio_max, strict=True))

@@ -1,7 +1,8 @@
 """Fuzzing the client's receive path: hostile datagrams in, every command out checked.
 
 ``inputs(seed)`` yields datagrams (random bytes, truncated, oversized, bad-CRC, MAVLink 1 and 2 frames, unknown
-message ids, ATTITUDE with NaN / +-inf / out-of-range values, time going back, jumping, wrapping, other peers).
+message ids (the autopilot's, an unheard sender's, MAVLink 1), ATTITUDE with NaN / +-inf / out-of-range values,
+time going back, jumping, wrapping, other peers).
 ``ReceiveHarness`` holds an ``OffboardClient`` engaged on a law over real loopback UDP: each datagram is sent to the
 client's socket and drained by the client's own loop (``_drain``: the same parse and handle path as in flight);
 every datagram the client sends back is parsed and each SET_ATTITUDE_TARGET checked: finite, |rate| within the
@@ -23,7 +24,7 @@ import numpy as np
 
 from funnelpilot.mavlink import codec
 from funnelpilot.mavlink.client import OffboardClient, _LawError, _Phase, _Reboot, _Stop
-from funnelpilot.mavlink.flight import OffboardSettings
+from funnelpilot.mavlink.flight import OffboardSettings, attribute_unknown
 from funnelpilot.types import Reference
 
 mavlink = codec.MAVLINK
@@ -51,6 +52,8 @@ SPECIAL_VALUES = (
 HARNESS_DURATION_S = 1e15
 #: Chance that one ATTITUDE field takes a special value.
 SPECIAL_PROBABILITY = 0.08
+#: MAVLink 1 message ids (0..255) the dialect does not define.
+UNKNOWN_V1_IDS = tuple(i for i in range(256) if i not in mavlink.mavlink_map)
 
 
 class _Sink:
@@ -117,11 +120,19 @@ def inputs(seed: int = 0) -> Iterator[bytes]:
             i = rng.randrange(len(frame))
             frame[i] ^= 1 << rng.randrange(8)
             yield bytes(frame)
-        elif kind == 8:  # unknown message id with a self-consistent CRC
-            msg_id = rng.randrange(20_000, 1 << 24)
+        elif kind == 8:  # an unknown message id, with a CRC of some crc_extra: the autopilot's own (MAVLink 2), or
+            # refused: from a sender never heard with a checked frame, or MAVLink 1 (no newer message fits in it)
             payload = rng.randbytes(rng.randrange(1, 60))
-            header = struct.pack("<BBBBBBBHB", 0xFD, len(payload), 0, 0, 0, 1, 1, msg_id & 0xFFFF, msg_id >> 16)
-            crc = mavlink.x25crc(header[1:] + payload + bytes((rng.randrange(256),))).crc
+            crc_extra = bytes((rng.randrange(256),))
+            variant = rng.randrange(3)
+            if variant == 2:
+                msg_id = rng.choice(UNKNOWN_V1_IDS)
+                header = struct.pack("<BBBBBB", 0xFE, len(payload), 0, 1, 1, msg_id)
+            else:
+                msg_id = rng.randrange(20_000, 1 << 24)
+                src = (1, 1) if variant == 0 else (rng.randrange(100, 200), rng.randrange(100, 200))
+                header = struct.pack("<BBBBBBBHB", 0xFD, len(payload), 0, 0, 0, *src, msg_id & 0xFFFF, msg_id >> 16)
+            crc = mavlink.x25crc(header[1:] + payload + crc_extra).crc
             yield header + payload + struct.pack("<H", crc)
         elif kind == 9:  # several frames, MAVLink 1 and 2 mixed
             parts = [_pack(ap, attitude, v1=rng.random() < 0.5) for _ in range(rng.randrange(2, 5))]
@@ -171,6 +182,7 @@ class FuzzReport:
     rejected_by: dict[str, int] = field(default_factory=dict)
     ignored_peers: int = 0
     guarded_commands: int = 0
+    unknown_messages: int = 0  #: the autopilot's well-formed frames of ids outside the dialect (not rejected)
 
     def lines(self) -> list[str]:
         by = ", ".join(f"{k} {v}" for k, v in sorted(self.rejected_by.items()))
@@ -178,6 +190,7 @@ class FuzzReport:
             f"inputs tried: {self.inputs}",
             f"rejected: {self.rejected} ({by})",
             f"ignored from other peers: {self.ignored_peers}",
+            f"the autopilot's messages of ids unknown to the dialect (counted apart): {self.unknown_messages}",
             f"commands sent and checked: {self.commands}; guarded at the send point: {self.guarded_commands}",
             f"crashes: {self.crashes}",
             f"law errors: {self.law_errors}",
@@ -275,7 +288,10 @@ class ReceiveHarness:
         r = self.report
         r.rejected_by = dict(c._rejected_by)
         r.rejected = sum(r.rejected_by.values())
-        r.ignored_peers = sum(c._ignored_by.values())
+        autopilot = (c.target_system, c.target_component)
+        unknown_by_id, ignored_by = attribute_unknown(c._unknown_from, autopilot, c._ignored_by)
+        r.unknown_messages = sum(unknown_by_id.values())
+        r.ignored_peers = sum(ignored_by.values())
         r.guarded_commands = c._guarded
         c.close()
         self.sock.close()

@@ -14,6 +14,7 @@ from typing import Any
 
 from pymavlink import mavutil
 
+from funnelpilot import mavframe
 from funnelpilot.mavlink import codec
 from funnelpilot.mavlink.flight import LinkError, TlogWriter
 from funnelpilot.mavlink.signing import SigningMAVLink, refuse_unsigned, signing_timestamp
@@ -141,6 +142,20 @@ class Link:
             self._count_frame(data)
             if self.tlog is not None:
                 self.tlog.write(data)
+
+    def heard_from(self, system: int, component: int) -> bool:
+        """True when (system, component) has sent this link a frame whose checksum was verified: a known message
+        (pymavlink's ``post_message`` and ``_count_frame`` keep one ``last_seq`` entry per such sender)."""
+        return (system, component) in self.conn.last_seq
+
+    def signature_ok(self, frame: bytes, system: int, component: int) -> bool:
+        """Signing off: True. Signing on: True only for a frame signed with the key and newer than its stream's last
+        timestamp (``check_signature``, which then records it). pymavlink returns a frame of an id outside the
+        dialect before it checks the signature; the client checks those here."""
+        mav = self.mav
+        if mav.signing.secret_key is None:
+            return True
+        return bool(frame[2] & mavframe.IFLAG_SIGNED) and mav.check_signature(bytearray(frame), system, component)
 
     def _count_frame(self, data: bytes) -> None:
         """What pymavlink counts for a frame it parses: bytes, packets, and sequence gaps per (system, component)."""

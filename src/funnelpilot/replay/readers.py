@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from funnelpilot import mavframe
 from funnelpilot.replay.record import LogRecord, RawLog, ReplayError, Stream, resample
 from funnelpilot.units import DEG
 from funnelpilot.vehicle.kinematics import quaternion_to_euler
@@ -161,6 +162,9 @@ def read_tlog(path: str, progress: Progress | None = None) -> RawLog:
                 messages += 1
                 good_bytes += 8 + len(msg.get_msgbuf())
                 src = (msg.get_srcSystem(), msg.get_srcComponent())
+                if kind.startswith("UNKNOWN_"):  # an id outside the dialect: pymavlink leaves its header unread
+                    head = mavframe.source_and_id(msg.get_msgbuf())
+                    src = head[:2] if head is not None else src
                 per_source[src] += 1
                 if kind == "ATTITUDE":
                     attitude[src].append(
