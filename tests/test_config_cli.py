@@ -116,9 +116,11 @@ def test_sim_json_and_table_and_plots(tmp_path):
                 "convergence_time_s",
                 "tracking_std_deg",
                 "tracking_rms_deg",
+                "tracking_rms_whole_deg",
                 "iae_u",
                 "funnel_max_ratio",
             }
+        assert c["tracking_window_s"] == [1.0, 2.0]  # the second half of the run
     assert obj["controllers"]["usde-funnel"]["funnel_held"] is True
     figs = sorted(p.name for p in (tmp_path / "figs").glob("*.png"))
     assert {

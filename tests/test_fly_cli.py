@@ -36,8 +36,12 @@ def test_demo_json(flavor, mock_start, tmp_path):
             "funnel_max_ratio",
         }
         assert flight["axes"][axis]["tracking_rms_deg"] < 1.0
+        assert flight["axes"][axis]["tracking_rms_whole_deg"] >= 0.0
+    assert flight["tracking_window_s"] == pytest.approx([1.5, 3.0], abs=0.01)  # the second half, since engagement
+    assert offline["controllers"]["usde-funnel"]["tracking_window_s"] == pytest.approx([1.5, 3.0], abs=0.01)
     link = flight["link"]
     assert link["rejected"] == 0 and link["gaps"] == 0 and link["commands_out"] >= 700
+    assert link["unknown_messages"] == 0 and link["unknown_by_id"] == {}
     assert link["latency_ms_median"] > 0 and link["latency_ms_p99"] >= link["latency_ms_median"]
     assert 0 < flight["engaged_wall_s"] < flight["wall_s"]  # the flying itself, inside the demo's wall time
     assert flight["engaged_speedup_vs_realtime"] > flight["speedup_vs_realtime"] > 0
@@ -75,6 +79,90 @@ def test_fly_against_the_mock_with_log(tmp_path):
         kinds.add(msg.get_type())
     assert {"ATTITUDE", "SET_ATTITUDE_TARGET", "HEARTBEAT"} <= kinds
     assert log.with_suffix(".csv").exists()
+
+
+def test_fly_json_names_the_tracking_window_and_its_whole_flight_rms_is_the_csvs(tmp_path):
+    """``tracking_std_deg`` / ``tracking_rms_deg`` cover ``flight.tracking_window_s`` (by default the second half
+    of the flight, in s since engagement); ``tracking_rms_whole_deg`` covers every step, which is every row of the
+    ``--log`` CSV: both recomputed from the CSV's e_* here."""
+    import csv
+
+    import numpy as np
+
+    log = tmp_path / "flight.tlog"
+    out = fly_the_mock("--duration", "2", "--json", "--log", str(log))
+    assert out.returncode == 0, out.stderr
+    flight = json.loads(out.stdout)["flight"]
+    with open(log.with_suffix(".csv"), newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == flight["steps"] > 400
+    t = np.array([float(r["t"]) for r in rows])
+    lo, hi = flight["tracking_window_s"]
+    assert lo == pytest.approx((t[0] + t[-1]) / 2, abs=1e-9) and hi == pytest.approx(t[-1], abs=1e-9)
+    window = (t >= lo) & (t <= hi)
+    assert 0.4 < window.mean() < 0.6
+    for axis in ("roll", "pitch", "yaw"):
+        e_deg = np.degrees([float(r[f"e_{axis}"]) for r in rows])
+        figures = flight["axes"][axis]
+        assert figures["tracking_rms_whole_deg"] == pytest.approx(np.sqrt(np.mean(e_deg**2)), rel=1e-9)
+        assert figures["tracking_rms_deg"] == pytest.approx(np.sqrt(np.mean(e_deg[window] ** 2)), rel=1e-9)
+        assert figures["tracking_std_deg"] == pytest.approx(np.std(e_deg[window]), rel=1e-9)
+
+
+def test_the_real_px4_flights_tracking_window_and_whole_flight_rms():
+    """PX4 1.17 SITL (``../shared/sitl/px4-1.17-sih-air``): its ``fly --json`` gave a tracking RMS of 0.28 / 0.19 /
+    1.48 deg, the second half of the flight; the whole 20 s from the CSV's e_* was 0.55 / 0.28 / 1.69 deg. The
+    flight's e rebuilt from its .tlog (the ATTITUDE frames answered by a non-neutral command; the reference of its
+    config, yaw relative to the heading at engagement) gives back the JSON's figures over the window it now names,
+    and the whole-flight RMS beside them."""
+    import math
+
+    import numpy as np
+
+    from funnelpilot import metrics
+    from funnelpilot.config import load_config
+    from funnelpilot.scenario import ReferenceSignal
+
+    from .conftest import shared_path
+
+    tlog = shared_path("sitl", "px4-1.17-sih-air", "client.tlog")
+    flown = json.loads((tlog.parent / "fly.json").read_text())["flight"]
+    reference = ReferenceSignal(load_config(tlog.parent / "config.yaml")["scenario"]["reference_deg"])
+    conn = mavutil.mavlink_connection(str(tlog))
+    attitude, commanded = {}, set()
+    while (m := conn.recv_match(type=["ATTITUDE", "SET_ATTITUDE_TARGET"])) is not None:
+        if m.get_type() == "ATTITUDE" and m.get_srcSystem() == 1:
+            attitude[m.time_boot_ms] = (m.roll, m.pitch, m.yaw)
+        elif m.get_type() == "SET_ATTITUDE_TARGET" and (m.body_roll_rate or m.body_pitch_rate or m.body_yaw_rate):
+            commanded.add(m.time_boot_ms)
+    steps = sorted(commanded & set(attitude))
+    assert len(steps) == flown["steps"] == 4928
+    t = (np.array(steps) - steps[0]) / 1000.0
+    euler = np.array([attitude[ms] for ms in steps])
+    ref = np.array([reference(x).euler_rad for x in t])
+    ref[:, 2] += euler[0, 2]  # relative yaw (the reference yaw is 0 at t = 0)
+    e = (euler - ref + math.pi) % (2 * math.pi) - math.pi
+    axes = metrics.axis_metrics(t, e, np.ones_like(e), np.zeros_like(e), None, 0.25 * math.pi / 180)
+    assert metrics.tracking_window(t) == pytest.approx((9.998, 19.996))
+    for axis, whole in zip(("roll", "pitch", "yaw"), (0.55, 0.28, 1.69), strict=True):
+        for key in ("tracking_rms_deg", "tracking_std_deg"):
+            assert axes[axis][key] == pytest.approx(flown["axes"][axis][key], rel=1e-6)
+        assert axes[axis]["tracking_rms_whole_deg"] == pytest.approx(whole, abs=0.005)
+
+
+def test_tracking_window_is_the_configured_one_or_the_second_half():
+    import numpy as np
+
+    from funnelpilot import metrics
+
+    t = np.arange(0.0, 10.0 + 1e-9, 0.5)
+    e = np.zeros((t.size, 3))
+    e[t < 5.0] = 0.01  # an error in the first half only
+    assert metrics.tracking_window(t) == (5.0, 10.0)
+    assert metrics.tracking_window(t, (2.0, 4.0)) == (2.0, 4.0)
+    axes = metrics.axis_metrics(t, e, np.ones_like(e), np.zeros_like(e), None, 1e-3)
+    assert axes["roll"]["tracking_rms_deg"] == 0.0  # t = 5 .. 10: no error
+    assert axes["roll"]["tracking_rms_whole_deg"] == pytest.approx(np.degrees(0.01) * np.sqrt(10 / 21))
 
 
 def test_fly_without_autopilot_fails_clearly():
@@ -128,6 +216,8 @@ def test_text_summary_says_when_the_configured_funnel_was_left(tmp_path):
     own = next(line for line in out.stdout.splitlines() if line.startswith("max |e|/theta_b against the law's own"))
     restarts = own.split("restarts r/p/y ")[1].split(")")[0].split("/")
     assert sum(int(n) for n in restarts) > 0
+    tracking = next(line for line in out.stdout.splitlines() if line.startswith("tracking RMS [deg] over t = "))
+    assert "s after engagement" in tracking and "over the whole flight: roll" in tracking
     verdict = next(line for line in out.stdout.splitlines() if line.startswith("funnel held: "))
     assert verdict.startswith("funnel held: NO (max |e|/theta_b against the configured funnel")
     ratios = [float(x.split()[-1]) for x in verdict.split(": ")[-1].rstrip(")").split(", ")]

@@ -107,7 +107,9 @@ SCHEMA: dict[str, dict[str, Any]] = {
             "vec2",
             None,
             "s",
-            "window [start, end] for tracking std/RMS (null: the second half of the run)",
+            "window [start, end] of the tracking std/RMS, from the start of the run (fly, demo: from engagement); "
+            "null: the second half of the run. --json names it (tracking_window_s); tracking_rms_whole_deg covers "
+            "the whole run",
             nullable=True,
         ),
     },

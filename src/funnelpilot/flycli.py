@@ -73,9 +73,21 @@ def flight_summary(result: FlightResult, cfg: dict[str, Any]) -> dict[str, Any]:
             result.t, result.e, theta_b, result.u, None, m["convergence_threshold_deg"] * DEG, window
         )
         out["axes"], out["funnel_held"] = axes, metrics.funnel_held(axes)
+        out["tracking_window_s"] = list(metrics.tracking_window(result.t, window))
     else:
-        out["axes"], out["funnel_held"] = {}, False
+        out["axes"], out["funnel_held"], out["tracking_window_s"] = {}, False, None
     return out
+
+
+def tracking_line(flight: dict[str, Any]) -> str:
+    """The tracking RMS of ``flight_summary`` over its window and over the whole flight, for the terminal."""
+    lo, hi = flight["tracking_window_s"]
+    window = ", ".join(f"{a} {flight['axes'][a]['tracking_rms_deg']:.3f}" for a in metrics.AXES)
+    whole = ", ".join(f"{a} {flight['axes'][a]['tracking_rms_whole_deg']:.3f}" for a in metrics.AXES)
+    return (
+        f"tracking RMS [deg] over t = {lo:.2f}-{hi:.2f} s after engagement (metrics.precision_window_s; "
+        f"default the second half): {window}; over the whole flight: {whole}"
+    )
 
 
 def funnel_line(flight: dict[str, Any]) -> str:
@@ -179,6 +191,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
     else:
         print(result.summary())
         if flight["axes"]:
+            print(tracking_line(flight))
             print(funnel_line(flight))
     if result.stop_reason is StopReason.LAW_ERROR:
         print(f"funnelpilot fly: stopped: {result.message}", file=sys.stderr)
@@ -265,6 +278,7 @@ def side_by_side(flight: dict[str, Any], offline: dict[str, Any]) -> str:
     """Per-axis figures of the flight beside the offline simulation's."""
     keys = (
         ("tracking RMS [deg]", "tracking_rms_deg", ".4f"),
+        ("RMS, whole run [deg]", "tracking_rms_whole_deg", ".4f"),
         ("tracking std [deg]", "tracking_std_deg", ".4f"),
         ("convergence time [s]", "convergence_time_s", ".2f"),
         ("max |e|/theta_b", "funnel_max_ratio", ".3f"),
@@ -277,7 +291,15 @@ def side_by_side(flight: dict[str, Any], offline: dict[str, Any]) -> str:
             fb = "-" if b is None else format(b, spec)
             lines.append(f"{title if i == 0 else '':<24}{axis:<7}{fa:>17}{fb:>18}")
     lines.append(f"{'funnel held':<31}{str(flight['funnel_held']):>17}{str(offline['funnel_held']):>18}")
+    flown, sim = (_span(x.get("tracking_window_s")) for x in (flight, offline))
+    lines.append(
+        f"(tracking RMS and std over t = {flown} flown, {sim} offline, from the start of control; whole: every step)"
+    )
     return "\n".join(lines)
+
+
+def _span(window: list[float] | None) -> str:
+    return "-" if window is None else f"{window[0]:.2f}-{window[1]:.2f} s"
 
 
 def _factor(value: float | None) -> str:

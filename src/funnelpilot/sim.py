@@ -173,13 +173,16 @@ def summary(cfg: dict[str, Any], results: list[SimResult]) -> dict[str, Any]:
             "axes": axes,
             "funnel_held": metrics.funnel_held(axes),
             "status": res.status,
+            "tracking_window_s": list(metrics.tracking_window(res.t_s, window)),  # a run that diverged ends early
         }
     out["definitions"] = {
         "convergence_threshold_deg": m["convergence_threshold_deg"],
         "precision_window_s": list(window)
         if window
         else [cfg["scenario"]["duration_s"] / 2, cfg["scenario"]["duration_s"]],
-        "tracking_std": "standard deviation of e over the window",
+        "tracking_std": "standard deviation of e over the window (tracking_rms: its RMS; each controller's "
+        "tracking_window_s: the window as used, shorter for a run that ended early)",
+        "tracking_rms_whole": "RMS of e over every step of the run",
         "iae_u": "integral of |u| dt, u in rad/s^2 (iae_u_deg_s: in deg/s^2)",
     }
     return out
