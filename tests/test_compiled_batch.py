@@ -35,6 +35,7 @@ def _both(cfg: dict, n: int = 24, seed: int = 11):
     b = simulate_batch(cfg, n, seed=seed, engine="compiled")
     assert (a.engine, b.engine) == ("numpy", "compiled")
     np.testing.assert_allclose(b.max_ratio, a.max_ratio, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(b.axis_max_ratio, a.axis_max_ratio, rtol=1e-12, atol=0)
     for got, want in (
         (b.final_state.euler_rad, a.final_state.euler_rad),
         (b.final_state.body_rates_rad_s, a.final_state.body_rates_rad_s),

@@ -196,6 +196,7 @@ class BatchResult:
     engine: str = "numpy"  #: "numpy" ((3, N) arrays) or "compiled" (``compiled_batch``, numba)
     compile_s: float = 0.0  #: the compiled engine's time to load or compile its kernel in this call [s]
     final_state: VehicleState | None = None  #: the vehicles' state after the last step, (3, N)
+    axis_max_ratio: np.ndarray | None = None  #: max |e|/theta_b per axis and vehicle (3, N)
 
 
 def randomised(cfg: dict[str, Any], n: int, seed: int = 0, spread: float = 0.5):
@@ -217,11 +218,25 @@ def simulate_batch(
     """N randomised runs of the scenario at once. ``engine``: "numpy" runs the same controller and plant code as
     one run on (3, N) arrays; "compiled" runs the law on the rigid body through ``compiled_batch`` (numba: the
     same equations compiled for floats); "auto" takes "compiled" where it applies and numba is installed."""
+    return simulate_variants(cfg, *randomised(cfg, n, seed), controller_name=controller_name, engine=engine)
+
+
+def simulate_variants(
+    cfg: dict[str, Any],
+    j_star: np.ndarray,
+    amp: np.ndarray,
+    state: VehicleState,
+    controller_name: str = "usde-funnel",
+    engine: str = "auto",
+) -> BatchResult:
+    """The runs of ``simulate_batch`` for given variants, as ``randomised`` returns them: the inertia uncertainty
+    J* (3, N) [kg m^2], the disturbance amplitudes (3, N) and the initial states (3, N). A run of the batch can so
+    be run again alone, or with one of its quantities changed."""
     if engine not in ("auto", "numpy", "compiled"):
         raise ValueError(f"engine must be 'auto', 'numpy' or 'compiled', got {engine!r}")
     sc = cfg["scenario"]
     dt, steps = sc["dt_s"], int(round(sc["duration_s"] / sc["dt_s"])) + 1
-    j_star, amp, state = randomised(cfg, n, seed)
+    n = state.euler_rad.shape[1]
     ref, base = scenario_signals(cfg)
     plant = build_plant(cfg, inertia_uncertainty=j_star, dist=lambda t_s: base(t_s)[:, None] * amp)
     ctl = build_controller(controller_name, cfg)
@@ -265,9 +280,9 @@ def _batch_result(
     worst: np.ndarray, final: VehicleState, steps: int, wall_s: float, engine: str, compile_s: float
 ) -> BatchResult:
     """Per-vehicle worst ratio over the axes (a non-finite one counts as inf: not held)."""
-    worst = worst.max(axis=0)
-    worst[~np.isfinite(worst)] = np.inf
-    return BatchResult(worst, int(np.sum(worst < 1.0)), steps, wall_s, engine, compile_s, final)
+    axes = np.where(np.isfinite(worst), worst, np.inf)
+    worst = axes.max(axis=0)
+    return BatchResult(worst, int(np.sum(worst < 1.0)), steps, wall_s, engine, compile_s, final, axes)
 
 
 def _column_ref(r: Reference) -> Reference:
