@@ -2,7 +2,10 @@
 single run: compiled with numba where it is installed (``compiled_batch``), else on (3, N) numpy arrays
 (``--engine numpy`` forces it). Prints wall time, vehicle-steps per second and how many held the funnel, beside the
 one-run figure. Split over the machine's cores with one process per core (the runs are independent); the compiled
-kernel is loaded (or compiled) once, before the processes fork, and that time is printed apart."""
+kernel is loaded (or compiled) once, before the processes fork, and that time is printed apart.
+
+Run i is column i % 500 of ``sim.randomised(cfg, 500, seed=1000 + i // 500)``, whatever the number of processes
+(so the figures do not depend on the machine's core count)."""
 
 from __future__ import annotations
 
@@ -16,7 +19,12 @@ import numpy as np
 
 from funnelpilot import compiled_batch
 from funnelpilot.config import load_config
-from funnelpilot.sim import simulate, simulate_batch
+from funnelpilot.sim import randomised, simulate, simulate_variants
+from funnelpilot.types import VehicleState
+
+#: Run i is column i % BLOCK of ``randomised(cfg, BLOCK, SEED + i // BLOCK)``.
+SEED, BLOCK = 1000, 500
+AXES = ("roll", "pitch", "yaw")
 
 
 def _config(duration: float, cross: float) -> dict:
@@ -26,10 +34,25 @@ def _config(duration: float, cross: float) -> dict:
     return cfg
 
 
+def variants(cfg: dict, runs: int) -> tuple[np.ndarray, np.ndarray, VehicleState]:
+    """Runs 0..runs-1 of the batch: (J* (3, runs), disturbance amplitudes (3, runs), initial states (3, runs))."""
+    blocks = [randomised(cfg, BLOCK, SEED + b) for b in range(-(-runs // BLOCK))]
+    j_star, amp = (np.concatenate([b[k] for b in blocks], axis=1)[:, :runs] for k in (0, 1))
+    euler, rates = (
+        np.concatenate([getattr(b[2], k) for b in blocks], axis=1)[:, :runs] for k in ("euler_rad", "body_rates_rad_s")
+    )
+    return j_star, amp, VehicleState(euler, rates)
+
+
+def _columns(v: tuple, cols) -> tuple:
+    j_star, amp, state = v
+    return j_star[:, cols], amp[:, cols], VehicleState(state.euler_rad[:, cols], state.body_rates_rad_s[:, cols])
+
+
 def _chunk(args):
-    duration, n, seed, cross, engine = args
-    res = simulate_batch(_config(duration, cross), n, seed=seed, engine=engine)
-    return res.max_ratio, res.engine
+    duration, cross, engine, v = args
+    res = simulate_variants(_config(duration, cross), *v, engine=engine)
+    return res.axis_max_ratio, res.engine
 
 
 def main() -> None:
@@ -49,14 +72,16 @@ def main() -> None:
         t0 = time.perf_counter()
         compiled_batch.compiled_kernel()
         print(f"compiled kernel loaded or compiled (once, before the fork): {time.perf_counter() - t0:.2f} s")
-    per = [a.runs // a.workers + (i < a.runs % a.workers) for i in range(a.workers)]
-    jobs = [(a.duration, n, 1000 + i, a.cross_term_deg_s2, a.engine) for i, n in enumerate(per)]
+    v = variants(cfg, a.runs)
+    edges = np.cumsum([0] + [a.runs // a.workers + (i < a.runs % a.workers) for i in range(a.workers)])
+    jobs = [(a.duration, a.cross_term_deg_s2, a.engine, _columns(v, slice(lo, hi))) for lo, hi in zip(edges, edges[1:])]
     t0 = time.perf_counter()
     fork = multiprocessing.get_context("fork") if "fork" in multiprocessing.get_all_start_methods() else None
     with ProcessPoolExecutor(a.workers, mp_context=fork) as pool:  # without fork, each loads the kernel itself
         parts = list(pool.map(_chunk, jobs))
     wall = time.perf_counter() - t0
-    ratio = np.concatenate([p[0] for p in parts])
+    axis_ratio = np.concatenate([p[0] for p in parts], axis=1)
+    ratio = axis_ratio.max(axis=0)
     held = int(np.sum(ratio < 1.0))
     print(f"one run ({a.duration:g} s at 1 kHz, recorded): {one:.2f} s = {steps / one / 1e3:.0f} k vehicle-steps/s")
     print(
@@ -64,6 +89,10 @@ def main() -> None:
         f"{a.runs * steps / wall / 1e6:.2f} M vehicle-steps/s ({a.runs * steps / wall / (steps / one):.0f}x one run)"
     )
     print(f"held the funnel: {held} / {a.runs} (worst max |e|/theta_b = {ratio.max():.3f})")
+    if held < a.runs:
+        worst_axis = np.argmax(axis_ratio[:, ratio >= 1.0], axis=0)
+        by_axis = ", ".join(f"{name} {np.sum(worst_axis == k)}" for k, name in enumerate(AXES))
+        print(f"not held, by the axis that left the funnel: {by_axis}")
 
 
 if __name__ == "__main__":
