@@ -325,9 +325,12 @@ def test_theorem4_funnel_invariance_over_randomised_scenarios(reading, cross_deg
     assert res.held == 48, res.max_ratio.max()
 
 
-def test_without_cross_term_the_large_disturbance_breaks_the_funnel():
+def test_without_cross_term_a_start_behind_the_moving_reference_leaves_the_funnel():
     """The control case for the test above: the paper's (24) without the cross term leaves the funnel from some
-    of the same randomised starts, even with the paper's own small disturbance (docs/derivation.md, section 4)."""
+    of the same randomised starts, even with the paper's own small disturbance. What breaks it is the start, not
+    the disturbance: the one run of these 48 that leaves starts with its roll error at -0.747 (alpha + gamma),
+    behind the reference moving away at 3.75 deg/s (docs/derivation.md section 4, (F1)-(F2); docs/reproduction.md,
+    "The funnel over the randomised batch"; tests/test_batch_envelope.py)."""
     from funnelpilot.config import load_config
     from funnelpilot.sim import simulate_batch
 

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from funnelpilot import compiled_batch, metrics
+from funnelpilot.control.funnel import virtual_control
 from funnelpilot.scenario import (
     FunnelSpec,
     ReferenceSignal,
@@ -25,7 +26,7 @@ from funnelpilot.scenario import (
 )
 from funnelpilot.types import Reference, VehicleState
 from funnelpilot.units import DEG
-from funnelpilot.vehicle.kinematics import wrap_pi
+from funnelpilot.vehicle.kinematics import body_to_euler_rates, wrap_pi
 
 #: Runs with fewer steps than this get no progress bar (they take under about a second).
 _BAR_STEPS = 4000
@@ -210,6 +211,26 @@ def randomised(cfg: dict[str, Any], n: int, seed: int = 0, spread: float = 0.5):
     r0 = ReferenceSignal(cfg["scenario"]["reference_deg"])(0.0).euler_rad
     e0 = rng.uniform(-0.8, 0.8, (3, n)) * (f["alpha_deg"] + f["gamma_deg"]) * DEG
     return j_star, amp, VehicleState(r0[:, None] + e0, np.zeros((3, n)))
+
+
+def nominal_start_condition(cfg: dict[str, Any], state: VehicleState) -> tuple[np.ndarray, np.ndarray]:
+    """The sufficient condition of docs/derivation.md section 4 for the law without the cross term (w = 0) to
+    keep |e| < theta_b from ``state`` at t = 0 when the model is exact (Delta_tilde = 0): |z(0)| < (k_omega - l)
+    (theta_b(0) - |e(0)|). Returns (|z(0)| [rad/s], (k_omega - l)(theta_b(0) - |e(0)|) [rad/s]), shaped like
+    ``state.euler_rad`` ((3,) or (3, N)); the condition holds where the first is below the second (it cannot
+    where k_omega <= l)."""
+    euler = state.euler_rad
+    r = ReferenceSignal(cfg["scenario"]["reference_deg"])(0.0)
+    f, gains = cfg["controller"]["funnel"], cfg["controller"]["gains"]
+    shape = (3,) + (1,) * (euler.ndim - 1)
+    k_theta, k_omega = (np.reshape(gains[k], shape) for k in ("k_theta", "k_omega"))
+    alpha, gamma = f["alpha_deg"] * DEG, f["gamma_deg"] * DEG
+    theta_b, theta_b_dot, theta_b_ddot = alpha + gamma, -f["l"] * alpha, f["l"] ** 2 * alpha  # (17) at t = 0
+    e = wrap_pi(euler - r.euler_rad.reshape(shape))
+    omega2 = body_to_euler_rates(euler, state.body_rates_rad_s, cfg["controller"]["pitch_limit_deg"] * DEG)
+    e_dot = omega2 - r.euler_rates_rad_s.reshape(shape)
+    g, _ = virtual_control(e, e_dot, theta_b, theta_b_dot, theta_b_ddot, k_theta)
+    return np.abs(e_dot - g), (k_omega - f["l"]) * (theta_b - np.abs(e))  # z(0) = e_dot - g (22)
 
 
 def simulate_batch(
