@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from funnelpilot import compiled_batch, metrics
+from funnelpilot.control.funnel import virtual_control
 from funnelpilot.scenario import (
     FunnelSpec,
     ReferenceSignal,
@@ -25,7 +26,7 @@ from funnelpilot.scenario import (
 )
 from funnelpilot.types import Reference, VehicleState
 from funnelpilot.units import DEG
-from funnelpilot.vehicle.kinematics import wrap_pi
+from funnelpilot.vehicle.kinematics import body_to_euler_rates, wrap_pi
 
 #: Runs with fewer steps than this get no progress bar (they take under about a second).
 _BAR_STEPS = 4000
@@ -199,6 +200,7 @@ class BatchResult:
     engine: str = "numpy"  #: "numpy" ((3, N) arrays) or "compiled" (``compiled_batch``, numba)
     compile_s: float = 0.0  #: the compiled engine's time to load or compile its kernel in this call [s]
     final_state: VehicleState | None = None  #: the vehicles' state after the last step, (3, N)
+    axis_max_ratio: np.ndarray | None = None  #: max |e|/theta_b per axis and vehicle (3, N)
 
 
 def randomised(cfg: dict[str, Any], n: int, seed: int = 0, spread: float = 0.5):
@@ -214,17 +216,51 @@ def randomised(cfg: dict[str, Any], n: int, seed: int = 0, spread: float = 0.5):
     return j_star, amp, VehicleState(r0[:, None] + e0, np.zeros((3, n)))
 
 
+def nominal_start_condition(cfg: dict[str, Any], state: VehicleState) -> tuple[np.ndarray, np.ndarray]:
+    """The sufficient condition of docs/derivation.md section 4 for the law without the cross term (w = 0) to
+    keep |e| < theta_b from ``state`` at t = 0 when the model is exact (Delta_tilde = 0): |z(0)| < (k_omega - l)
+    (theta_b(0) - |e(0)|). Returns (|z(0)| [rad/s], (k_omega - l)(theta_b(0) - |e(0)|) [rad/s]), shaped like
+    ``state.euler_rad`` ((3,) or (3, N)); the condition holds where the first is below the second (it cannot
+    where k_omega <= l)."""
+    euler = state.euler_rad
+    r = ReferenceSignal(cfg["scenario"]["reference_deg"])(0.0)
+    f, gains = cfg["controller"]["funnel"], cfg["controller"]["gains"]
+    shape = (3,) + (1,) * (euler.ndim - 1)
+    k_theta, k_omega = (np.reshape(gains[k], shape) for k in ("k_theta", "k_omega"))
+    alpha, gamma = f["alpha_deg"] * DEG, f["gamma_deg"] * DEG
+    theta_b, theta_b_dot, theta_b_ddot = alpha + gamma, -f["l"] * alpha, f["l"] ** 2 * alpha  # (17) at t = 0
+    e = wrap_pi(euler - r.euler_rad.reshape(shape))
+    omega2 = body_to_euler_rates(euler, state.body_rates_rad_s, cfg["controller"]["pitch_limit_deg"] * DEG)
+    e_dot = omega2 - r.euler_rates_rad_s.reshape(shape)
+    g, _ = virtual_control(e, e_dot, theta_b, theta_b_dot, theta_b_ddot, k_theta)
+    return np.abs(e_dot - g), (k_omega - f["l"]) * (theta_b - np.abs(e))  # z(0) = e_dot - g (22)
+
+
 def simulate_batch(
     cfg: dict[str, Any], n: int, seed: int = 0, controller_name: str = "usde-funnel", engine: str = "auto"
 ) -> BatchResult:
     """N randomised runs of the scenario at once. ``engine``: "numpy" runs the same controller and plant code as
     one run on (3, N) arrays; "compiled" runs the law on the rigid body through ``compiled_batch`` (numba: the
     same equations compiled for floats); "auto" takes "compiled" where it applies and numba is installed."""
+    return simulate_variants(cfg, *randomised(cfg, n, seed), controller_name=controller_name, engine=engine)
+
+
+def simulate_variants(
+    cfg: dict[str, Any],
+    j_star: np.ndarray,
+    amp: np.ndarray,
+    state: VehicleState,
+    controller_name: str = "usde-funnel",
+    engine: str = "auto",
+) -> BatchResult:
+    """The runs of ``simulate_batch`` for given variants, as ``randomised`` returns them: the inertia uncertainty
+    J* (3, N) [kg m^2], the disturbance amplitudes (3, N) and the initial states (3, N). A run of the batch can so
+    be run again alone, or with one of its quantities changed."""
     if engine not in ("auto", "numpy", "compiled"):
         raise ValueError(f"engine must be 'auto', 'numpy' or 'compiled', got {engine!r}")
     sc = cfg["scenario"]
     dt, steps = sc["dt_s"], int(round(sc["duration_s"] / sc["dt_s"])) + 1
-    j_star, amp, state = randomised(cfg, n, seed)
+    n = state.euler_rad.shape[1]
     ref, base = scenario_signals(cfg)
     plant = build_plant(cfg, inertia_uncertainty=j_star, dist=lambda t_s: base(t_s)[:, None] * amp)
     ctl = build_controller(controller_name, cfg)
@@ -268,9 +304,9 @@ def _batch_result(
     worst: np.ndarray, final: VehicleState, steps: int, wall_s: float, engine: str, compile_s: float
 ) -> BatchResult:
     """Per-vehicle worst ratio over the axes (a non-finite one counts as inf: not held)."""
-    worst = worst.max(axis=0)
-    worst[~np.isfinite(worst)] = np.inf
-    return BatchResult(worst, int(np.sum(worst < 1.0)), steps, wall_s, engine, compile_s, final)
+    axes = np.where(np.isfinite(worst), worst, np.inf)
+    worst = axes.max(axis=0)
+    return BatchResult(worst, int(np.sum(worst < 1.0)), steps, wall_s, engine, compile_s, final, axes)
 
 
 def _column_ref(r: Reference) -> Reference:
