@@ -7,7 +7,7 @@ ArduPilot's ``--model +``) and the parameters the SITL ran with (ArduPilot's cop
 ATC_ACCEL_Y_MAX 0 for the third flight), no disturbance (the SITLs had none), the vehicle hovering level when the
 client engages. Figures per axis: the tracking std over the second half [deg] (what ``fly --json`` reports), the
 share of steps after the first second with the rate command at the client's limit (220/220/200 deg/s), and the
-sign changes of the yaw command per second.
+swings of the yaw command from one limit to the other per second.
 
 Run: ``python benchmarks/mock_vs_sitl.py [--shared ../shared]`` (prints the table of docs/mock.md). The test
 ``tests/test_mock_vs_sitl.py`` runs the same flights.
@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from funnelpilot.config import load_config
+from funnelpilot.control.interface import PARAMS, Interface
 from funnelpilot.control.rate_mapping import body_rate_setpoint
 from funnelpilot.scenario import ReferenceSignal, build_law
 from funnelpilot.types import Reference
@@ -41,9 +42,13 @@ FLIGHTS = {
 AXES = ("roll", "pitch", "yaw")
 
 
-def mock_flight(cfg: dict, flavor: str, airframe: str, params: dict, duration_s: float = 20.0) -> dict:
-    """Fly the pre-issue-16 client's law and mapping on the mock, in-process, one ATTITUDE answered per step; the
-    figures of ``figures``."""
+def mock_flight(
+    cfg: dict, flavor: str, airframe: str, params: dict, duration_s: float = 20.0, client: str = "legacy"
+) -> dict:
+    """Fly the law on the mock, in-process, one ATTITUDE answered per step, with the pre-issue-16 client's mapping
+    (``client`` "legacy": (M1)/(M2), the USDE fed u_applied) or today's (``client`` "interface": the autopilot's
+    interface built from the parameters the mock serves, (M4)); the figures of ``figures``, and the largest
+    |e|/theta_b per axis against the law's own funnel (``funnel_ratio``)."""
     cfg = json.loads(json.dumps(cfg))
     cfg["mock"]["airframe"] = airframe
     settings = settings_from_config(cfg, flavor, armed_at_boot=True, params=dict(params), disturbance=None)
@@ -67,32 +72,41 @@ def mock_flight(cfg: dict, flavor: str, airframe: str, params: dict, duration_s:
         return Reference(np.asarray(r.euler_rad) + (0.0, 0.0, yaw0), r.euler_rates_rad_s, r.euler_accel_rad_s2)
 
     law.reset(t0, state, ref(0.0))
-    e, omega_sp, t = [], [], []
+    interface = Interface.from_params(flavor, {n: v.param(n) for n in PARAMS[flavor]}, t_r, limit, v.dt_s)
+    mapping = interface.mapping()
+    e, theta_b, omega_sp, t = [], [], [], []
     for _ in range(round(duration_s / v.dt_s)):
         state, now = v.measured, v.t_s
         command = law.step(now, state, ref(now - t0))
-        w, u_applied = body_rate_setpoint(
-            state.euler_rad, state.body_rates_rad_s, command.euler_accel_rad_s2, t_r, limit
-        )
-        law.hold_input(u_applied)  # the pre-issue-16 client: u_applied, no lags (M4), no slew
+        u = command.euler_accel_rad_s2
+        if client == "legacy":  # the pre-issue-16 client: u_applied, no lags (M4), no slew
+            w, u_held = body_rate_setpoint(state.euler_rad, state.body_rates_rad_s, u, t_r, limit)
+        else:
+            w, _, u_held = mapping.setpoint(state.euler_rad, state.body_rates_rad_s, u, v.dt_s)
+        law.hold_input(u_held)
         v.set_attitude_target(128, (1.0, 0.0, 0.0, 0.0), tuple(w.tolist()), hover)
         v.step()
+        status = law.status()
         t.append(now - t0)
-        e.append(law.status()["e"])
+        e.append(status["e"])
+        theta_b.append(status["theta_b"])
         omega_sp.append(w)
-    return figures(np.array(t), np.array(e), np.array(omega_sp), np.array(limit))
+    out = figures(np.array(t), np.array(e), np.array(omega_sp), np.array(interface.rate_limit_rad_s))
+    out["funnel_ratio"] = np.max(np.abs(np.array(e)) / np.array(theta_b), axis=0).tolist()
+    return out
 
 
 def figures(t: np.ndarray, e: np.ndarray, omega_sp: np.ndarray, limit: np.ndarray) -> dict:
     """Per axis: tracking std over the second half [deg], share of steps after 1 s at the rate limit; the yaw
-    command's sign changes per second after 1 s."""
+    command's swings from one limit to the other per second after 1 s."""
     half, after = t >= t[-1] / 2, t > 1.0
     at_limit = np.abs(omega_sp[after]) >= limit - 1e-6
-    signs = np.sign(omega_sp[after, 2])
+    yaw = omega_sp[after, 2]
+    sides = np.sign(yaw[at_limit[:, 2]])  # +1 at +limit, -1 at -limit, in time order
     return {
         "tracking_std_deg": np.degrees(e[half].std(axis=0)).tolist(),
         "at_limit": at_limit.mean(axis=0).tolist(),
-        "yaw_sign_changes_per_s": float(np.count_nonzero(np.diff(signs) != 0) / (t[after][-1] - t[after][0])),
+        "yaw_swings_per_s": float(np.count_nonzero(np.diff(sides) != 0) / (t[after][-1] - t[after][0])),
     }
 
 
@@ -117,24 +131,31 @@ def sitl_flight(folder: Path) -> dict:
     return out
 
 
-def compare(shared: Path | None) -> dict[str, dict]:
-    """{flight: {"mock": figures, "sitl": figures or None}} for the three flights."""
+def flight_config(shared: Path | None, name: str) -> dict:
+    """The config of a SITL flight: its own (``shared/sitl/NAME/config.yaml``), or, without ``shared``, the demo's
+    with its hover thrust (the only key they change)."""
+    folder = None if shared is None else shared / "sitl" / name
+    if folder is not None and (folder / "config.yaml").exists():
+        return load_config(str(folder / "config.yaml"))
+    cfg = load_config(None)
+    cfg["offboard"]["hover_thrust"] = 0.5 if FLIGHTS[name][0] == "px4" else 0.3386
+    return cfg
+
+
+def compare(shared: Path | None, client: str = "legacy") -> dict[str, dict]:
+    """{flight: {"mock": figures, "sitl": figures or None}} for the three flights, the mock flying ``client``."""
     out = {}
     for name, (flavor, airframe, params) in FLIGHTS.items():
         folder = None if shared is None else shared / "sitl" / name
-        if folder is not None and (folder / "config.yaml").exists():
-            cfg = load_config(str(folder / "config.yaml"))
-        else:  # the configs differ from the demo's only in offboard.hover_thrust
-            cfg = load_config(None)
-            cfg["offboard"]["hover_thrust"] = 0.5 if flavor == "px4" else 0.3386
         sitl = sitl_flight(folder) if folder is not None and (folder / "client.tlog").exists() else None
-        out[name] = {"mock": mock_flight(cfg, flavor, airframe, params), "sitl": sitl}
+        mock = mock_flight(flight_config(shared, name), flavor, airframe, params, client=client)
+        out[name] = {"mock": mock, "sitl": sitl}
     return out
 
 
 def table(results: dict[str, dict]) -> str:
     lines = [
-        "| flight | | tracking std r/p/y [deg] | at rate limit r/p/y | yaw sign changes /s |",
+        "| flight | | tracking std r/p/y [deg] | at rate limit r/p/y | yaw limit-to-limit swings /s |",
         "|---|---|---|---|---|",
     ]
     for name, pair in results.items():
@@ -144,16 +165,21 @@ def table(results: dict[str, dict]) -> str:
                 continue
             std = " / ".join(f"{x:.2f}" for x in f["tracking_std_deg"])
             lim = " / ".join(f"{100 * x:.0f} %" for x in f["at_limit"])
-            lines.append(f"| `{name}` | {who} | {std} | {lim} | {f['yaw_sign_changes_per_s']:.1f} |")
+            lines.append(f"| `{name}` | {who} | {std} | {lim} | {f['yaw_swings_per_s']:.1f} |")
     return "\n".join(lines)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--shared", default=str(ROOT.parent / "shared"), help="the folder holding sitl/ (../shared)")
+    ap.add_argument("--client", choices=("legacy", "interface"), default="legacy", help="the mapping flown")
     a = ap.parse_args()
     shared = Path(a.shared)
-    print(table(compare(shared if shared.is_dir() else None)))
+    results = compare(shared if shared.is_dir() else None, a.client)
+    print(table(results))
+    for name, pair in results.items():
+        ratio = " / ".join(f"{x:.2f}" for x in pair["mock"]["funnel_ratio"])
+        print(f"{name}: mock, max |e|/theta_b r/p/y {ratio}")
 
 
 if __name__ == "__main__":

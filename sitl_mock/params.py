@@ -97,3 +97,14 @@ class ParamTable:
         self.values[name] = (float(round(value)) if spec.kind == PARAM_INT32 else float(value), spec.kind)
         self.version += 1
         return True
+
+
+def markdown_table(specs: Iterable[Param]) -> str:
+    """The declarations as a Markdown table (docs/mock.md holds one per flavour; a test keeps them current)."""
+    rows = ["| parameter | default | range | unit | what (source) |", "|---|---|---|---|---|"]
+    for p in specs:
+        kind = " (INT32)" if p.kind == PARAM_INT32 else ""
+        rows.append(
+            f"| `{p.name}` | {number(p.default)}{kind} | {number(p.low)}..{number(p.high)} | {p.unit} | {p.doc} |"
+        )
+    return "\n".join(rows)

@@ -22,3 +22,17 @@ def test_the_mocks_faults_and_safety_are_the_same_text_in_both_documents():
     mock = (DOCS / "mock.md").read_text().splitlines()
     in_safety = [line.replace("#### ", "### ", 1) for line in _section(safety, "#### Link faults", "(The same text")]
     assert in_safety == _section(mock, "### Link faults", "## Layout")
+
+
+def test_mock_doc_lists_every_parameter_the_flavours_serve():
+    """docs/mock.md's parameter tables are ``sitl_mock.params.markdown_table`` of each flavour's declarations, as
+    booted with the bundled config (regenerate them from it)."""
+    from funnelpilot.config import load_config
+    from sitl_mock.params import markdown_table
+    from sitl_mock.settings import settings_from_config
+    from sitl_mock.vehicle import default_params
+
+    text = (DOCS / "mock.md").read_text()
+    for flavor in ("px4", "ardupilot"):
+        table = markdown_table(default_params(settings_from_config(load_config(None), flavor)).specs.values())
+        assert table in text, f"docs/mock.md: the {flavor} parameter table is stale"

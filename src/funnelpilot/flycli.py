@@ -22,7 +22,7 @@ import numpy as np
 from funnelpilot import jsonout, metrics
 from funnelpilot.config import load_config
 from funnelpilot.mavlink import ClientError, FlightResult, OffboardClient, OffboardSettings, StopReason
-from funnelpilot.mavlink.flight import LinkError, Terminated, log_paths
+from funnelpilot.mavlink.flight import RATE_LIMIT_SETTLE_S, LinkError, Terminated, log_paths
 from funnelpilot.mavlink.signing import read_signing_key
 from funnelpilot.plots import checked_plot_dir, write_plots
 from funnelpilot.scenario import DEG, FunnelSpec, ReferenceSignal, build_law
@@ -65,6 +65,10 @@ def flight_summary(result: FlightResult, cfg: dict[str, Any]) -> dict[str, Any]:
             "latency_ms_p99": result.latency_ms_p99,
         },
     }
+    fraction, by_axis = result.rate_limited_fraction()  # non-finite -> null when printed (jsonout.strict)
+    out["rate_limited_fraction"], out["rate_limited_by_axis"] = fraction, by_axis
+    out["rate_limited_window_s"] = [RATE_LIMIT_SETTLE_S, float(result.t[-1])] if result.t.size else None
+    out["interface"] = list(result.interface)
     if result.t.size >= 2:
         m = cfg["metrics"]
         theta_b = FunnelSpec.from_config(cfg).engaged_bound(result.t, result.engaged_rows, result.theta_b)

@@ -57,6 +57,7 @@ ARDUPILOT_PARAMS: dict[str, float] = {
     "ATC_RATE_P_MAX": 0.0,
     "ATC_RATE_Y_MAX": 0.0,
     "ATC_ANGLE_BOOST": 1.0,
+    "ATC_RATE_FF_ENAB": 1.0,
 }
 PARAMS = {"px4": PX4_PARAMS, "ardupilot": ARDUPILOT_PARAMS}
 
@@ -134,6 +135,12 @@ class Interface:
     ) -> Interface:
         """ArduPilot's GUIDED body-rate interface from INS_GYRO_FILTER, ATC_RAT_*_FLTT/FLTE [Hz],
         ATC_ACCEL_*_MAX [cdeg/s^2], ATC_RATE_*_MAX [deg/s] and ATC_ANGLE_BOOST."""
+        if _finite(params, "ATC_RATE_FF_ENAB") == 0.0:
+            raise InterfaceError(
+                "ATC_RATE_FF_ENAB = 0: ArduPilot then integrates the body rates into its attitude target with no "
+                "rate feed-forward, so a rate setpoint reaches the rate loop only through the angle controller "
+                "(a lag of 1/ATC_ANG_*_P), which (M1) does not model; set ATC_RATE_FF_ENAB to 1 (its default)"
+            )
         gyro = butterworth2_delay_s(_finite(params, "INS_GYRO_FILTER"))
         axes = ("RLL", "PIT", "YAW")
         target = tuple(lowpass_s(_finite(params, f"ATC_RAT_{a}_FLTT")) for a in axes)

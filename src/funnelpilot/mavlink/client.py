@@ -1252,6 +1252,8 @@ class OffboardClient:
             signed=self._signing_key is not None,
             unknown_messages=sum(unknown_by_id.values()),
             unknown_by_id=unknown_by_id,
+            rate_limit_rad_s=tuple(self._rate_limit),
+            interface=list(self._interface.sources),
         )
 
 

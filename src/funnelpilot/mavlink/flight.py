@@ -24,6 +24,8 @@ from funnelpilot.mavlink import codec
 from funnelpilot.vehicle.rate_loop import PX4_RATE_MAX_DEG_S
 
 AXES = ("roll", "pitch", "yaw")
+#: ``FlightResult.rate_limited_fraction`` counts the steps after this long since engagement [s]
+RATE_LIMIT_SETTLE_S = 1.0
 
 
 class StopReason(str, Enum):
@@ -205,6 +207,19 @@ class FlightResult:
     reengaged: int = 0  #: re-engagements after an autopilot reboot
     engaged_rows: list[int] = field(default_factory=list)  #: first row of each engagement (one per re-engagement)
     signed: bool = False  #: MAVLink 2 signing was on
+    #: the rate limits the setpoints were clipped to [rad/s] (the client's, lowered by ArduPilot's ATC_RATE_*_MAX)
+    rate_limit_rad_s: tuple[float, float, float] = tuple(float(np.deg2rad(v)) for v in PX4_RATE_MAX_DEG_S)
+    interface: list[str] = field(default_factory=list)  #: what the mapping was built from (``Interface.sources``)
+
+    def rate_limited_fraction(self, after_s: float = RATE_LIMIT_SETTLE_S) -> tuple[float, list[float]]:
+        """The share of engaged steps later than ``after_s`` [s] since engagement with the rate setpoint at its
+        limit on some axis, and per axis (0..1; nan without such a step)."""
+        late = self.t > after_s
+        if not late.any():
+            return math.nan, [math.nan] * 3
+        at = np.abs(self.omega_sp[late]) >= np.asarray(self.rate_limit_rad_s) * (1.0 - 1e-9)
+        return float(at.any(axis=1).mean()), at.mean(axis=0).tolist()
+
     #: the autopilot's own frames (its system and component) of message ids the dialect does not know, e.g. a newer
     #: autopilot's messages (their checksum cannot be tested without the message's CRC_EXTRA): its traffic, not bad
     #: input, so not in ``rejected``; logged, otherwise unused. ``unknown_by_id``: the same by message id
