@@ -46,6 +46,7 @@ _SHARED = (
     kinematics.gamma_inv_times,
     law.usde_start,
     law.axis_law,
+    law.chain_law,
     law.tuple_clip,
     law.vehicle_start,
     law.vehicle_law,

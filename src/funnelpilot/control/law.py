@@ -340,6 +340,21 @@ def axis_law(
     [rad/s^2], e [rad], theta_b [rad], z [rad/s], Delta_hat [rad/s^2], restarted: the axes restarted or False for
     none, the USDE's new state, the funnel's). The funnel restarts where |e| reaches RESTART_RATIO * theta_b (and
     widens if it must). A sample at or before the USDE's last time leaves its filters as they are."""
+    return chain_law(t_s, wrap_pi(angle - r), omega2, r_dot, r_ddot, usde, funnel, params)  # e = Omega1 - r
+
+
+def chain_law(
+    t_s: float,
+    e: float | np.ndarray,
+    omega2: float | np.ndarray,
+    r_dot: float | np.ndarray,
+    r_ddot: float | np.ndarray,
+    usde: tuple,
+    funnel: tuple,
+    params: tuple,
+) -> tuple:
+    """``axis_law`` on a chain of integrators of eq. (3) whose error e = Omega1 - r is given (an angle's wrapped,
+    a height's as it is: ``vertical.HeightLaw``), in its units; the same returns."""
     k_s, alpha, neg_l, l2, gamma, k_theta, k_omega, cross_weight = params
     t_prev, omega2_prev, lag, u_f, u_held = usde
     h = t_s - t_prev
@@ -347,7 +362,6 @@ def axis_law(
         lag, u_f = filters(lag, u_f, u_held, omega2_prev, omega2, h, k_s)  # (4)
         t_prev, omega2_prev = t_s, omega2
     delta_hat = estimate(lag, u_f, k_s)  # (6)
-    e = wrap_pi(angle - r)  # e = Omega1 - r
     e_dot = omega2 - r_dot
     t0, alpha_eff = funnel
     theta_b, theta_b_dot, theta_b_ddot = funnel_bound(t_s - t0, alpha_eff, neg_l, l2, gamma)  # (17)
