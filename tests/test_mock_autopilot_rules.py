@@ -93,8 +93,9 @@ def test_px4_attitude_loop_output_is_clipped_to_mc_rate_max(demo_cfg):
     sin(0.5) = 3.8 rad/s of roll, flown at MC_ROLLRATE_MAX."""
     v = make_vehicle(demo_cfg, PX4, armed_at_boot=True, params={"MC_ROLLRATE_MAX": 30.0})
     q_sp = euler_to_quaternion(np.array((1.0, 0.0, 0.0)))
-    v.set_attitude_target(7, q_sp, [0.0, 0.0, 0.0], 0.5)  # the rates ignored: the attitude controller flies
+    v.set_attitude_target(7, q_sp, [0.0, 0.0, 0.0], 0.5)  # before the switch: the offboard signal, not flown
     assert v.command(176, (1, 6, 0)) == MAV_RESULT_ACCEPTED
+    v.set_attitude_target(7, q_sp, [0.0, 0.0, 0.0], 0.5)  # the rates ignored: the attitude controller flies
     v.step()
     v.step()
     assert v.rate_sp_rad_s[0] == pytest.approx(math.radians(30.0))

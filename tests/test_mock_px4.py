@@ -447,6 +447,30 @@ def test_an_ignored_yaw_rate_holds_the_filtered_yaw_rate():
     assert 0.39 < v.state.body_rates_rad_s[2] < 0.41  # not driven to 5 rad/s, nor to 0
 
 
+def test_setpoints_sent_before_offboard_are_not_flown():
+    """Spec 1.1/1.4: the receiver publishes the setpoints only in OFFBOARD (outside it a message is only the
+    offboard signal); right after the switch the rate loop holds the previous mode's setpoint (the mock's
+    POSCTL: zero rates at MPC_THR_HOVER) until the first setpoint sent in OFFBOARD, also on a second entry."""
+    v = MockVehicle(MockSettings(armed_at_boot=True, params={"MPC_THR_HOVER": 0.45}))
+    c = v.autopilot.control_loops
+    assert v.set_attitude_target(RATES_ONLY, LEVEL, (0.5, 0.0, 0.0), 0.6) is False  # POSCTL: the signal only
+    assert v.command(176, (1, 6, 0)) == MAV_RESULT_ACCEPTED and v.custom_mode == OFFBOARD
+    for _ in range(3):
+        v.step()
+        assert c.rate_sp == (0.0, 0.0, 0.0)
+    assert v.thrust == 0.45
+    assert v.set_attitude_target(RATES_ONLY, LEVEL, (0.3, 0.0, 0.0), 0.6) is True
+    v.step()
+    assert c.rate_sp == (0.3, 0.0, 0.0)
+    v.step()
+    assert v.thrust == 0.6
+    assert v.command(176, (1, 3, 0)) == MAV_RESULT_ACCEPTED  # POSCTL, then back with a setpoint sent meanwhile
+    v.set_attitude_target(RATES_ONLY, LEVEL, (-0.4, 0.0, 0.0), 0.6)
+    assert v.command(176, (1, 6, 0)) == MAV_RESULT_ACCEPTED
+    v.step()
+    assert c.rate_sp == (0.0, 0.0, 0.0)
+
+
 def test_throttle_ignore_commands_zero_thrust_and_thrust_body_set_is_not_honoured_on_rates():
     """Spec 1.1: THROTTLE_IGNORE: ``fill_thrust`` is not called: thrust_body zeros on both paths (collective 0,
     the motors go to 0); THRUST_BODY_SET is not read on the body-rate path (the ``thrust`` field flies)."""

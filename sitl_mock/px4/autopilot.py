@@ -1,6 +1,9 @@
 """PX4's rules for an offboard client, as Commander and the MAVLink receiver apply them, and its controllers.
 
-- SET_ATTITUDE_TARGET is stored in any mode and flown in OFFBOARD (mavlink_receiver.cpp); OFFBOARD is refused
+- SET_ATTITUDE_TARGET counts as the offboard signal in any mode, and is flown only if it arrived in OFFBOARD
+  (mavlink_receiver.cpp publishes the setpoints only while nav_state is OFFBOARD: spec 1.1, 1.4); right after
+  the switch the rate loop holds the previous mode's setpoint (zero rates at MPC_THR_HOVER) until the first
+  setpoint sent in OFFBOARD. OFFBOARD is refused
   (TEMPORARILY_REJECTED) unless a setpoint arrived within the last COM_OF_LOSS_T (offboardCheck.cpp
   ``data_is_recent``); in OFFBOARD with no setpoint for COM_OF_LOSS_T the vehicle switches to the mode
   COM_OBL_RC_ACT names (failsafe.cpp ``fromOffboardLossActParam``; 0, the default: POSCTL), where, as in every
@@ -61,6 +64,7 @@ class Px4Autopilot(Autopilot):
         self.params = ParamTable(px4_params(settings), settings.params, PX4)
         self.control_loops = Px4Control(self.params, settings.dt_s, FRAMES[settings.frame])
         self._last_seen_t = -math.inf  #: arrival time of the last setpoint the controllers saw [s]
+        self._flown: Target | None = None  #: the last setpoint that arrived in OFFBOARD (what the controllers see)
 
     def mode_name(self, custom_mode: int) -> str:
         return px4_mode_name(custom_mode)
@@ -97,8 +101,8 @@ class Px4Autopilot(Autopilot):
 
     def setpoint(self, vehicle, type_mask, attitude, rates, ignored, thrust) -> Target | None:
         """``handle_message_set_attitude_target``: an attitude (bit 7 clear) and/or body rates (bits 0 and 1 clear;
-        an ignored yaw rate is NaN: the rate loop holds the yaw rate it has) are kept, and count as the offboard
-        signal; a message with neither does nothing. THROTTLE_IGNORE commands zero thrust (``fill_thrust`` is not
+        an ignored yaw rate is NaN) count as the offboard signal, and are flown if they arrived in OFFBOARD; a
+        message with neither does nothing. THROTTLE_IGNORE commands zero thrust (``fill_thrust`` is not
         called); thrust is clipped to [0, 1]."""
         body_rates = not (ignored[0] or ignored[1])
         if attitude is None and not body_rates:
@@ -106,7 +110,16 @@ class Px4Autopilot(Autopilot):
         if ignored[2]:
             rates = np.array((rates[0], rates[1], math.nan))
         thrust = 0.0 if type_mask & MASK_THROTTLE_IGNORE else min(max(thrust, 0.0), 1.0)
-        return Target(rates, thrust, attitude, vehicle.t_s, None, body_rates)
+        target = Target(rates, thrust, attitude, vehicle.t_s, None, body_rates)
+        if self.in_offboard(vehicle.custom_mode):  # published only in OFFBOARD (spec 1.1); else only the signal
+            self._flown = target
+        return target
+
+    def mode_changed(self, vehicle, old: int, new: int) -> None:
+        """Entering OFFBOARD: what arrived before is not flown; the rate loop holds the previous mode's setpoint
+        until the first setpoint sent in OFFBOARD (spec 1.4)."""
+        if self.in_offboard(new) and not self.in_offboard(old):
+            self._flown = None
 
     def failsafes(self, vehicle) -> None:
         if self.in_offboard(vehicle.custom_mode):
@@ -120,12 +133,13 @@ class Px4Autopilot(Autopilot):
                 vehicle.custom_mode = custom_mode
 
     def control(self, vehicle, state: VehicleState, gyro: tuple, dt_s: float) -> tuple:
-        """The rate setpoint of the tick: outside OFFBOARD (or before a setpoint) zero rates at MPC_THR_HOVER; body
-        rates as sent; an attitude through ``attitude_rates``, unless body rates came with it and a message arrived
-        since the last tick (both publish the rate setpoint: the receiver's is the newer)."""
+        """The rate setpoint of the tick: outside OFFBOARD (or before a setpoint sent in OFFBOARD) zero rates at
+        MPC_THR_HOVER; body rates as sent; an attitude through ``attitude_rates``, unless body rates came with it
+        and a message arrived since the last tick (both publish the rate setpoint: the receiver's is the newer; so
+        PX4 v1.17 SITL flies it, ``tests/test_mock_px4.py``)."""
         loops = self.control_loops
         loops.filter_gyro(gyro)
-        target = vehicle.target
+        target = self._flown
         q_sp = None
         if target is None or not self.in_offboard(vehicle.custom_mode):
             rate_sp, thrust = _ZERO_RATES, self.params["MPC_THR_HOVER"]
