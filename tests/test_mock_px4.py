@@ -447,6 +447,24 @@ def test_an_ignored_yaw_rate_holds_the_filtered_yaw_rate():
     assert 0.39 < v.state.body_rates_rad_s[2] < 0.41  # not driven to 5 rad/s, nor to 0
 
 
+def test_an_ignored_yaw_rate_is_the_rate_of_the_arrival_tick_held_until_the_next_setpoint():
+    """Spec 1.4 (``MulticopterRateControl::Run``): the NaN yaw is replaced by the filtered yaw rate when a new
+    vehicle_rates_setpoint is taken, and that setpoint is held: on ticks without a message the yaw rate set is
+    the one of the arrival tick, not the rate of the moment (the damper slows the yaw meanwhile)."""
+    v = offboard(initial_body_rates_rad_s=(0.0, 0.0, 0.4), angular_damping_nm_s=0.05)
+    c = v.autopilot.control_loops
+    v.set_attitude_target(RATES_ONLY | YAW_RATE_IGNORE, LEVEL, (0.0, 0.0, 0.0), 0.5)
+    v.step()
+    held = c.rate_f[2]
+    assert c.rate_sp[2] == held
+    for _ in range(5):  # no message: the yaw decays (-0.05 x 0.4 / 0.055 = -0.36 rad/s^2), the setpoint stays
+        v.step()
+        assert c.rate_sp[2] == held and c.rate_f[2] < held - 1e-4
+    v.set_attitude_target(RATES_ONLY | YAW_RATE_IGNORE, LEVEL, (0.0, 0.0, 0.0), 0.5)
+    v.step()
+    assert c.rate_sp[2] == c.rate_f[2] < held
+
+
 def test_setpoints_sent_before_offboard_are_not_flown():
     """Spec 1.1/1.4: the receiver publishes the setpoints only in OFFBOARD (outside it a message is only the
     offboard signal); right after the switch the rate loop holds the previous mode's setpoint (the mock's

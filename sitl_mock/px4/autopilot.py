@@ -9,7 +9,8 @@
   COM_OBL_RC_ACT names (failsafe.cpp ``fromOffboardLossActParam``; 0, the default: POSCTL), where, as in every
   non-offboard mode, the body-rate setpoint is zero. A mode change Commander refuses is TEMPORARILY_REJECTED; one
   naming no mode it handles is ACCEPTED and changes nothing (Commander.cpp ``handle_command``).
-- Rates are a rate setpoint only with the roll and pitch rates given; an ignored yaw rate holds the yaw rate;
+- Rates are a rate setpoint only with the roll and pitch rates given; an ignored yaw rate becomes the filtered
+  yaw rate of the tick the setpoint arrives, held until the next one (MulticopterRateControl.cpp, spec 1.4);
   THROTTLE_IGNORE commands zero thrust; thrust is clipped to [0, 1].
 - Streams at boot: the onboard MAVLink instance PX4 SITL starts on 14580 -> 14540 (``-m onboard``,
   mavlink_main.cpp ``MAVLINK_MODE_ONBOARD``): ATTITUDE 100 Hz, ATTITUDE_QUATERNION 50 Hz, ATTITUDE_TARGET 10 Hz.
@@ -65,6 +66,7 @@ class Px4Autopilot(Autopilot):
         self.control_loops = Px4Control(self.params, settings.dt_s, FRAMES[settings.frame])
         self._last_seen_t = -math.inf  #: arrival time of the last setpoint the controllers saw [s]
         self._flown: Target | None = None  #: the last setpoint that arrived in OFFBOARD (what the controllers see)
+        self._yaw_hold = 0.0  #: an ignored yaw rate's setpoint: the filtered yaw rate when its setpoint arrived
 
     def mode_name(self, custom_mode: int) -> str:
         return px4_mode_name(custom_mode)
@@ -134,11 +136,12 @@ class Px4Autopilot(Autopilot):
 
     def control(self, vehicle, state: VehicleState, gyro: tuple, dt_s: float) -> tuple:
         """The rate setpoint of the tick: outside OFFBOARD (or before a setpoint sent in OFFBOARD) zero rates at
-        MPC_THR_HOVER; body rates as sent; an attitude through ``attitude_rates``, unless body rates came with it
-        and a message arrived since the last tick (both publish the rate setpoint: the receiver's is the newer; so
-        PX4 v1.17 SITL flies it, ``tests/test_mock_px4.py``)."""
+        MPC_THR_HOVER; body rates as sent (an ignored yaw rate: the filtered yaw rate of the tick the setpoint
+        arrived, held); an attitude through ``attitude_rates``, unless body rates came with it and a message
+        arrived since the last tick (both publish the rate setpoint: the receiver's is the newer; so PX4 v1.17
+        SITL flies it, ``tests/test_mock_px4.py``)."""
         loops = self.control_loops
-        loops.filter_gyro(gyro)
+        w = loops.filter_gyro(gyro)
         target = self._flown
         q_sp = None
         if target is None or not self.in_offboard(vehicle.custom_mode):
@@ -150,6 +153,10 @@ class Px4Autopilot(Autopilot):
             if q_sp is not None and not (target.body_rates_set and fresh):
                 q = tuple(euler_to_quaternion(state.euler_rad).tolist())
                 rate_sp = loops.attitude_rates(q, tuple(q_sp.tolist()), rate_sp[2])  # yaw rate: NaN if ignored
+            elif rate_sp[2] != rate_sp[2]:  # yaw ignored: the rate of the arrival tick, held (spec 1.4)
+                if fresh:
+                    self._yaw_hold = w[2]
+                rate_sp = (rate_sp[0], rate_sp[1], self._yaw_hold)
         motors = loops.rates_to_motors(rate_sp, thrust)
         return motors, np.array(loops.rate_sp), thrust, q_sp
 

@@ -17,8 +17,9 @@ Rates (``mc_rate_control``, ``RateControl::update``), per axis with K the MC_*RA
 
 I is taken before this tick's update: I += max(0, 1 - (e / 400 deg/s)^2) K I e dt, clipped to +-MC_*R_INT_LIM,
 with e not let past 0 in the direction the allocator reported saturated (its status is read every second tick,
-as the allocator publishes it every 5 ms). A non-finite setpoint axis (yaw ignored) flies omega_f. The yaw torque
-is low-passed at MC_YAW_TQ_CUTOFF (the largest lag on yaw). Then the allocation (``allocation``).
+as the allocator publishes it every 5 ms). A non-finite setpoint axis flies omega_f (``Px4Autopilot.control`` puts
+an ignored yaw rate there itself: omega_f of the tick its setpoint arrived, held). The yaw torque is low-passed at
+MC_YAW_TQ_CUTOFF (the largest lag on yaw). Then the allocation (``allocation``).
 """
 
 from __future__ import annotations
