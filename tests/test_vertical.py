@@ -164,3 +164,40 @@ def test_step_before_reset_and_after_stop_is_refused():
     assert not law.running
     with pytest.raises(RuntimeError, match="before reset"):
         law.step(0.1, 0.0, 0.0, HeightReference(1.0))
+
+
+def _config(vertical: dict) -> dict:
+    return {"scenario": {"duration_s": 1, "reference_deg": [0, 0, 0]}, "plant": {"inertia": [1, 1, 1]},
+            "vertical": vertical}  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("vertical", "message"),
+    [
+        ({"mode": "reference"}, "vertical.height_m: missing: vertical.mode reference needs it"),
+        ({"mode": "climb-rate"}, "vertical.climb_rate_m_s: missing"),
+        ({"mode": "level"}, "vertical.mode: must be one of hold, reference, climb-rate, fixed-thrust"),
+        ({"height_m": "10 + sin(t"}, "vertical.height_m: invalid syntax"),
+        ({"thrust_limits": [0.9, 0.1]}, r"vertical.thrust_limits: needs min < max"),
+        ({"thrust_limits": [0.1, 1.2]}, r"vertical.thrust_limits\[1\]: must be <= 1"),
+        ({"funnel": {"alpha_m": 0.1, "gamma_m": 0.3}}, "vertical.funnel.alpha_m: must be >= vertical.funnel.gamma_m"),
+        ({"takeoff_m": -2}, "vertical.takeoff_m: must be > 0"),
+        ({"usde": {"k": 0}}, "vertical.usde.k: must be > 0"),
+        ({"gains": {"k_omega": "fast"}}, "vertical.gains.k_omega: expected a number"),
+        ({"hover": 0.5}, "vertical.hover: unknown key"),
+    ],
+)
+def test_the_vertical_section_names_what_it_refuses(vertical, message):
+    from funnelpilot.config import ConfigError, validate
+
+    with pytest.raises(ConfigError, match=message):
+        validate(_config(vertical))
+
+
+def test_the_vertical_section_defaults_and_constant_expressions():
+    from funnelpilot.config import validate
+
+    vertical = validate(_config({"mode": "reference", "height_m": 12}))["vertical"]
+    assert vertical["height_m"] == "12.0"
+    assert vertical["takeoff_m"] is None and vertical["land"] is False and vertical["takeoff_by"] == "auto"
+    assert validate(_config({}))["vertical"]["mode"] == "hold"

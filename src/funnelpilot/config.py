@@ -24,7 +24,8 @@ class ConfigError(ValueError):
 
 @dataclass(frozen=True)
 class Param:
-    """One setting: kind ("float", "vec3", "expr3", "str", "bool", "enum", "int", "vec2"), default, unit, range."""
+    """One setting: kind ("float", "vec3", "expr3", "expr", "str", "bool", "enum", "int", "vec2", "dict"),
+    default, unit, range."""
 
     kind: str
     default: Any
@@ -169,6 +170,79 @@ SCHEMA: dict[str, dict[str, Any]] = {
             "int", None, "", "the autopilot's system id (null: the first heard)", low=1, high=255, nullable=True
         ),
     },
+    "vertical": {
+        "mode": Param(
+            "enum",
+            "hold",
+            "",
+            "the thrust: hold the height at engagement with the height law, follow height_m or climb_rate_m_s "
+            "with it, or send offboard.hover_thrust as before (docs/derivation.md section 8)",
+            choices=("hold", "reference", "climb-rate", "fixed-thrust"),
+        ),
+        "height_m": Param(
+            "expr",
+            None,
+            "m",
+            "mode reference: the height above the height at engagement, an expression in t [s] since engagement",
+            nullable=True,
+        ),
+        "climb_rate_m_s": Param(
+            "expr", None, "m/s", "mode climb-rate: the climb rate (up), an expression in t [s]", nullable=True
+        ),
+        "usde": {"k": Param("float", 0.1, "s", "the height USDE's filter constant k (4)", low=0.0, low_open=True)},
+        "funnel": {
+            "alpha_m": Param("float", 1.5, "m", "the height funnel's alpha (17)", low=0.0, low_open=True),
+            "l": Param("float", 0.5, "1/s", "the height funnel's decay rate l (17)", low=0.0, low_open=True),
+            "gamma_m": Param("float", 0.2, "m", "the height funnel's gamma (17)", low=0.0, low_open=True),
+        },
+        "gains": {
+            "k_theta": Param("float", 1.0, "1/s", "k_Theta (21) of the height", low=0.0, low_open=True),
+            "k_omega": Param("float", 3.0, "1/s", "k_omega (24) of the climb rate", low=0.0, low_open=True),
+            "cross_term_m_s2": Param("float", 0.0, "m/s^2", "backstepping cross-term weight w", low=0.0),
+        },
+        "thrust_limits": Param(
+            "vec2", [0.08, 0.92], "", "the collective thrust the height law may send [min, max]", low=0.0, high=1.0
+        ),
+        "position_rate_hz": Param(
+            "float", 50.0, "Hz", "LOCAL_POSITION_NED rate asked of the autopilot", low=1.0, high=500.0
+        ),
+        "position_timeout_s": Param(
+            "float",
+            0.5,
+            "s",
+            "no LOCAL_POSITION_NED for this long while the height law flies: the flight stops (stale-telemetry)",
+            low=0.0,
+            low_open=True,
+        ),
+        "takeoff_m": Param(
+            "float",
+            None,
+            "m",
+            "engaging on the ground: take off to this height above the ground first (--takeoff M); null: "
+            "do not engage on the ground",
+            low=0.0,
+            low_open=True,
+            high=500.0,
+            nullable=True,
+        ),
+        "takeoff_by": Param(
+            "enum",
+            "auto",
+            "",
+            "who flies the take-off: the autopilot's own (PX4 AUTO.TAKEOFF, ArduPilot GUIDED NAV_TAKEOFF), the "
+            "client's height law, or auto (the autopilot's where the vehicle has a position estimate)",
+            choices=("auto", "autopilot", "client"),
+        ),
+        "land": Param("bool", False, "", "at the end of the flight descend and disarm (--land)"),
+        "phase_rate_m_s": Param(
+            "float",
+            0.7,
+            "m/s",
+            "the climb rate of the client's take-off and the descent rate of its landing",
+            low=0.05,
+            high=5.0,
+        ),
+    },
     "mock": {
         "rate_gains": Param("dict", {}, "", "the mock autopilot's rate loop gains p, i, d, ff (3 each)"),
         "torque_per_unit_nm": Param(
@@ -278,6 +352,12 @@ def _coerce(key: str, p: Param, value: Any) -> Any:
             except ExpressionError as exc:
                 raise ConfigError(str(exc)) from None
         return [str(v) for v in value]
+    if p.kind == "expr":
+        try:
+            parse_expression(value, key)
+        except ExpressionError as exc:
+            raise ConfigError(str(exc)) from None
+        return value if isinstance(value, str) else repr(float(value))
     if p.kind == "str":
         if not isinstance(value, str):
             raise _fail(key, f"expected text, got {value!r}")
@@ -337,6 +417,7 @@ def validate(data: Any, name: str = "") -> dict[str, Any]:
             "controller.funnel.alpha_deg",
             f"must be >= controller.funnel.gamma_deg (17): {fun['alpha_deg']:g} < {fun['gamma_deg']:g}",
         )
+    _validate_vertical(cfg["vertical"])
     j = [a + b for a, b in zip(cfg["plant"]["inertia"], cfg["plant"]["inertia_uncertainty"])]
     if min(j) <= 0:
         raise _fail("plant.inertia_uncertainty", f"makes the true inertia non-positive: {j}")
@@ -350,6 +431,22 @@ def validate(data: Any, name: str = "") -> dict[str, Any]:
             f"|e(0)| < alpha + gamma = {bound:g} deg (17)",
         )
     return cfg
+
+
+def _validate_vertical(vertical: dict[str, Any]) -> None:
+    """The vertical section's keys that depend on each other."""
+    needs = {"reference": "height_m", "climb-rate": "climb_rate_m_s"}.get(vertical["mode"])
+    if needs is not None and vertical[needs] is None:
+        raise _fail(f"vertical.{needs}", f"missing: vertical.mode {vertical['mode']} needs it")
+    fun = vertical["funnel"]
+    if fun["alpha_m"] < fun["gamma_m"]:
+        raise _fail(
+            "vertical.funnel.alpha_m",
+            f"must be >= vertical.funnel.gamma_m (17): {fun['alpha_m']:g} < {fun['gamma_m']:g}",
+        )
+    low, high = vertical["thrust_limits"]
+    if not low < high:
+        raise _fail("vertical.thrust_limits", f"needs min < max, got [{low:g}, {high:g}]")
 
 
 def initial_error_deg(cfg: dict[str, Any]) -> list[float]:
