@@ -84,9 +84,22 @@ class HeightLaw:
         self.restarts = 0
         self.status: dict[str, float] = {}
 
-    def reset(self, t_s: float, height_m: float, rate_m_s: float, reference: HeightReference) -> None:
-        """Start the USDE (Delta_hat = 0) and the funnel at ``t_s`` [s], alpha widened if |e(0)| needs it."""
-        self._usde = usde_start(float(t_s), float(rate_m_s))
+    def reset(
+        self,
+        t_s: float,
+        height_m: float,
+        rate_m_s: float,
+        reference: HeightReference,
+        delta_hat_m_s2: float = 0.0,
+    ) -> None:
+        """Start the USDE and the funnel at ``t_s`` [s], alpha widened if |e(0)| needs it. The USDE starts at
+        Delta_hat = ``delta_hat_m_s2`` (0: the paper's start, no prior knowledge; the client's take-off primes it
+        with what the lift-off showed): lag = 0 and uf = -Delta_hat in (6)."""
+        prior = float(delta_hat_m_s2)
+        if not math.isfinite(prior):
+            raise ValueError(f"HeightLaw.reset: delta_hat_m_s2 must be finite, got {delta_hat_m_s2!r}")
+        t0, v0, lag, _, _ = usde_start(float(t_s), float(rate_m_s))
+        self._usde = (t0, v0, lag, -prior, -prior)
         t0, alpha_eff, widened = start_state(
             float(t_s), float(height_m) - reference.height_m, self._params[1], self._params[4]
         )
