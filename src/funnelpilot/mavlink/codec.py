@@ -82,7 +82,9 @@ PX4_MAIN_MODE_AUTO = 4
 PX4_MAIN_MODE_ACRO = 5
 PX4_MAIN_MODE_OFFBOARD = 6
 PX4_MAIN_MODE_STABILIZED = 7
+PX4_SUB_MODE_AUTO_TAKEOFF = 2
 PX4_SUB_MODE_AUTO_LOITER = 3
+PX4_SUB_MODE_AUTO_LAND = 6
 #: PX4's main and AUTO sub modes (px4_custom_mode.h), for messages.
 PX4_MAIN_MODE_NAMES = {
     1: "MANUAL",
@@ -572,6 +574,8 @@ def decode_px4_custom_mode(custom_mode: int) -> tuple[int, int]:
 
 PX4_OFFBOARD = px4_custom_mode(PX4_MAIN_MODE_OFFBOARD)
 PX4_AUTO_LOITER = px4_custom_mode(PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_LOITER)
+PX4_AUTO_TAKEOFF = px4_custom_mode(PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_TAKEOFF)
+PX4_AUTO_LAND = px4_custom_mode(PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_LAND)
 
 
 def autopilot_flavor(heartbeat: Any) -> str | None:
