@@ -102,6 +102,18 @@ class MockSettings:
     armed_at_boot: bool = False  #: start armed (for clients that never arm)
     faults: FaultSettings = field(default_factory=FaultSettings)  #: link faults (sitl_mock.faults)
     accept_any_peer: bool = False  #: obey setpoints, arming and mode changes from any sender
+    plant: str = "rigid-body"  #: the plant flown (``sitl_mock.plants``): "rigid-body" or "jsbsim-f450"
+    rig_height_m: float = 10.0  #: the rigid body's rig above home; where an outside plant starts in the air [m]
+    start: str = "auto"  #: an outside plant starts "ground", "air" (at rig_height_m) or "auto" (air if armed at boot)
+    wind_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)  #: steady wind, the air's velocity (NED) [m/s]
+    gust_ned_m_s: tuple[Expression, Expression, Expression] | None = None  #: gust added to it, in t [s] [m/s]
+    turbulence_severity: int = 0  #: MIL-F-8785C Dryden turbulence, probability-of-exceedance index 1..7 (0: none)
+    turbulence_wind_20ft_m_s: float = 0.0  #: its wind speed 20 ft above the ground [m/s]
+
+    @property
+    def starts_in_air(self) -> bool:
+        """Whether an outside plant starts in the air (``start``; "auto": when armed at boot, as today's configs)."""
+        return self.start == "air" or (self.start == "auto" and self.armed_at_boot)
 
 
 def _vec3(cfg_key: str, value: Any) -> tuple[float, float, float]:
