@@ -16,7 +16,11 @@ UDP socket and answering at once: the lockstep's round trip without MAVLink, the
 demo's engaged step is printed as a multiple of it: this VM's speed swings by 1.5-2x within minutes, and the
 ratio moves much less than either figure.
 
-Run: ``.venv/bin/python benchmarks/demo_speed.py [--runs 5] [--flavor px4] [--mock-start fork|exec|both]``.
+``--plant jsbsim-f450`` flies the mock's JSBSim plant instead of the rigid body (the demo's client holds no height
+yet: the figures are the lockstep's speed, not the flight's).
+
+Run: ``.venv/bin/python benchmarks/demo_speed.py [--runs 5] [--flavor px4] [--mock-start fork|exec|both]
+[--plant rigid-body|jsbsim-f450]``.
 """
 
 from __future__ import annotations
@@ -35,10 +39,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def run_demo(flavor: str, mock_start: str) -> tuple[dict, float]:
+def run_demo(flavor: str, mock_start: str, plant: str) -> tuple[dict, float]:
     t0 = time.perf_counter()
+    command = ["demo", "--flavor", flavor, "--mock-start", mock_start, "--plant", plant, "--json"]
     out = subprocess.run(
-        [sys.executable, "-m", "funnelpilot.cli", "demo", "--flavor", flavor, "--mock-start", mock_start, "--json"],
+        [sys.executable, "-m", "funnelpilot.cli", *command],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -86,13 +91,15 @@ def main() -> None:
     p.add_argument("--runs", type=int, default=5)  # this VM stalls for 2-65 ms now and then: a median of 3 moves
     p.add_argument("--flavor", default="px4", choices=("px4", "ardupilot"))
     p.add_argument("--mock-start", default="fork", choices=("fork", "exec", "both"))
+    p.add_argument("--plant", default="rigid-body", choices=("rigid-body", "jsbsim-f450"))
     args = p.parse_args()
     ways = ("fork", "exec") if args.mock_start == "both" else (args.mock_start,)
+    target = 20 if args.plant == "rigid-body" else 10  # issue 17: the outside plant at least 10x real time
     runs: dict[str, list[dict]] = {way: [] for way in ways}
-    print(f"funnelpilot demo --flavor {args.flavor} (20 s scenario, lockstep), {args.runs} runs:")
+    print(f"funnelpilot demo --flavor {args.flavor} --plant {args.plant} (20 s scenario, lockstep), {args.runs} runs:")
     for i in range(args.runs):
         for way in ways if i % 2 == 0 else ways[::-1]:
-            flight, total = run_demo(args.flavor, way)
+            flight, total = run_demo(args.flavor, way, args.plant)
             flight["whole_command_s"] = total
             flight["ping_pong_us"] = ping_pong_us()
             step_us = flight["engaged_wall_s"] / max(flight["steps"] - 1, 1) * 1e6
@@ -101,7 +108,7 @@ def main() -> None:
             link = flight["link"]
             print(
                 f"  run {i + 1} ({way}): {flight['steps']} steps, wall {flight['wall_s']:.3f} s, "
-                f"{flight['speedup_vs_realtime']:5.1f}x real time (target >= 20x), "
+                f"{flight['speedup_vs_realtime']:5.1f}x real time (target >= {target}x), "
                 f"{flight['engaged_speedup_vs_realtime']:5.1f}x while engaged ({flight['engaged_wall_s']:.3f} s); "
                 f"loop latency median {link['latency_ms_median'] * 1e3:.0f} us, "
                 f"p99 {link['latency_ms_p99'] * 1e3:.0f} us; {flight['stop_reason']}, funnel held "

@@ -12,6 +12,7 @@ import sys
 from funnelpilot.config import ConfigError, load_config, parse_yaml, validate
 from funnelpilot.expressions import ExpressionError
 from sitl_mock.params import ParamTable, problem, unknown
+from sitl_mock.plants import PLANTS, require
 from sitl_mock.server import Address, MockServer, ServerOptions, parse_address, read_signing_key
 from sitl_mock.settings import ARDUPILOT, FLAVORS, PX4, settings_from_config
 from sitl_mock.vehicle import MockVehicle, default_params
@@ -30,6 +31,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--flavor", choices=FLAVORS, default=PX4, help="autopilot to imitate (default px4)")
     p.add_argument("--config", default=None, help="scenario YAML (default: the bundled demo config)")
+    p.add_argument(
+        "--plant",
+        choices=PLANTS,
+        default=None,
+        help="the plant flown (default: the config's mock.plant, rigid-body); jsbsim-f450 needs the 'plant' extra",
+    )
     clock = p.add_mutually_exclusive_group()
     clock.add_argument("--lockstep", action="store_true", help="step only when the client answers each ATTITUDE")
     clock.add_argument("--realtime", action="store_true", help="step on the wall clock (the default)")
@@ -140,8 +147,12 @@ def main(argv: list[str] | None = None) -> int:
         bind = parse_cli_address("--bind", args.bind or bind_text)
         target_text = args.target or target_text
         target = None if target_text.lower() == "none" else parse_cli_address("--target", target_text)
-        cfg = load_mock_config(args.config, parse_mock_overrides(args.mock))
+        overrides = parse_mock_overrides(args.mock)
+        if args.plant is not None:
+            overrides["plant"] = args.plant
+        cfg = load_mock_config(args.config, overrides)
         settings = settings_from_config(cfg, args.flavor, armed_at_boot=args.armed)
+        require(settings.plant, "--plant" if args.plant is not None else "mock.plant")
         params = parse_params(args.param, default_params(settings), args.flavor)
         settings = dataclasses.replace(settings, params=params)
         key = read_signing_key(args.signing_key) if args.signing_key else None

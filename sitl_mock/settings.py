@@ -209,11 +209,42 @@ def settings_from_config(cfg: dict[str, Any], flavor: str, **overrides: Any) -> 
         "faults": faults_from_config(mock),
         "accept_any_peer": bool(mock.get("accept_any_peer", False)),
     }
+    gust = mock.get("gust_ned_m_s")
+    turbulence = mock.get("turbulence") or {}
+    values.update(
+        plant=mock.get("plant", "rigid-body"),
+        rig_height_m=float(mock.get("rig_height_m", 10.0)),
+        start=mock.get("start", "auto"),
+        wind_ned_m_s=_vec3("mock.wind_ned_m_s", mock.get("wind_ned_m_s", [0.0, 0.0, 0.0])),
+        gust_ned_m_s=None
+        if gust is None
+        else tuple(parse_expression(x, f"mock.gust_ned_m_s[{i}]") for i, x in enumerate(gust)),
+        turbulence_severity=int(turbulence.get("severity", 0)),
+        turbulence_wind_20ft_m_s=float(turbulence.get("wind_20ft_m_s", 0.0)),
+    )
     named = mock.get("airframe", "config")
     if named != "config":
+        if values["plant"] != "rigid-body":
+            raise ConfigError(f"mock.airframe: {named} is a vehicle of the rigid-body plant, not of {values['plant']}")
         values.update(NAMED_AIRFRAMES[named], inertia_uncertainty=(0.0, 0.0, 0.0))
     values.update(overrides)
-    return MockSettings(**values)
+    settings = MockSettings(**values)
+    check_plant_keys(settings)
+    return settings
+
+
+def check_plant_keys(settings: MockSettings) -> None:
+    """ConfigError naming the key that asks the rigid-body plant (on its test rig, no air) for wind or turbulence."""
+    if settings.plant != "rigid-body":
+        return
+    asked = {
+        "mock.wind_ned_m_s": any(settings.wind_ned_m_s),
+        "mock.gust_ned_m_s": settings.gust_ned_m_s is not None,
+        "mock.turbulence.severity": settings.turbulence_severity != 0,
+    }
+    for key, given in asked.items():
+        if given:
+            raise ConfigError(f"{key}: needs mock.plant jsbsim-f450 (the rigid-body plant is on a test rig, in no air)")
 
 
 def load_settings(path: str | None, flavor: str, **overrides: Any) -> MockSettings:

@@ -59,7 +59,7 @@ def test_core_has_no_print_or_clock():
 
 
 def test_mock_never_imports_the_controller():
-    files = sorted((ROOT / "sitl_mock").glob("*.py"))
+    files = sorted((ROOT / "sitl_mock").rglob("*.py"))  # the flavours' rooms and the plants too
     assert files, "sitl_mock has no modules"
     for path in files:
         bad = {n for n in imports(path) if n.startswith("funnelpilot.control") or n.startswith("funnelpilot.mavlink")}

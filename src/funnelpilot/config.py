@@ -296,6 +296,56 @@ SCHEMA: dict[str, dict[str, Any]] = {
             "float", 1.5, "s", "silence after a reboot before the first HEARTBEAT", low=0.0, high=60.0
         ),
         "accept_any_peer": Param("bool", False, "", "obey setpoints, arming and mode changes from any sender"),
+        "plant": Param(
+            "enum",
+            "rigid-body",
+            "",
+            "the plant the mock flies (--plant): rigid-body, the attitude-only rigid body on a test rig, or "
+            "jsbsim-f450, JSBSim's F450 quadrotor with its translation and the ground (the 'plant' extra; "
+            "docs/mock.md)",
+            choices=("rigid-body", "jsbsim-f450"),
+        ),
+        "rig_height_m": Param(
+            "float",
+            10.0,
+            "m",
+            "rigid-body: the height of its test rig above home (its fixed position); jsbsim-f450: the height it "
+            "starts at in the air",
+            low=0.0,
+            high=1000.0,
+        ),
+        "start": Param(
+            "enum",
+            "auto",
+            "",
+            "jsbsim-f450: where it starts, resting on the ground at home (ground), in the air at rig_height_m (air), "
+            "or in the air when armed at boot, else on the ground (auto)",
+            choices=("auto", "ground", "air"),
+        ),
+        "wind_ned_m_s": Param(
+            "vec3", _V0, "m/s", "jsbsim-f450: steady wind, the air's velocity north, east, down (where it blows to)"
+        ),
+        "gust_ned_m_s": Param(
+            "expr3",
+            None,
+            "m/s",
+            "jsbsim-f450: gust added to the wind, north, east, down, as expressions in t [s] (null: none)",
+            nullable=True,
+        ),
+        "turbulence": {
+            "severity": Param(
+                "int",
+                0,
+                "",
+                "jsbsim-f450: JSBSim's MIL-F-8785C Dryden turbulence, probability-of-exceedance index 1 (light) "
+                "to 7; 0: none (it needs an airspeed: with a wind)",
+                low=0,
+                high=7,
+            ),
+            "wind_20ft_m_s": Param(
+                "float", 0.0, "m/s", "jsbsim-f450: the turbulence's wind speed 6.1 m (20 ft) above the ground", low=0.0
+            ),
+        },
     },
 }
 

@@ -28,6 +28,7 @@ from funnelpilot.plots import checked_plot_dir, write_plots
 from funnelpilot.scenario import DEG, FunnelSpec, ReferenceSignal, build_law
 from funnelpilot.vehicle.kinematics import body_to_euler_rates
 from sitl_mock import process as mock_process
+from sitl_mock.plants import PLANTS, require
 
 #: Stop reasons that end a flight as planned (exit status 0).
 CLEAN_STOPS = (StopReason.DURATION, StopReason.INTERRUPTED)
@@ -203,14 +204,16 @@ def cmd_fly(args: argparse.Namespace) -> int:
 
 
 def _start_mock(
-    flavor: str, port: int, cfg: dict[str, Any], tmp: Path, how: str = "exec"
+    flavor: str, port: int, cfg: dict[str, Any], tmp: Path, how: str = "exec", plant: str | None = None
 ) -> subprocess.Popen | mock_process.ForkedMock:
     """The mock flying ``cfg``, handed over as JSON (the config the client validated, read without PyYAML), its
     CSV log at ``tmp``/mock.csv; ``how``: "exec" (``python -m sitl_mock``) or "fork" (this process forked, if it
-    runs a single thread; else as "exec")."""
+    runs a single thread; else as "exec"); ``plant``: the mock's ``--plant`` (None: the config's ``mock.plant``)."""
     scenario = tmp / "scenario.json"
     scenario.write_text(json.dumps(cfg))
     extra = ["--log", str(tmp / "mock.csv"), "--config", str(scenario)]
+    if plant is not None:
+        extra += ["--plant", plant]
     try:
         if how == "fork" and mock_process.can_fork():  # else (threads running) a new interpreter, as "exec"
             return mock_process.start_forked(flavor, port, *extra)
@@ -315,6 +318,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
         print(f"funnelpilot demo: --mock-start fork works on Linux only, not on {sys.platform}", file=sys.stderr)
         return 2
     cfg = load_config(args.config)
+    require(
+        cfg["mock"]["plant"] if args.plant is None else args.plant, "mock.plant" if args.plant is None else "--plant"
+    )
     duration = args.duration if args.duration is not None else cfg["scenario"]["duration_s"]
     checked_plot_dir(args.plot)  # PlotError: refused by main, status 2
     try:
@@ -338,7 +344,7 @@ def _demo(args: argparse.Namespace, cfg: dict[str, Any], duration: float) -> int
         gc.freeze()  # as in cmd_fly: a full collection in flight stalled the loop for 15 ms once a demo
         wall0 = time.perf_counter()  # the demo's wall time: from starting the mock to its exit
         try:
-            mock = _start_mock(args.flavor, client.local_address()[1], cfg, Path(tmp), args.mock_start)
+            mock = _start_mock(args.flavor, client.local_address()[1], cfg, Path(tmp), args.mock_start, args.plant)
             try:
                 result = client.fly(law, reference, duration, arm=True, log_path=args.log)
             finally:
@@ -459,6 +465,13 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     )
     d.add_argument("--flavor", default="px4", choices=("px4", "ardupilot"))
     d.add_argument("--config", default=None, help="scenario YAML (default: the bundled demo scenario)")
+    d.add_argument(
+        "--plant",
+        choices=PLANTS,
+        default=None,
+        help="the plant the mock flies (default: the config's mock.plant, rigid-body; jsbsim-f450: JSBSim's F450, "
+        "the 'plant' extra)",
+    )
     d.add_argument("--duration", type=seconds, default=None, metavar="S", help="seconds (default: scenario.duration_s)")
     d.add_argument("--plot", metavar="DIR", default=None, help="write the demo's figures as PNG into DIR")
     d.add_argument(
