@@ -1,5 +1,6 @@
-"""The airframe the autopilot flies: four motors on a quadrotor frame, and the rigid body of eq. (1)
-(``funnelpilot.vehicle.RigidBody``, the one physics the offline simulator uses too).
+"""The ``rigid-body`` plant (``sitl_mock.plants``): four motors on a quadrotor frame, and the rigid body of eq. (1)
+(``funnelpilot.vehicle.RigidBody``, the one physics the offline simulator uses too). Attitude only: a vehicle on a
+gimbal test rig, its ``translation`` a fixed point ``mock.rig_height_m`` above home; disarmed, it is held still.
 
 The autopilot's mixer (its own rules, in the flavour's room) commands each motor a thrust fraction u_i in [0, 1].
 Each motor follows its command with a first-order lag of ``motor_time_constant_s`` (stepped as PX4's SIH steps it,
@@ -22,8 +23,9 @@ import math
 
 import numpy as np
 
-from funnelpilot.types import VehicleState
+from funnelpilot.types import Command, VehicleState
 from funnelpilot.vehicle.rigid_body import Disturbance, RigidBody
+from sitl_mock.plants import RIGID_BODY, Step, rig_translation
 from sitl_mock.settings import MockSettings
 
 _R2 = 1.0 / math.sqrt(2.0)
@@ -40,8 +42,11 @@ FRAMES: dict[str, tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]
 
 
 class Airframe:
-    """Motors and rigid body of one vehicle. ``body`` is the ``RigidBody`` (the log's truth reads it); ``motors``
-    the motor outputs u_i [0..1] after their lag; ``columns`` the frame's mix columns (roll, pitch, yaw)."""
+    """Motors and rigid body of one vehicle (``sitl_mock.plants.Plant``). ``body`` is the ``RigidBody`` (the log's
+    truth reads it); ``motors`` the motor outputs u_i [0..1] after their lag; ``columns`` the frame's mix columns
+    (roll, pitch, yaw)."""
+
+    name = RIGID_BODY
 
     def __init__(self, settings: MockSettings, disturbance: Disturbance) -> None:
         self.body = RigidBody(
@@ -65,14 +70,21 @@ class Airframe:
         if any(self.gyro_noise_rad_s):
             self._noise = np.random.default_rng(np.random.SeedSequence(int(settings.seed)).spawn(4)[3])
         self.motors = (0.0, 0.0, 0.0, 0.0)
+        self.state = VehicleState(
+            np.array(settings.initial_attitude_rad, dtype=float), np.array(settings.initial_body_rates_rad_s, float)
+        )
+        self.translation = rig_translation(settings.rig_height_m)  #: on the rig: never moves
 
-    def rest(self) -> None:
-        """Disarmed: the motors stop."""
+    def rest(self, state: VehicleState, t_s: float, dt_s: float) -> Step:
+        """Disarmed: the motors stop and the body is held still (at its attitude, no rates, no torque)."""
         self.motors = (0.0, 0.0, 0.0, 0.0)
+        self.state = VehicleState(state.euler_rad, np.zeros(3))
+        return Step(self.state, np.zeros(3), None, None)
 
-    def spin_at(self, collective: float) -> None:
-        """Start the motors at ``collective`` (arming in the air: the mock has no vertical model or spool-up)."""
+    def spin_at(self, collective: float) -> bool:
+        """Start the motors at ``collective`` (arming on the rig: no vertical model or spool-up); always True."""
         self.motors = (collective,) * 4
+        return True
 
     def torque(self, motors: tuple) -> tuple[float, float, float]:
         """The motors' torque (roll, pitch, yaw) [N m]."""
@@ -84,9 +96,9 @@ class Airframe:
             g[2] * (y[0] * motors[0] + y[1] * motors[1] + y[2] * motors[2] + y[3] * motors[3]),
         )
 
-    def step(self, state: VehicleState, motor_sp: tuple, t_s: float, dt_s: float) -> tuple[VehicleState, np.ndarray]:
-        """The state after one step of ``dt_s`` [s] from ``t_s`` with the motor commands ``motor_sp`` (four floats
-        in [0, 1]), and the torque applied [N m] (after the damper and the plant's saturation)."""
+    def step(self, state: VehicleState, motor_sp: tuple, t_s: float, dt_s: float) -> Step:
+        """The state after one step of ``dt_s`` [s] from ``state`` at ``t_s`` with the motor commands ``motor_sp``
+        (four floats in [0, 1]), and the torque applied [N m] (after the damper and the plant's saturation)."""
         k = 1.0 if self.tau_s <= 0.0 else min(dt_s / self.tau_s, 1.0)
         m = self.motors
         m = self.motors = (
@@ -101,7 +113,8 @@ class Airframe:
             c = self.damping
             tx, ty, tz = tx - c * w0, ty - c * w1, tz - c * w2
         torque = self.body.saturate(np.array((tx, ty, tz)))
-        return self.body.step_applied(state, torque, t_s, dt_s), torque
+        self.state = self.body.step_applied(state, torque, t_s, dt_s)
+        return Step(self.state, torque, None, None)
 
     def gyro(self, state: VehicleState) -> tuple[float, float, float]:
         """What the autopilot's gyro reads: the body rates [rad/s], plus noise when ``gyro_noise_deg_s`` is set."""
@@ -111,3 +124,24 @@ class Airframe:
         n0, n1, n2 = self._noise.standard_normal(3).tolist()
         s = self.gyro_noise_rad_s
         return (w0 + s[0] * n0, w1 + s[1] * n1, w2 + s[2] * n2)
+
+    def prepare(self, t_s: float, dt_s: float, state: VehicleState) -> None:
+        """Work of the next step that does not depend on the client: d/J within it (``prepare_disturbance``)."""
+        self.body.prepare_disturbance(t_s, dt_s, state.body_rates_rad_s)
+
+    def truth(self, t_s, euler_rad, body_rates_rad_s, torque_nm, body_accel_rad_s2, disturbance_nm) -> tuple:
+        """The true d [N m] and Delta [rad/s^2] of eq. (3) (``RigidBody.lumped_disturbance``) at ``t_s`` (a time, or
+        K times) of states and applied torques, (3,) or (3, K); the model's omega_dot, so ``body_accel_rad_s2`` and
+        ``disturbance_nm`` (None) are not used. The body is left as the step left it: it may memoize its last d(t)
+        for the next step."""
+        w = body_rates_rad_s
+        body = vars(self.body)
+        memo = dict(body)
+        try:
+            dist = self.body.disturbance_torque(t_s, w) + np.zeros_like(w)
+            command = Command(torque_nm, np.zeros_like(w))  # applied torque: the plant's saturation changes nothing
+            delta = self.body.lumped_disturbance(VehicleState(euler_rad, w), command, t_s, dist)
+        finally:
+            body.clear()
+            body.update(memo)
+        return dist, delta

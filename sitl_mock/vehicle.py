@@ -9,9 +9,9 @@ after each step ``due_messages()`` says which telemetry is due and ``measured`` 
 What is the same on both autopilots lives here: the clock, arming, the streams and SET_MESSAGE_INTERVAL, the
 parameter table, the impairments, the step and the log's truth. What differs lives in the flavour's rooms, each
 an ``Autopilot`` (``autopilot``): ``sitl_mock.px4`` (Commander's offboard rules, mc_att_control, mc_rate_control)
-and ``sitl_mock.ardupilot`` (GUIDED's rules, AC_AttitudeControl and its rate PIDs). Both fly the same
-``sitl_mock.airframe.Airframe``, the plant: the controllers hand it a normalized torque command and it returns the
-next state. docs/mock.md names the source each rule follows.
+and ``sitl_mock.ardupilot`` (GUIDED's rules, AC_AttitudeControl and its rate PIDs). Both fly the same plant
+(``plant``, a ``sitl_mock.plants.Plant``: ``mock.plant``): the controllers hand it four motor commands and it
+returns the next state; ``translation`` is where the vehicle is. docs/mock.md names the source each rule follows.
 """
 
 from __future__ import annotations
@@ -24,12 +24,12 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from funnelpilot.expressions import scalar_values
-from funnelpilot.types import Command, VehicleState
+from funnelpilot.types import VehicleState
 from funnelpilot.vehicle.kinematics import euler_to_quaternion, quaternion_to_euler
 from funnelpilot.vehicle.rigid_body import no_disturbance
-from sitl_mock.airframe import Airframe
 from sitl_mock.autopilot import Autopilot, Target
 from sitl_mock.params import ParamTable
+from sitl_mock.plants import Translation, make_plant
 from sitl_mock.protocol import (
     ATTITUDE_MESSAGES,
     MASK_ATTITUDE_IGNORE,
@@ -126,10 +126,11 @@ class StepRecord(NamedTuple):
     body_rates_rad_s: np.ndarray
     rate_sp_rad_s: np.ndarray
     torque_nm: np.ndarray  #: applied (saturated) torque F [N m]
-    disturbance_nm: np.ndarray | None  #: true d(t) [N m] (with ``truth=True``)
+    disturbance_nm: np.ndarray | None  #: true d(t) [N m] (with ``truth=True``; an outside plant's: at once)
     delta_rad_s2: np.ndarray | None  #: true lumped Delta of eq. (3) [rad/s^2] (with ``truth=True``)
     armed: bool
     custom_mode: int
+    body_accel_rad_s2: np.ndarray | None = None  #: omega_dot at ``t_s`` as an outside plant measured it [rad/s^2]
 
 
 class MockVehicle:
@@ -143,15 +144,12 @@ class MockVehicle:
         if settings.disturbance is not None:
             dist = DisturbanceSignal(settings.disturbance)
         self._disturbance = dist
-        self.airframe = Airframe(settings, dist)
-        self.plant = self.airframe.body  #: the rigid body of eq. (1) the airframe integrates
+        self.plant = make_plant(settings, dist)  #: what the autopilot flies (``sitl_mock.plants``, ``mock.plant``)
         self.autopilot = make_autopilot(settings)
         self.param_table = self.autopilot.params
         self.params = self.param_table.values  #: name -> (value, MAV_PARAM_TYPE), in the order PARAM_VALUE counts
         self.step_index = 0
-        self.state = VehicleState(
-            np.array(settings.initial_attitude_rad, dtype=float), np.array(settings.initial_body_rates_rad_s, float)
-        )
+        self.state: VehicleState = self.plant.state  #: attitude and body rates now
         self.armed = bool(settings.armed_at_boot)
         self.custom_mode = self.autopilot.boot_mode
         self.target: Target | None = None  #: the last setpoint accepted (flown in the offboard mode)
@@ -176,7 +174,7 @@ class MockVehicle:
         self._reported = self.state  #: the state ATTITUDE reports now (true attitude, the autopilot's gyro)
         if self.armed:
             self.autopilot.reset(self.state)
-            self.airframe.spin_at(self.autopilot.hover_thrust)
+            self.plant.spin_at(self.autopilot.hover_thrust)  # the body held: the state is as it was
             self._control()
         latency_steps = max(0, round(settings.latency_s / self.dt_s))
         self._history: deque[VehicleState] = deque([self._reported] * (latency_steps + 1), maxlen=latency_steps + 1)
@@ -193,6 +191,12 @@ class MockVehicle:
     def time_boot_ms(self) -> int:
         """Time since the last (re)boot [ms], as the uint32 of MAVLink."""
         return round((self.step_index - self._boot_step) * self.dt_s * 1000.0) % (1 << 32)
+
+    @property
+    def translation(self) -> Translation:
+        """Where the vehicle is and how it moves, after the last physics step (``sitl_mock.plants.Translation``: NED
+        from home [m], [m/s], [m/s^2], ground contact); on the rigid-body plant a fixed point on its test rig."""
+        return self.plant.translation
 
     @property
     def boot_mode(self) -> int:
@@ -308,8 +312,8 @@ class MockVehicle:
         if arm != self.armed:
             self.armed = arm
             self.autopilot.reset(self.state)
-            if arm:  # the mock has no ground or spool-up: the motors start at hover thrust, the controllers at once
-                self.airframe.spin_at(self.autopilot.hover_thrust)
+            if arm:  # no spool-up: in the air the motors start at hover thrust (on the ground the plant refuses)
+                self.plant.spin_at(self.autopilot.hover_thrust)
             self._control()
             forced = " (forced)" if param2 == self.autopilot.force_arm_magic else ""
             self._event(("armed" if arm else "disarmed") + forced)
@@ -408,20 +412,27 @@ class MockVehicle:
         t = self.t_s
         state = self.state
         motors, rate_sp, thrust = self._held
-        if self.armed:
-            self.state, torque = self.airframe.step(state, motors, t, self.dt_s)
-        else:
-            torque = np.zeros(3)
-            self.airframe.rest()
-            self.state = VehicleState(state.euler_rad, np.zeros(3))  # on the ground: nothing moves
+        # disarmed, the motors stop: the rigid body is held still, an outside plant rests on the ground or falls
+        step = self.plant.step(state, motors, t, self.dt_s) if self.armed else self.plant.rest(state, t, self.dt_s)
+        self.state, torque = step.state, step.torque_nm
         self.rate_sp_rad_s, self.thrust, self.torque_nm = rate_sp, thrust, torque
         self.step_index += 1
         self._control()
         self._history.append(self._reported)
         self.measured = self._measure()
-        # t_s, euler_rad, body_rates_rad_s, rate_sp_rad_s, torque_nm, disturbance_nm, delta_rad_s2, armed, custom_mode
+        # t_s, euler_rad, body_rates_rad_s, rate_sp_rad_s, torque_nm, disturbance_nm, delta_rad_s2, armed, custom_mode,
+        # body_accel_rad_s2
         record = StepRecord(
-            t, state.euler_rad, state.body_rates_rad_s, rate_sp, torque, None, None, self.armed, self.custom_mode
+            t,
+            state.euler_rad,
+            state.body_rates_rad_s,
+            rate_sp,
+            torque,
+            step.disturbance_nm,
+            None,
+            self.armed,
+            self.custom_mode,
+            step.body_accel_rad_s2,
         )
         return self.with_truth(record) if truth else record
 
@@ -429,7 +440,9 @@ class MockVehicle:
         """``record`` with the true d(t) [N m] and lumped Delta [rad/s^2] of its step (pure: from the record's state
         and applied torque, so it can be computed after the step, e.g. while waiting for the client)."""
         r = record
-        dist, delta = self._truth(r.t_s, r.euler_rad, r.body_rates_rad_s, r.torque_nm)
+        dist, delta = self.plant.truth(
+            r.t_s, r.euler_rad, r.body_rates_rad_s, r.torque_nm, r.body_accel_rad_s2, r.disturbance_nm
+        )
         return StepRecord(*r[:5], dist, delta, *r[7:])
 
     def with_truth_many(self, records: list[StepRecord]) -> list[StepRecord]:
@@ -441,32 +454,20 @@ class MockVehicle:
         euler = np.array([r.euler_rad for r in records]).T
         w = np.array([r.body_rates_rad_s for r in records]).T
         torque = np.array([r.torque_nm for r in records]).T
-        dist, delta = self._truth(t, euler, w, torque)
+        accel = dist = None
+        if records[0].body_accel_rad_s2 is not None:  # an outside plant: its omega_dot and d, as measured
+            accel = np.array([r.body_accel_rad_s2 for r in records]).T
+            dist = np.array([r.disturbance_nm for r in records]).T
+        dist, delta = self.plant.truth(t, euler, w, torque, accel, dist)
         # StepRecord(*r[:5], d, Delta, *r[7:]): a quarter of the cost of NamedTuple._replace
         return [StepRecord(*r[:5], d, de, *r[7:]) for r, d, de in zip(records, dist.T, delta.T)]
-
-    def _truth(self, t_s, euler_rad, body_rates_rad_s, torque_nm) -> tuple[np.ndarray, np.ndarray]:
-        """The true d [N m] and Delta [rad/s^2] (``RigidBody.lumped_disturbance``) at ``t_s`` (a time, or K times)
-        of states and applied torques, (3,) or (3, K). The plant is left as the step left it: it may memoize its
-        last d(t) for the next step."""
-        w = body_rates_rad_s
-        plant = vars(self.plant)
-        memo = dict(plant)
-        try:
-            dist = self.plant.disturbance_torque(t_s, w) + np.zeros_like(w)
-            command = Command(torque_nm, np.zeros_like(w))  # applied torque: the plant's saturation changes nothing
-            delta = self.plant.lumped_disturbance(VehicleState(euler_rad, w), command, t_s, dist)
-        finally:
-            plant.clear()
-            plant.update(memo)
-        return dist, delta
 
     def _control(self) -> None:
         """The autopilot's control tick on the state just reached: the motor commands held over the next step, and
         the state ATTITUDE reports (the true attitude, the autopilot's filtered gyro)."""
         state = self.state
         if self.armed:
-            gyro = self.airframe.gyro(state)
+            gyro = self.plant.gyro(state)
             motors, rate_sp, thrust, self.attitude_sp_q = self.autopilot.control(self, state, gyro, self.dt_s)
             self._held = (motors, rate_sp, thrust)
             self._reported = VehicleState(state.euler_rad, np.array(self.autopilot.reported_rates))
@@ -477,7 +478,7 @@ class MockVehicle:
     def prepare_step(self) -> None:
         """Work of the next ``step`` that does not depend on the client (the disturbance within the step); call it
         while waiting for a setpoint. Optional: ``step`` gives the same result without it."""
-        self.plant.prepare_disturbance(self.t_s, self.dt_s, self.state.body_rates_rad_s)  # d/J within the step
+        self.plant.prepare(self.t_s, self.dt_s, self.state)  # the rigid body: d/J within the step
 
     def due_messages(self) -> list[int]:
         """Message ids due at the current step (HEARTBEAT and SYS_STATUS at 1 Hz sim time, then the streams)."""

@@ -117,8 +117,8 @@ def test_heading_error_is_clipped_to_45_degrees(calm_cfg):
     """thrust_heading_rotation_angles: a yaw the vehicle cannot follow keeps at most 45 deg of heading error (the
     target is moved); the yaw rate demand is then the sqrt controller's of 45 deg plus the feed-forward."""
     v = guided(calm_cfg, params={"ATC_ACCEL_Y_MAX": 0.0})
-    v.airframe.torque_per_unit_nm = 0.0  # the vehicle cannot turn at all
-    v.airframe._gain = (0.0, 0.0, 0.0)
+    v.plant.torque_per_unit_nm = 0.0  # the vehicle cannot turn at all
+    v.plant._gain = (0.0, 0.0, 0.0)
     fly(v, 400, (0.0, 0.0, 3.0))  # 1.6 s of 3 rad/s: 4.8 rad asked
     body_yaw = float(v.state.euler_rad[2])
     q_t = v.autopilot.attitude_control.attitude_target

@@ -546,33 +546,33 @@ def test_a_setpoint_answering_step_k_moves_the_motors_in_step_k_plus_1_through_t
     for _ in range(5):
         v.set_attitude_target(RATES_ONLY, LEVEL, (0.0, 0.0, 0.0), 0.5)
         v.step()
-    hover = v.airframe.motors
+    hover = v.plant.motors
     assert hover == pytest.approx((0.5,) * 4)
     v.set_attitude_target(RATES_ONLY, LEVEL, (1.0, 0.0, 0.0), 0.5)  # answers the state of step k
     v.step()  # step k: the motors of the last tick, the state unchanged; the rate loop takes the setpoint
-    assert v.airframe.motors == hover and v.state.body_rates_rad_s.tolist() == [0.0, 0.0, 0.0]
+    assert v.plant.motors == hover and v.state.body_rates_rad_s.tolist() == [0.0, 0.0, 0.0]
     # torque 0.15 x 1 (no error before, I = 0, a = 0): u_sp = 0.5 + s_r 0.15/sqrt2, to the thousandth
     u_sp = tuple(round(1000 * (0.5 + s * 0.15 / R2)) / 1000 for s in S_R)
     assert u_sp == (0.394, 0.606, 0.606, 0.394) and v._held[0] == pytest.approx(u_sp, abs=1e-12)
     v.set_attitude_target(RATES_ONLY, LEVEL, (1.0, 0.0, 0.0), 0.5)
     v.step()  # step k + 1
-    assert v.airframe.motors == pytest.approx(tuple(0.5 + 0.08 * (u - 0.5) for u in u_sp), abs=1e-12)
+    assert v.plant.motors == pytest.approx(tuple(0.5 + 0.08 * (u - 0.5) for u in u_sp), abs=1e-12)
     assert v.state.body_rates_rad_s[0] > 0.0
     v = offboard(motor_time_constant_s=0.002)  # tau < dt: min(dt/tau, 1) = 1, the command at once
     v.set_attitude_target(RATES_ONLY, LEVEL, (1.0, 0.0, 0.0), 0.5)
     v.step()
     v.step()
-    assert v.airframe.motors == pytest.approx(u_sp, abs=1e-12)
+    assert v.plant.motors == pytest.approx(u_sp, abs=1e-12)
 
 
 def test_motor_lag_is_a_forward_euler_first_order_step():
     """Spec 5.1.1: each step u += 0.08 (u_sp - u): after n steps of a held command, u_sp + (u0 - u_sp) 0.92^n."""
     v = MockVehicle(MockSettings(armed_at_boot=True))
-    v.airframe.motors = (0.5,) * 4
+    v.plant.motors = (0.5,) * 4
     sp = (0.9, 0.1, 0.5, 0.3)
     for _ in range(10):
-        v.airframe.step(v.state, sp, 0.0, DT)
-    assert v.airframe.motors == pytest.approx(tuple(s + (0.5 - s) * 0.92**10 for s in sp), abs=1e-12)
+        v.plant.step(v.state, sp, 0.0, DT)
+    assert v.plant.motors == pytest.approx(tuple(s + (0.5 - s) * 0.92**10 for s in sp), abs=1e-12)
 
 
 def test_mock_flies_attitude_and_rates_as_the_px4_sitl_did():

@@ -1,6 +1,6 @@
 """The plants the mock's autopilots fly (``mock.plant``), and the contract every plant keeps.
 
-- ``rigid-body`` (``sitl_mock.plants.rigid_body``): the attitude-only rigid body of eq. (1), the one physics the
+- ``rigid-body`` (``sitl_mock.airframe``): the attitude-only rigid body of eq. (1), the one physics the
   offline simulator uses too, with motors and a frame around it; a vehicle on a gimbal test rig (no translation).
 - ``jsbsim-f450`` (``sitl_mock.plants.jsbsim_f450``): JSBSim's F450 quadrotor, the whole vehicle (6 DoF, motors
   and propellers, drag, wind, ground contact); needs the ``plant`` extra (``pip install -e '.[plant]'``).
@@ -26,8 +26,9 @@ if TYPE_CHECKING:
 RIGID_BODY = "rigid-body"
 JSBSIM_F450 = "jsbsim-f450"
 PLANTS = (RIGID_BODY, JSBSIM_F450)
-#: What a plant needs installed beyond the project's own dependencies: (module, the extra that installs it)
-NEEDS: dict[str, tuple[str, str]] = {JSBSIM_F450: ("jsbsim", "plant")}
+#: What a plant needs installed beyond the project's own dependencies: (module, the extra that installs it, the
+#: requirement, as pyproject.toml's extra has it)
+NEEDS: dict[str, tuple[str, str, str]] = {JSBSIM_F450: ("jsbsim", "plant", "jsbsim>=1.3.3")}
 
 
 class Translation(NamedTuple):
@@ -59,10 +60,11 @@ class Step(NamedTuple):
 class Plant(Protocol):
     """The contract of a plant under the mock (both flavours fly it through their motor commands).
 
-    ``motors``: the motor outputs u_i [0..1] in the autopilot's own motor order (after the plant's motor model);
-    ``translation``: a ``Translation``, updated after every step; ``state``: the attitude and body rates now."""
+    ``state``: the attitude and body rates now; ``motors``: the motor outputs u_i [0..1] in the autopilot's own
+    motor order (after the plant's motor model); ``translation``: a ``Translation``, updated after every step."""
 
     name: str
+    state: VehicleState
     motors: tuple[float, float, float, float]
     translation: Translation
 
@@ -85,6 +87,16 @@ class Plant(Protocol):
         """What the autopilot's gyro reads of ``state`` [rad/s] (body rates plus the plant's sensor noise)."""
         ...
 
+    def prepare(self, t_s: float, dt_s: float, state: VehicleState) -> None:
+        """Work of the next step that does not depend on the client, done while the mock waits for it (optional:
+        the step gives the same result without it)."""
+        ...
+
+    def truth(self, t_s, euler_rad, body_rates_rad_s, torque_nm, body_accel_rad_s2, disturbance_nm) -> tuple:
+        """The log's true d [N m] and Delta of eq. (3) [rad/s^2] of recorded steps (a time, or K times; (3,) or
+        (3, K) values as ``Step`` gave them)."""
+        ...
+
 
 def rig_translation(height_m: float) -> Translation:
     """The rigid-body plant's fixed point: a gimbal test rig ``height_m`` [m] above home, nothing moving."""
@@ -97,10 +109,10 @@ def require(name: str, key: str = "mock.plant") -> None:
         raise ConfigError(f"{key}: must be one of {', '.join(PLANTS)}, got {name!r}")
     need = NEEDS.get(name)
     if need is not None and importlib.util.find_spec(need[0]) is None:
-        module, extra = need
+        module, extra, requirement = need
         raise ConfigError(
             f"{key}: {name} needs the {module!r} package, which is not installed: pip install -e '.[{extra}]' "
-            f"(or pip install 'jsbsim>=1.3.3')"
+            f"(or pip install '{requirement}')"
         )
 
 
@@ -111,6 +123,6 @@ def make_plant(settings: MockSettings, disturbance: Disturbance) -> Plant:
         from sitl_mock.plants.jsbsim_f450 import JsbsimF450
 
         return JsbsimF450(settings, disturbance)
-    from sitl_mock.plants.rigid_body import RigidBodyPlant
+    from sitl_mock.airframe import Airframe
 
-    return RigidBodyPlant(settings, disturbance)
+    return Airframe(settings, disturbance)

@@ -38,7 +38,8 @@ import numpy as np
 
 from funnelpilot.expressions import scalar_values
 from funnelpilot.types import VehicleState
-from funnelpilot.vehicle.rigid_body import Disturbance, no_disturbance
+from funnelpilot.vehicle.kinematics import body_to_euler_rates, euler_accel
+from funnelpilot.vehicle.rigid_body import Disturbance, column, no_disturbance
 from sitl_mock.plants import JSBSIM_F450, Step, Translation
 from sitl_mock.settings import MockSettings
 
@@ -226,6 +227,7 @@ class JsbsimF450:
         self._gust_scalar = None if self._gust_exprs is None else tuple(e.scalar_function() for e in self._gust_exprs)
         self._lead_s = 0.5 * self.dt_s + self.dt_s / substeps  #: where the values set before a step act, from t
         self._applied = np.zeros(3)  #: the disturbance torque in effect [N m]
+        self._inertia_nominal = np.array(settings.inertia)  #: J_Theta, the config's plant.inertia [kg m^2]
         self.gyro_noise_rad_s = tuple(math.radians(x) for x in settings.gyro_noise_deg_s)
         self._noise = None
         if any(self.gyro_noise_rad_s):  # the stream the rigid-body plant's gyro draws from
@@ -348,6 +350,17 @@ class JsbsimF450:
         n0, n1, n2 = self._noise.standard_normal(3).tolist()
         s = self.gyro_noise_rad_s
         return (w0 + s[0] * n0, w1 + s[1] * n1, w2 + s[2] * n2)
+
+    def prepare(self, t_s: float, dt_s: float, state: VehicleState) -> None:
+        """Nothing to do ahead: JSBSim's step cannot be computed and then undone."""
+
+    def truth(self, t_s, euler_rad, body_rates_rad_s, torque_nm, body_accel_rad_s2, disturbance_nm) -> tuple:
+        """The disturbance torque that acted [N m] (as recorded) and the true Delta of eq. (3) [rad/s^2] of states,
+        the rotors' torque F and JSBSim's omega_dot, (3,) or (3, K): what the nominal model leaves unexplained of
+        the Euler-angle acceleration JSBSim applied, Delta = d/dt(Gamma omega) - Gamma J_Theta^-1 F (docs/mock.md)."""
+        w = body_rates_rad_s
+        u = body_to_euler_rates(euler_rad, torque_nm / column(self._inertia_nominal, w))
+        return disturbance_nm, euler_accel(euler_rad, w, body_accel_rad_s2) - u
 
     # ------------------------------------------------------------------ reading JSBSim
 
