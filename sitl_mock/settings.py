@@ -102,6 +102,18 @@ class MockSettings:
     armed_at_boot: bool = False  #: start armed (for clients that never arm)
     faults: FaultSettings = field(default_factory=FaultSettings)  #: link faults (sitl_mock.faults)
     accept_any_peer: bool = False  #: obey setpoints, arming and mode changes from any sender
+    plant: str = "rigid-body"  #: the plant flown (``sitl_mock.plants``): "rigid-body" or "jsbsim-f450"
+    rig_height_m: float = 10.0  #: the rigid body's rig above home; where an outside plant starts in the air [m]
+    start: str = "auto"  #: an outside plant starts "ground", "air" (at rig_height_m) or "auto" (air if armed at boot)
+    wind_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)  #: steady wind, the air's velocity (NED) [m/s]
+    gust_ned_m_s: tuple[Expression, Expression, Expression] | None = None  #: gust added to it, in t [s] [m/s]
+    turbulence_severity: int = 0  #: MIL-F-8785C Dryden turbulence, probability-of-exceedance index 1..7 (0: none)
+    turbulence_wind_20ft_m_s: float = 0.0  #: its wind speed 20 ft above the ground [m/s]
+
+    @property
+    def starts_in_air(self) -> bool:
+        """Whether an outside plant starts in the air (``start``; "auto": when armed at boot, as today's configs)."""
+        return self.start == "air" or (self.start == "auto" and self.armed_at_boot)
 
 
 def _vec3(cfg_key: str, value: Any) -> tuple[float, float, float]:
@@ -197,11 +209,42 @@ def settings_from_config(cfg: dict[str, Any], flavor: str, **overrides: Any) -> 
         "faults": faults_from_config(mock),
         "accept_any_peer": bool(mock.get("accept_any_peer", False)),
     }
+    gust = mock.get("gust_ned_m_s")
+    turbulence = mock.get("turbulence") or {}
+    values.update(
+        plant=mock.get("plant", "rigid-body"),
+        rig_height_m=float(mock.get("rig_height_m", 10.0)),
+        start=mock.get("start", "auto"),
+        wind_ned_m_s=_vec3("mock.wind_ned_m_s", mock.get("wind_ned_m_s", [0.0, 0.0, 0.0])),
+        gust_ned_m_s=None
+        if gust is None
+        else tuple(parse_expression(x, f"mock.gust_ned_m_s[{i}]") for i, x in enumerate(gust)),
+        turbulence_severity=int(turbulence.get("severity", 0)),
+        turbulence_wind_20ft_m_s=float(turbulence.get("wind_20ft_m_s", 0.0)),
+    )
     named = mock.get("airframe", "config")
     if named != "config":
+        if values["plant"] != "rigid-body":
+            raise ConfigError(f"mock.airframe: {named} is a vehicle of the rigid-body plant, not of {values['plant']}")
         values.update(NAMED_AIRFRAMES[named], inertia_uncertainty=(0.0, 0.0, 0.0))
     values.update(overrides)
-    return MockSettings(**values)
+    settings = MockSettings(**values)
+    check_plant_keys(settings)
+    return settings
+
+
+def check_plant_keys(settings: MockSettings) -> None:
+    """ConfigError naming the key that asks the rigid-body plant (on its test rig, no air) for wind or turbulence."""
+    if settings.plant != "rigid-body":
+        return
+    asked = {
+        "mock.wind_ned_m_s": any(settings.wind_ned_m_s),
+        "mock.gust_ned_m_s": settings.gust_ned_m_s is not None,
+        "mock.turbulence.severity": settings.turbulence_severity != 0,
+    }
+    for key, given in asked.items():
+        if given:
+            raise ConfigError(f"{key}: needs mock.plant jsbsim-f450 (the rigid-body plant is on a test rig, in no air)")
 
 
 def load_settings(path: str | None, flavor: str, **overrides: Any) -> MockSettings:
