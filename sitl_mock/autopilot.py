@@ -13,7 +13,12 @@ import numpy as np
 from funnelpilot.types import VehicleState
 from funnelpilot.vehicle.kinematics import euler_to_quaternion
 from sitl_mock.params import ParamTable
-from sitl_mock.protocol import MASK_ATTITUDE_IGNORE
+from sitl_mock.protocol import (
+    MASK_ATTITUDE_IGNORE,
+    MAV_LANDED_STATE_IN_AIR,
+    MAV_LANDED_STATE_ON_GROUND,
+    MAV_VTOL_STATE_UNDEFINED,
+)
 
 if TYPE_CHECKING:
     from sitl_mock.vehicle import MockVehicle
@@ -78,6 +83,37 @@ class Autopilot:
 
     def failsafes(self, vehicle: MockVehicle) -> None:
         """Run before each step: the flavour's timeouts (may switch mode or change what is flown)."""
+
+    def command(self, vehicle: MockVehicle, command_id: int, params: tuple[float, ...]) -> int | None:
+        """A COMMAND_LONG/INT the flavour handles (MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_LAND): its MAV_RESULT, or None
+        when it is not one of them."""
+        return None
+
+    def arming_refusal(self, vehicle: MockVehicle) -> tuple[int, list[tuple[int, str]]] | None:
+        """Why arming is refused now: (the MAV_RESULT, the STATUSTEXTs (severity, text) sent), or None to arm."""
+        return None
+
+    def disarm_refusal(self, vehicle: MockVehicle, param2: float) -> tuple[int, list[tuple[int, str]]] | None:
+        """Why a disarm command (param2: the force magic) is refused now, as ``arming_refusal``; None to disarm."""
+        return None
+
+    def armed_changed(self, vehicle: MockVehicle, armed: bool, in_air: bool) -> None:
+        """Called after arming (``in_air``: the plant started its motors in the air) or disarming."""
+
+    def interval_refusal(self, vehicle: MockVehicle, msg_id: int) -> int | None:
+        """The MAV_RESULT of a SET_MESSAGE_INTERVAL the flavour refuses for ``msg_id`` (None: not refused here)."""
+        return None
+
+    def landed_state(self, vehicle: MockVehicle) -> int:
+        """EXTENDED_SYS_STATE.landed_state: by default on the ground disarmed, in the air armed (the rig)."""
+        return MAV_LANDED_STATE_IN_AIR if vehicle.armed else MAV_LANDED_STATE_ON_GROUND
+
+    #: EXTENDED_SYS_STATE.vtol_state
+    vtol_state: int = MAV_VTOL_STATE_UNDEFINED
+
+    def hud_throttle(self, vehicle: MockVehicle) -> float:
+        """VFR_HUD's throttle [0..1]: the thrust flown while armed."""
+        return float(vehicle.thrust) if vehicle.armed else 0.0
 
     def control(self, vehicle: MockVehicle, state: VehicleState, gyro: tuple, dt_s: float) -> tuple:
         """One control tick while armed, on the state just reached and the gyro sample (three floats, rad/s):

@@ -82,10 +82,22 @@ LOCKSTEP_SPIN_S = 1e-3 if _CPUS > 1 else 0.0
 #: Linux SO_TIMESTAMPNS / SCM_TIMESTAMPNS (not in Python's socket module): kernel receive times in nanoseconds.
 SO_TIMESTAMPNS = 35
 _TIMESPEC = struct.Struct("@qq")
-#: ArduPilot's REQUEST_DATA_STREAM ids and the streamed messages they cover.
+#: ArduPilot's REQUEST_DATA_STREAM ids and the streamed messages of the mock they cover (ArduCopter/GCS_Mavlink.cpp
+#: ``STREAM_*_msgs``: POSITION = GLOBAL_POSITION_INT, LOCAL_POSITION_NED; EXTRA1 = ATTITUDE; EXTRA2 = VFR_HUD;
+#: EXTENDED_SYS_STATE and ALTITUDE are in none; ALL: every group, here also ATTITUDE_QUATERNION and
+#: ATTITUDE_TARGET, as the mock has always answered it).
+_POSITION_GROUP = (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
 DATA_STREAMS = {
-    mavlink.MAV_DATA_STREAM_ALL: STREAMABLE,
+    mavlink.MAV_DATA_STREAM_ALL: (
+        mavlink.MAVLINK_MSG_ID_ATTITUDE,
+        mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+        mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET,
+        *_POSITION_GROUP,
+        mavlink.MAVLINK_MSG_ID_VFR_HUD,
+    ),
+    mavlink.MAV_DATA_STREAM_POSITION: _POSITION_GROUP,
     mavlink.MAV_DATA_STREAM_EXTRA1: (mavlink.MAVLINK_MSG_ID_ATTITUDE,),
+    mavlink.MAV_DATA_STREAM_EXTRA2: (mavlink.MAVLINK_MSG_ID_VFR_HUD,),
 }
 
 #: Messages the server acts on (``MockServer._handle``); datagrams of one frame of anything else are dropped undecoded.
@@ -486,6 +498,8 @@ class MockServer:
         self._prepared = False
         self._show_events()
         sent = self._emit()
+        if v.statustexts:
+            self._send_statustexts()
         if self._log is not None:
             self._pending.append(record)
             if not (sent and self.options.lockstep):  # in lockstep the row is written while the client computes
@@ -568,7 +582,7 @@ class MockServer:
         lock_id = v.lockstep_message
         dests = self._dests
         for msg_id in v.due_messages():
-            if msg_id in STREAMABLE and v.drop_outgoing():
+            if msg_id in STREAMABLE and v.drop_outgoing(msg_id):
                 self.lost_out += 1
                 continue
             if msg_id == MSG_ATTITUDE:
@@ -587,6 +601,15 @@ class MockServer:
                 sent = self._sendto(data, dests)
             lock_sent = lock_sent or (sent and msg_id == lock_id)
         return lock_sent
+
+    def _send_statustexts(self, sender: Address | None = None) -> None:
+        """The STATUSTEXTs the vehicle queued, to every destination of the telemetry (and the sender of the
+        message that caused them)."""
+        dests = list(self._dests)
+        if sender is not None and sender not in dests:
+            dests.append(sender)
+        for msg in self.codec.statustexts(self.vehicle):
+            self._send(msg, dests)
 
     def _stamp(self, time_boot_ms: int) -> None:
         """Remember when the ATTITUDE of ``time_boot_ms`` went out (just before its sendto) [ns, CLOCK_REALTIME]."""
@@ -712,6 +735,8 @@ class MockServer:
         if handler is not None:
             handler(msg, sender)
             self._show_events()
+            if self.vehicle.statustexts:
+                self._send_statustexts(sender)
 
     def _on_setpoint(self, msg: Any | Setpoint, sender: Address) -> None:
         if not self._obeys(msg, claim=not self.vehicle.armed or self.vehicle.settings.armed_at_boot):

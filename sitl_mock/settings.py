@@ -109,6 +109,8 @@ class MockSettings:
     gust_ned_m_s: tuple[Expression, Expression, Expression] | None = None  #: gust added to it, in t [s] [m/s]
     turbulence_severity: int = 0  #: MIL-F-8785C Dryden turbulence, probability-of-exceedance index 1..7 (0: none)
     turbulence_wind_20ft_m_s: float = 0.0  #: its wind speed 20 ft above the ground [m/s]
+    #: sim time since boot from which the autopilot has a position estimate [s] (None: never, no GPS)
+    position_estimate_after_s: float | None = 0.0
 
     @property
     def starts_in_air(self) -> bool:
@@ -222,6 +224,8 @@ def settings_from_config(cfg: dict[str, Any], flavor: str, **overrides: Any) -> 
         turbulence_severity=int(turbulence.get("severity", 0)),
         turbulence_wind_20ft_m_s=float(turbulence.get("wind_20ft_m_s", 0.0)),
     )
+    fix = mock.get("position_estimate_after_s", 0.0)
+    values["position_estimate_after_s"] = None if fix is None else float(fix)
     named = mock.get("airframe", "config")
     if named != "config":
         if values["plant"] != "rigid-body":

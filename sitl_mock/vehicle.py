@@ -28,8 +28,9 @@ from funnelpilot.types import VehicleState
 from funnelpilot.vehicle.kinematics import euler_to_quaternion, quaternion_to_euler
 from funnelpilot.vehicle.rigid_body import no_disturbance
 from sitl_mock.autopilot import Autopilot, Target
+from sitl_mock.navigation import Navigation, navigation
 from sitl_mock.params import ParamTable
-from sitl_mock.plants import Translation, make_plant
+from sitl_mock.plants import RIGID_BODY, Translation, make_plant
 from sitl_mock.protocol import (
     ATTITUDE_MESSAGES,
     MASK_ATTITUDE_IGNORE,
@@ -40,8 +41,10 @@ from sitl_mock.protocol import (
     MAV_RESULT_DENIED,
     MAV_RESULT_UNSUPPORTED,
     MAX_INTERVAL_US,
+    MSG_ATTITUDE,
     MSG_HEARTBEAT,
     MSG_SYS_STATUS,
+    POSITION_STREAMS,
     RATE_IGNORE_MASK,
     RATE_IGNORED,
     STREAMABLE,
@@ -165,6 +168,7 @@ class MockVehicle:
         self.obeyed_since_boot = 0  #: setpoints obeyed since the last (re)boot
         self._boot_step = 0  #: step_index of the last (re)boot: time_boot_ms counts from there
         self.events: list[str] = []
+        self.statustexts: list[tuple[int, str]] = []  #: (MAV_SEVERITY, text) to send (the server takes them)
         self.intervals_steps: dict[int, int | float] = {}  #: stream interval in steps (``_interval_steps``)
         for msg_id, interval_s in self.autopilot.default_intervals_s.items():
             self.intervals_steps[msg_id] = _interval_steps(interval_s, self.dt_s)
@@ -174,7 +178,8 @@ class MockVehicle:
         self._reported = self.state  #: the state ATTITUDE reports now (true attitude, the autopilot's gyro)
         if self.armed:
             self.autopilot.reset(self.state)
-            self.plant.spin_at(self.autopilot.hover_thrust)  # the body held: the state is as it was
+            in_air = self.plant.spin_at(self.autopilot.hover_thrust)  # the body held: the state is as it was
+            self.autopilot.armed_changed(self, True, in_air)
             self._control()
         latency_steps = max(0, round(settings.latency_s / self.dt_s))
         self._history: deque[VehicleState] = deque([self._reported] * (latency_steps + 1), maxlen=latency_steps + 1)
@@ -199,6 +204,35 @@ class MockVehicle:
         return self.plant.translation
 
     @property
+    def on_rig(self) -> bool:
+        """True on the rigid-body plant, a vehicle on a test rig: it cannot move, and the autopilots' rules of the
+        ground, the land detectors and the position controllers stay off (its modes hold level at hover thrust)."""
+        return self.plant.name == RIGID_BODY
+
+    @property
+    def position_valid(self) -> bool:
+        """The autopilot has a position estimate (from ``mock.position_estimate_after_s`` on; never if null)."""
+        after = self.settings.position_estimate_after_s
+        return after is not None and self.t_s >= after - 1e-9
+
+    @property
+    def navigation(self) -> Navigation:
+        """What the estimator reports (``sitl_mock.navigation``): the true translation and heading."""
+        tr = self.plant.translation
+        yaw = float(self.state.euler_rad[2])
+        return navigation(self.flavor, self.position_valid, tr.position_ned_m, tr.velocity_ned_m_s, yaw)
+
+    @property
+    def landed_state(self) -> int:
+        """EXTENDED_SYS_STATE.landed_state (MAV_LANDED_STATE) of the flavour's land detector and modes."""
+        return self.autopilot.landed_state(self)
+
+    def statustext(self, severity: int, text: str) -> None:
+        """Queue a STATUSTEXT (MAV_SEVERITY, text as the autopilot words it) and note it as an event."""
+        self.statustexts.append((int(severity), text))
+        self._event(f"statustext: {text.rstrip()}")
+
+    @property
     def boot_mode(self) -> int:
         """The flavour's custom_mode at boot (PX4 POSCTL, ArduPilot STABILIZE)."""
         return self.autopilot.boot_mode
@@ -215,6 +249,8 @@ class MockVehicle:
         self.target = self.attitude_sp_q = None
         self.last_setpoint_t = None
         self.autopilot.reset(self.state)
+        self.autopilot.armed_changed(self, False, False)
+        self.statustexts.clear()  # a reboot says nothing
         self._control()
         defaults = self.autopilot.default_intervals_s
         self.intervals_steps = {m: _interval_steps(i, self.dt_s) for m, i in defaults.items()}
@@ -302,22 +338,39 @@ class MockVehicle:
             return self.autopilot.set_mode_command(self, param_int(p[0]), param_int(p[1]), param_int(p[2]))
         if command_id == MAV_CMD_SET_MESSAGE_INTERVAL:
             return self.set_message_interval(param_int(p[0]), p[1])
-        return None
+        return self.autopilot.command(self, command_id, p)
 
     def arm_disarm(self, param1: float, param2: float = 0.0) -> int:
-        """MAV_CMD_COMPONENT_ARM_DISARM: param1 1 arm / 0 disarm; param2 the force magic (accepted, not needed)."""
+        """MAV_CMD_COMPONENT_ARM_DISARM: param1 1 arm / 0 disarm; param2 the force magic. The flavour's checks
+        (``arming_refusal``, ``disarm_refusal``) may refuse it with their MAV_RESULT and STATUSTEXTs."""
         if param1 not in (0.0, 1.0):
             return MAV_RESULT_DENIED
         arm = param1 == 1.0
         if arm != self.armed:
-            self.armed = arm
-            self.autopilot.reset(self.state)
-            if arm:  # no spool-up: in the air the motors start at hover thrust (on the ground the plant refuses)
-                self.plant.spin_at(self.autopilot.hover_thrust)
-            self._control()
+            refused = self.autopilot.arming_refusal(self) if arm else self.autopilot.disarm_refusal(self, param2)
+            if refused is not None:
+                result, texts = refused
+                for severity, text in texts:
+                    self.statustext(severity, text)
+                return result
             forced = " (forced)" if param2 == self.autopilot.force_arm_magic else ""
-            self._event(("armed" if arm else "disarmed") + forced)
+            self._set_armed(arm, ("armed" if arm else "disarmed") + forced)
         return MAV_RESULT_ACCEPTED
+
+    def disarm(self, why: str) -> None:
+        """The autopilot disarms itself (auto-disarm on landing, on the ground, in LAND), ``why`` for the event."""
+        if self.armed:
+            self._set_armed(False, f"disarmed ({why})")
+
+    def _set_armed(self, arm: bool, event: str) -> None:
+        self.armed = arm
+        self.autopilot.reset(self.state)
+        in_air = False
+        if arm:  # no spool-up: in the air the motors start at hover thrust (on the ground the plant refuses)
+            in_air = self.plant.spin_at(self.autopilot.hover_thrust)
+        self.autopilot.armed_changed(self, arm, in_air)
+        self._control()
+        self._event(event)
 
     def set_custom_mode(self, custom_mode: int) -> int:
         """Switch to a flavour custom_mode (PX4 main << 16 | sub << 24, ArduPilot mode number); the MAV_RESULT."""
@@ -337,6 +390,9 @@ class MockVehicle:
 
     def set_message_interval(self, msg_id: int, interval_us: float) -> int:
         """MAV_CMD_SET_MESSAGE_INTERVAL: interval [us], -1 = stop, 0 = the flavour's default; the MAV_RESULT."""
+        refused = self.autopilot.interval_refusal(self, msg_id)
+        if refused is not None:
+            return refused
         if msg_id not in STREAMABLE:
             return MAV_RESULT_UNSUPPORTED
         if not np.isfinite(interval_us) or interval_us > MAX_INTERVAL_US:
@@ -366,17 +422,24 @@ class MockVehicle:
     # ------------------------------------------------------------------ impairments
 
     def _rng(self, index: int) -> np.random.Generator:
-        """The seeded generator of the noise (0), outgoing loss (1) or incoming loss (2), each its own stream of
+        """The seeded generator of the noise (0), outgoing loss (1), incoming loss (2) or the position streams' loss
+        (3), each its own stream of
         ``seed``. Made at the first draw: a run without noise or loss does not import numpy.random (6-8 ms of
         start-up)."""
         if self._rngs is None:
             seqs = np.random.SeedSequence(int(self.settings.seed)).spawn(3)
-            self._rngs = tuple(np.random.default_rng(seq) for seq in seqs)
+            # the fourth stream (the position streams' loss) from its own seed: the three above stay as they were
+            extra = np.random.SeedSequence((int(self.settings.seed), 17))
+            self._rngs = (*(np.random.default_rng(seq) for seq in seqs), np.random.default_rng(extra))
         return self._rngs[index]
 
-    def drop_outgoing(self) -> bool:
-        """Whether the next telemetry message is lost (seeded; no draw when loss_ratio is 0)."""
-        return self.settings.loss_ratio > 0.0 and bool(self._rng(1).random() < self.settings.loss_ratio)
+    def drop_outgoing(self, msg_id: int = MSG_ATTITUDE) -> bool:
+        """Whether the next telemetry message is lost (seeded; no draw when loss_ratio is 0). The height and
+        flight-phase streams draw from a generator of their own, so that the attitude streams lose what they did
+        before those streams existed."""
+        if self.settings.loss_ratio <= 0.0:
+            return False
+        return bool(self._rng(3 if msg_id in POSITION_STREAMS else 1).random() < self.settings.loss_ratio)
 
     def drop_incoming(self) -> bool:
         """Whether the next incoming setpoint is lost (seeded; no draw when loss_ratio is 0)."""

@@ -17,6 +17,7 @@ client's answer waited.
 from __future__ import annotations
 
 import importlib
+import math
 import struct
 from typing import Any, NamedTuple
 
@@ -25,13 +26,20 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from funnelpilot import mavframe
 from funnelpilot.vehicle.kinematics import euler_to_quaternion
+from sitl_mock.navigation import HOMES
 from sitl_mock.protocol import (
+    MSG_ALTITUDE,
     MSG_ATTITUDE,
     MSG_ATTITUDE_QUATERNION,
     MSG_ATTITUDE_TARGET,
+    MSG_EXTENDED_SYS_STATE,
+    MSG_GLOBAL_POSITION_INT,
     MSG_HEARTBEAT,
+    MSG_LOCAL_POSITION_NED,
     MSG_SYS_STATUS,
+    MSG_VFR_HUD,
     PARAM_INT32,
+    POSITION_STREAMS,
 )
 from sitl_mock.settings import ARDUPILOT, PX4
 from sitl_mock.vehicle import MockVehicle
@@ -73,8 +81,21 @@ SENSORS = (
 _ATTITUDE = mavlink.MAVLink_attitude_message
 _QUATERNION = mavlink.MAVLink_attitude_quaternion_message
 _TARGET = mavlink.MAVLink_attitude_target_message
+_POSITION_CLASSES = (
+    mavlink.MAVLink_local_position_ned_message,
+    mavlink.MAVLink_global_position_int_message,
+    mavlink.MAVLink_altitude_message,
+    mavlink.MAVLink_extended_sys_state_message,
+    mavlink.MAVLink_vfr_hud_message,
+)
+#: message id -> its pymavlink class (the height and flight-phase streams)
+_POSITION_CLASS = {cls.id: cls for cls in _POSITION_CLASSES}
 #: message id -> (payload struct in wire order, crc_extra) of the frames ``Codec._frame`` packs
-_FRAMES = {cls.id: (cls.unpacker, bytes((cls.crc_extra,))) for cls in (_ATTITUDE, _QUATERNION, _TARGET)}
+_FRAMES = {
+    cls.id: (cls.unpacker, bytes((cls.crc_extra,))) for cls in (_ATTITUDE, _QUATERNION, _TARGET, *_POSITION_CLASSES)
+}
+_STATUSTEXT = mavlink.MAVLink_statustext_message
+STATUSTEXT_CHARS = 50  #: STATUSTEXT.text: char[50]
 _SETPOINT = mavlink.MAVLink_set_attitude_target_message
 _SETPOINT_ID = mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET  # 82
 _SETPOINT_SIZE = _SETPOINT.unpacker.size  # 39
@@ -103,6 +124,100 @@ class Setpoint(NamedTuple):
 #: pymavlink's MAVLink 2 dialect per flavour. ``common`` alone imports in about half the time of ``ardupilotmega``
 #: (10-25 ms less at every start of the mock).
 DIALECTS = {PX4: "pymavlink.dialects.v20.common", ARDUPILOT: "pymavlink.dialects.v20.ardupilotmega"}
+
+
+def _int(x: float, bits: int, signed: bool = True) -> int:
+    """A float converted to a C integer of ``bits`` bits as the autopilots' C++ does it: truncated towards zero,
+    then held in the type's range (NaN: 0)."""
+    if x != x:
+        return 0
+    lo, hi = (-(1 << (bits - 1)), (1 << (bits - 1)) - 1) if signed else (0, (1 << bits) - 1)
+    return min(max(int(x), lo), hi)
+
+
+def position_fields(v: MockVehicle, msg_id: int) -> tuple | None:
+    """The payload of a height or flight-phase message (``POSITION_STREAMS``) in wire order, as the flavour fills
+    it (common.xml's units: m, m/s, degE7, mm, cm/s, cdeg, deg, %); None when the flavour sends none now.
+
+    - LOCAL_POSITION_NED: NED from home [m, m/s]. ArduPilot sends it only with a position estimate
+      (``GCS_MAVLINK::send_local_position``); PX4 always (without one x, y and their speeds are 0: the estimator's
+      horizontal dead reckoning; z is the barometer's).
+    - GLOBAL_POSITION_INT: PX4 only with a position estimate (the stream needs vehicle_global_position);
+      ArduPilot always (stale: 0, 0 and alt 0 without one, relative_alt from the barometer). lat/lon [degE7],
+      alt AMSL [mm], relative_alt above home [mm], speeds [cm/s], hdg [cdeg].
+    - ALTITUDE (PX4; ArduPilot refuses the stream): monotonic and AMSL [m] (the barometer's, exact here), local and
+      relative = height above home, terrain 0 (flat ground), bottom_clearance: the range sensor of SIH (0..100 m),
+      else NaN.
+    - EXTENDED_SYS_STATE: vtol_state (PX4 UNDEFINED for a multicopter, ArduPilot Copter MC), landed_state.
+    - VFR_HUD: airspeed (PX4 NaN without an airspeed sensor; ArduPilot its estimate, |v| without wind), ground
+      speed, alt AMSL, climb, heading [deg], throttle [%]."""
+    nav = v.navigation
+    px4 = v.flavor == PX4
+    if msg_id == MSG_EXTENDED_SYS_STATE:
+        return v.autopilot.vtol_state, v.landed_state
+    n, e, d = nav.position_ned_m
+    vn, ve, vd = nav.velocity_ned_m_s
+    if msg_id == MSG_LOCAL_POSITION_NED:
+        if not nav.valid and not px4:
+            return None
+        return v.time_boot_ms, n, e, d, vn, ve, vd
+    home = HOMES[v.flavor]
+    heading_deg = math.degrees(nav.heading_rad)
+    yaw_sensor = _int(math.degrees(math.remainder(nav.heading_rad, 2.0 * math.pi)) * 100.0, 32)
+    if yaw_sensor < 0:
+        yaw_sensor += 36000
+    if msg_id == MSG_GLOBAL_POSITION_INT:
+        if px4:
+            if not nav.valid:
+                return None
+            lat, lon = _int(nav.lat_deg * 1e7, 32), _int(nav.lon_deg * 1e7, 32)
+            alt, rel = _int(nav.alt_amsl_m * 1000.0, 32), _int((nav.alt_amsl_m - home.alt_m) * 1000.0, 32)
+            hdg = _int(heading_deg * 100.0, 16, signed=False)
+        else:
+            lat = round(nav.lat_deg * 1e7) if nav.valid else 0
+            lon = round(nav.lon_deg * 1e7) if nav.valid else 0
+            alt = _int(nav.alt_amsl_m * 100.0, 32) * 10 if nav.valid else 0
+            rel = _int(nav.height_m * 1000.0, 32)
+            hdg = yaw_sensor
+        vel = (_int(vn * 100.0, 16), _int(ve * 100.0, 16), _int(vd * 100.0, 16))
+        return v.time_boot_ms, lat, lon, alt, rel, *vel, hdg
+    if msg_id == MSG_ALTITUDE:
+        h = nav.height_m
+        clearance = h if 0.0 <= h <= SIH_DISTSNSR_MAX_M else math.nan
+        t_us = round((v.step_index - v._boot_step) * v.dt_s * 1e6)
+        return t_us, nav.alt_amsl_m, nav.alt_amsl_m, h, h, 0.0, clearance
+    if msg_id == MSG_VFR_HUD:
+        throttle = v.autopilot.hud_throttle(v)
+        if px4:
+            return (
+                math.nan,
+                nav.groundspeed_m_s,
+                nav.alt_amsl_m,
+                nav.climb_m_s,
+                _int(heading_deg, 16),
+                _int(100.0 * throttle, 16, signed=False),
+            )
+        airspeed = math.sqrt(vn * vn + ve * ve + vd * vd)
+        alt = nav.alt_amsl_m if nav.valid else 0.0
+        return (
+            airspeed,
+            nav.groundspeed_m_s,
+            alt,
+            nav.climb_m_s,
+            (yaw_sensor // 100) % 360,
+            abs(_int(throttle * 100.0, 16)),
+        )
+    return None
+
+
+#: SIH_DISTSNSR_MAX: the range of SIH's simulated downward distance sensor [m] (sih_params.c)
+SIH_DISTSNSR_MAX_M = 100.0
+
+
+def statustext_chunks(text: str) -> list[str]:
+    """A STATUSTEXT's text in chunks of 50 characters, as both autopilots split a longer one (the last chunk
+    NUL-padded on the wire)."""
+    return [text[i : i + STATUSTEXT_CHARS] for i in range(0, max(len(text), 1), STATUSTEXT_CHARS)]
 
 
 def param_to_wire(flavor: str, value: float, param_type: int) -> float:
@@ -141,6 +256,9 @@ class Codec:
             MSG_ATTITUDE_TARGET: self.attitude_target,
             MSG_AUTOPILOT_VERSION: self.autopilot_version,
         }
+        for msg_id in POSITION_STREAMS:
+            self._builders[msg_id] = self._position_builder(msg_id)
+        self._statustext_id = 0
 
     def decode(self, data: bytes) -> list[Any]:
         """The messages in one datagram (bad bytes are skipped)."""
@@ -201,6 +319,9 @@ class Codec:
             return None if msg is None else self.pack(msg)
         if msg_id == MSG_ATTITUDE:
             return self.attitude_frame(v)
+        if msg_id in _POSITION_CLASS:
+            fields = position_fields(v, msg_id)
+            return None if fields is None else self._frame(msg_id, *fields)
         w = v.measured.body_rates_rad_s.tolist()
         if msg_id == MSG_ATTITUDE_QUATERNION:  # repr_offset_q (an extension) zero: trimmed off the wire
             return self._frame(msg_id, v.time_boot_ms, *euler_to_quaternion(v.measured.euler_rad).tolist(), *w, *_ZERO4)
@@ -278,6 +399,32 @@ class Codec:
         """The message ``msg_id`` of the vehicle's state, or None if not one the mock can send."""
         build = self._builders.get(msg_id)
         return None if build is None else build(v)
+
+    def _position_builder(self, msg_id: int):
+        """The pymavlink message of a height or flight-phase stream (``position_fields``), or None."""
+        cls = _POSITION_CLASS[msg_id]
+
+        def build(v: MockVehicle) -> Any:
+            fields = position_fields(v, msg_id)
+            if fields is None:
+                return None
+            return cls(**dict(zip(cls.ordered_fieldnames, fields)))
+
+        return build
+
+    def statustexts(self, v: MockVehicle) -> list[Any]:
+        """The STATUSTEXT messages of the texts the vehicle queued (taken from it), each split in chunks of 50
+        characters with one id per text and chunk_seq counting the chunks, as PX4 sends them (ArduPilot's id is 0
+        for a text of one chunk)."""
+        out = []
+        queued, v.statustexts = v.statustexts, []
+        for severity, text in queued:
+            chunks = statustext_chunks(text)
+            ident = self._statustext_id if (v.flavor == PX4 or len(chunks) > 1) else 0
+            self._statustext_id = (self._statustext_id + 1) % 65536
+            for k, chunk in enumerate(chunks):
+                out.append(self.mav.statustext_encode(severity, chunk.encode("utf-8"), ident, k))
+        return out
 
     def autopilot_version(self, v: MockVehicle) -> Any:
         caps, version, uid = FLAVOR_CAPABILITIES[v.flavor], FLIGHT_SW_VERSION[v.flavor], self.sysid

@@ -452,7 +452,8 @@ def test_ardupilot_mode_taken_before_a_heartbeat_showed_guided_stops_at_once(tmp
 
 class SetpointGate(threading.Thread):
     """A UDP relay between the client and the mock that holds back the client's SET_ATTITUDE_TARGET until its
-    first DO_SET_MODE has passed: the PX4 mock then refuses OFFBOARD by its own rule (no setpoint within 0.5 s:
+    first DO_SET_MODE has passed: the PX4 mock, armed (``--armed``: disarmed, PX4 v1.17 takes any mode change as
+    the pilot's intention), then refuses OFFBOARD by its own rule (no setpoint within COM_OF_LOSS_T:
     TEMPORARILY_REJECTED), and the setpoints that follow make the retry acceptable. (The mock has no option to
     refuse the first N mode changes.)"""
 
@@ -506,12 +507,10 @@ def test_px4_temporarily_rejected_offboard_is_retried_and_flies(tmp_path):
     client = OffboardClient("udpin:127.0.0.1:0", settings).open()
     gate = SetpointGate(client.local_address()[1])
     gate.start()
-    proc, _ = start_mock("px4", gate.mock_side_port)
+    proc, _ = start_mock("px4", gate.mock_side_port, "--armed")
     log = tmp_path / "flight.tlog"
     try:
-        result = client.fly(
-            build_law(cfg), ReferenceSignal(cfg["scenario"]["reference_deg"]), 1.0, arm=True, log_path=log
-        )
+        result = client.fly(build_law(cfg), ReferenceSignal(cfg["scenario"]["reference_deg"]), 1.0, log_path=log)
     finally:
         client.close()
         line = mock_process.stop(proc)

@@ -21,7 +21,9 @@ from pymavlink import mavutil
 from funnelpilot.config import load_config
 from sitl_mock.protocol import (
     MAV_RESULT_ACCEPTED,
+    MAV_RESULT_DENIED,
     MAV_RESULT_TEMPORARILY_REJECTED,
+    MAV_RESULT_UNSUPPORTED,
     MSG_ATTITUDE,
     MSG_ATTITUDE_QUATERNION,
 )
@@ -68,8 +70,8 @@ def test_settings_from_demo_config(demo_cfg):
 def test_px4_offboard_rules_and_loss_failsafe(demo_cfg):
     v = make_vehicle(demo_cfg, PX4)
     assert v.custom_mode == POSCTL and not v.armed
-    assert v.command(176, (1, 6, 0)) == MAV_RESULT_TEMPORARILY_REJECTED  # no setpoint yet
     assert v.command(400, (1, 0)) == MAV_RESULT_ACCEPTED and v.armed
+    assert v.command(176, (1, 6, 0)) == MAV_RESULT_TEMPORARILY_REJECTED  # armed, no setpoint yet
     assert v.base_mode & 128 and v.base_mode & 1
     assert v.set_attitude_target(RATES_ONLY, [1, 0, 0, 0], [0.5, 0, 0], 0.5) is False  # stored, not flown yet
     run_for(v, 0.2)
@@ -156,7 +158,8 @@ def test_streams_per_flavor(demo_cfg):
     assert ap.set_message_interval(MSG_ATTITUDE, -1) == MAV_RESULT_ACCEPTED
     assert ap.lockstep_message == MSG_ATTITUDE_QUATERNION  # MAVSDK-style clients read the quaternion
     assert ap.set_message_interval(MSG_ATTITUDE_QUATERNION, -1) == MAV_RESULT_ACCEPTED and not ap.attitude_streaming
-    assert ap.set_message_interval(33, 1000) != MAV_RESULT_ACCEPTED  # GLOBAL_POSITION_INT: not simulated
+    assert ap.set_message_interval(141, 100_000) == MAV_RESULT_DENIED  # ALTITUDE: no ap_message (ArduPilot)
+    assert ap.set_message_interval(147, 1000) == MAV_RESULT_UNSUPPORTED  # BATTERY_STATUS: not simulated
 
 
 def test_noise_latency_and_loss_are_seeded(demo_cfg):
@@ -293,7 +296,7 @@ def test_heartbeat_arming_and_params(mock, flavor, autopilot, custom_mode, force
 
 
 def test_px4_offboard_needs_one_setpoint(mock):
-    m = mock(PX4)
+    m = mock(PX4, "--armed")  # armed: disarmed, PX4 takes OFFBOARD as the intention (docs/mock.md)
     assert m.command(176, 1, 6).result == 1  # MAV_RESULT_TEMPORARILY_REJECTED
     m.setpoint((0.0, 0.0, 0.0))
     time.sleep(0.01)  # as MAVSDK: the mode change ~10 ms after the first setpoint

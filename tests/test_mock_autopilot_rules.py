@@ -137,7 +137,7 @@ def test_px4_offboard_is_offered_while_a_setpoint_is_within_com_of_loss_t(demo_c
 def test_px4_offboard_accepted_0_7_s_after_a_setpoint_then_lost_after_1_s(mock):
     """Realtime at 4x: OFFBOARD 0.7-0.8 s after the one setpoint is accepted; with no more setpoints the offboard
     failsafe leaves it 1 s after that setpoint, and OFFBOARD is refused from then on."""
-    m = mock(PX4, "--speed", "4", clock="--realtime")
+    m = mock(PX4, "--speed", "4", "--armed", clock="--realtime")  # armed: disarmed, no failsafe acts
     m.setpoint()
     t0 = m.recv("ATTITUDE").time_boot_ms  # within a few ms of the setpoint's arrival
     m.recv("ATTITUDE", timeout=3.0, cond=lambda a: a.time_boot_ms >= t0 + 700)
@@ -191,14 +191,14 @@ def test_px4_com_obl_rc_act_over_the_wire(mock):
 
 
 def test_px4_mode_changes_are_answered_as_commander_does(mock):
-    m = mock(PX4)
+    m = mock(PX4, "--armed")  # armed: disarmed, every mode is taken as the pilot's intention (UserModeIntention)
 
     def mode_now() -> int:
         return m.recv("HEARTBEAT").custom_mode
 
     assert m.command(176, 1, 4, 7).result == TEMPORARILY_REJECTED  # an AUTO sub mode Commander does not handle
     assert m.command(176, 1, 4, 1).result == TEMPORARILY_REJECTED  # AUTO.READY: not a mode to switch to
-    assert m.command(176, 1, 6).result == TEMPORARILY_REJECTED  # OFFBOARD without a setpoint
+    assert m.command(176, 1, 6).result == TEMPORARILY_REJECTED  # OFFBOARD without a setpoint (armed)
     assert mode_now() == POSCTL
     assert m.command(176, 1, 9).result == 0 and mode_now() == POSCTL  # a main mode it does not handle: ignored
     assert m.command(176, 1, 4).result == 0 and mode_now() == AUTO_MISSION  # AUTO, sub 0: MISSION

@@ -222,6 +222,10 @@ def test_signing_over_the_wire(tmp_path):
             spoofers.append(spoof)
         for spoof in spoofers:
             assert spoof.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.5) is None
+        # the second of telemetry sent meanwhile (PX4's onboard streams, ~265 datagrams) fills a default UDP receive
+        # buffer: read it first, or the ACK would find the buffer full
+        while conn.recv_match(blocking=False) is not None:
+            pass
         conn.mav.command_long_send(1, 1, ARM, 0, 1, 0, 0, 0, 0, 0, 0)
         ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=3)
         assert ack is not None and ack.result == 0

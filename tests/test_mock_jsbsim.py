@@ -50,31 +50,42 @@ def offboard(v: MockVehicle, rates_of_t, thrust: float, seconds: float) -> list:
     return records
 
 
+#: Lift-off after arming on the ground at 1 s with thrust 0.5 in the offboard mode: PX4 flies the thrust at once
+#: (its motors' and rotors' spin-up only); ArduPilot's motors wait ARMING_DELAY_SEC (2 s), spool up to
+#: THROTTLE_UNLIMITED (MOT_SPOOL_TIME 0.5 s) and raise the throttle ceiling (docs/mock.md)
+LIFT_OFF_S = {PX4: (1.05, 1.6), ARDUPILOT: (3.5, 4.4)}
+
+
 @pytest.mark.parametrize("flavor", [PX4, ARDUPILOT])
 def test_a_flight_from_the_ground_lifts_off_falls_when_disarmed_and_rests_again(flavor):
-    """Resting disarmed on the ground at home; armed, the autopilot's own mode flies its hover thrust (0.5, above the
-    F450's 0.416) and the motors spin up from rest (no spin-up at arming on the ground) until it lifts off; disarmed
-    in the air it falls, and it comes to rest on the ground again."""
+    """Resting disarmed on the ground at home; armed, the offboard mode's thrust 0.5 (above the F450's 0.416) spins
+    the motors up from rest (no spin-up at arming on the ground) until it lifts off; disarmed in the air (forced:
+    both refuse a disarm while flying) it falls, and it comes to rest on the ground again."""
     v = vehicle(config(disturbance=None), flavor)
     assert not v.armed and v.translation.on_ground and v.translation.position_ned_m == (0.0, 0.0, 0.0)
     for _ in range(250):
         v.step()
     assert v.translation.on_ground and np.abs(v.translation.position_ned_m).max() < 1e-6
     assert v.arm_disarm(1.0) == 0 and v.plant.motors == (0.0,) * 4  # the plant refused the spin-up
+    low, high = LIFT_OFF_S[flavor]
     lift_off = None
-    for _ in range(500):
+    for k in range(round((high + 0.4 - v.t_s) / v.dt_s)):
+        v.set_attitude_target(RATES_ONLY, (1.0, 0.0, 0.0, 0.0), np.zeros(3), 0.5)
+        if k == 1:
+            assert v.set_custom_mode(OFFBOARD[flavor]) == 0 and v.in_offboard
         v.step()
         lift_off = lift_off or (None if v.translation.on_ground else v.t_s)
-    assert lift_off is not None and 1.05 < lift_off < 1.6  # 0.05-0.6 s of spin-up after arming at 1 s
-    assert v.translation.position_ned_m[2] < -2.0 and v.translation.velocity_ned_m_s[2] < -2.0
-    assert v.arm_disarm(0.0) == 0
+    assert lift_off is not None and low < lift_off < high, lift_off
+    assert v.translation.position_ned_m[2] < -0.5 and v.translation.velocity_ned_m_s[2] < -1.0
+    assert v.arm_disarm(0.0) != 0 and v.armed  # not while flying
+    assert v.arm_disarm(0.0, 21196.0) == 0 and not v.armed
     falling = []
     for _ in range(1500):
         v.step()
         falling.append(v.translation)
     assert max(tr.accel_ned_m_s2[2] for tr in falling[50:150]) == pytest.approx(G, abs=0.2)  # the rotors ran down
     touch_down = next(i for i, tr in enumerate(falling) if tr.on_ground)
-    assert falling[touch_down].velocity_ned_m_s[2] > 5.0  # a fall, not a landing
+    assert falling[touch_down].velocity_ned_m_s[2] > 2.0  # a fall, not a landing
     assert falling[-1].on_ground and np.abs(falling[-1].velocity_ned_m_s).max() < 0.01  # at rest again
 
 

@@ -104,6 +104,7 @@ class Px4Control:
         self.sat_pos = [False, False, False]
         self.sat_neg = [False, False, False]
         self.tick = 0
+        self.landed = False  #: the land detector's landed or maybe landed: the integrators hold (``update(landed)``)
         self.rate_sp = (0.0, 0.0, 0.0)  #: the rate setpoint flown [rad/s]
         self.torque_sp = (0.0, 0.0, 0.0)
         for f in self.gyro_filters:
@@ -149,9 +150,12 @@ class Px4Control:
 
     def _axis(self, i: int, e: float, sp: float, accel: float) -> float:
         """One axis of ``RateControl::update``: the torque from the integrator before this tick, then the
-        integrator's update (anti-windup, i-factor, clip; a non-finite candidate is not taken)."""
+        integrator's update (anti-windup, i-factor, clip; a non-finite candidate is not taken; none while landed
+        or maybe landed)."""
         integ = self.integral[i]
         t = self.kp[i] * e + integ - self.kd[i] * accel + self.kff[i] * sp
+        if self.landed:
+            return t if t - t == 0.0 else 0.0
         if self.sat_pos[i] and e > 0.0 or self.sat_neg[i] and e < 0.0:
             e = 0.0
         q = e / I_FACTOR_RATE_RAD_S

@@ -305,6 +305,15 @@ SCHEMA: dict[str, dict[str, Any]] = {
             "docs/mock.md)",
             choices=("rigid-body", "jsbsim-f450"),
         ),
+        "position_estimate_after_s": Param(
+            "float",
+            0.0,
+            "s",
+            "sim time since boot from which the autopilot has a position estimate (null: never, as without GPS: no "
+            "LOCAL_POSITION_NED on ArduPilot, the position modes refused)",
+            low=0.0,
+            nullable=True,
+        ),
         "rig_height_m": Param(
             "float",
             10.0,
