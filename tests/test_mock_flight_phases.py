@@ -53,8 +53,15 @@ class Flight:
             v.step()
             tr = v.translation
             self.samples.append(
-                Sample(v.t_s, -tr.position_ned_m[2], tr.velocity_ned_m_s[2], v.landed_state, v.armed, v.custom_mode,
-                       tr.on_ground)  # fmt: skip
+                Sample(
+                    v.t_s,
+                    -tr.position_ned_m[2],
+                    tr.velocity_ned_m_s[2],
+                    v.landed_state,
+                    v.armed,
+                    v.custom_mode,
+                    tr.on_ground,
+                )
             )
             self.texts += [(v.t_s, text.strip()) for _, text in v.statustexts]
             v.statustexts.clear()
