@@ -235,6 +235,7 @@ class JsbsimF450:
         self.motors = (0.0, 0.0, 0.0, 0.0)
         self._home_ne_ft = (0.0, 0.0)
         self._rest_agl_ft = 0.0
+        self._translation: Translation | None = None
         self._start(settings)
         self.mass_kg = fdm["inertia/mass-slugs"] * 14.593902937206364  #: [kg]
         self.inertia_kg_m2 = tuple(fdm[f"inertia/i{a}{a}-slugs_ft2"] * SLUGFT2 for a in "xyz")  #: diagonal [kg m^2]
@@ -365,14 +366,25 @@ class JsbsimF450:
     # ------------------------------------------------------------------ reading JSBSim
 
     def _read(self) -> None:
-        """The state, the translation and the next record's start values, from JSBSim's properties."""
+        """The state and the next record's start values, from JSBSim's properties (the translation is read when
+        asked: ``translation``)."""
         phi, theta, psi, p, q, r, pd, qd, rd, ml, mm, mn = [f() for f in self._attitude_reads]
-        n, e, h, vn, ve, vd, u, v, w, ud, vd_, wd, wow, fx, fy, fz = [f() for f in self._translation_reads]
         if psi > math.pi:
             psi -= TWO_PI
         self.state = VehicleState(np.array((phi, theta, psi)), np.array((p, q, r)))
         #: at the next step's start: the rotors' moment [N m], omega_dot [rad/s^2], the disturbance in effect [N m]
         self._record = (np.array((ml * LBFT, mm * LBFT, mn * LBFT)), np.array((pd, qd, rd)), self._applied)
+        self._translation = None
+
+    @property
+    def translation(self) -> Translation:
+        """Where the vehicle is after the last step (``sitl_mock.plants.Translation``), from JSBSim's properties
+        (read at the first call after a step, then kept)."""
+        if self._translation is not None:
+            return self._translation
+        n, e, h, vn, ve, vd, u, v, w, ud, vd_, wd, wow, fx, fy, fz = [f() for f in self._translation_reads]
+        phi, theta, psi = self.state.euler_rad.tolist()
+        p, q, r = self.state.body_rates_rad_s.tolist()
         # the kinematic acceleration in NED: R(Theta) (d/dt of the body velocity + omega x v)
         ax, ay, az = ud + q * w - r * v, vd_ + r * u - p * w, wd + p * v - q * u
         sf, cf, st, ct = math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta)
@@ -381,12 +393,13 @@ class JsbsimF450:
         a_e = ct * ss * ax + (sf * st * ss + cf * cs) * ay + (cf * st * ss - sf * cs) * az
         a_d = -st * ax + sf * ct * ay + cf * ct * az
         home_n, home_e = self._home_ne_ft
-        self.translation = Translation(
+        self._translation = Translation(
             ((n - home_n) * FT, (e - home_e) * FT, (self._rest_agl_ft - h) * FT),
             (vn * FT, ve * FT, vd * FT),
             (a_n * FT, a_e * FT, a_d * FT),
             wow != 0.0 or fx != 0.0 or fy != 0.0 or fz != 0.0,
         )
+        return self._translation
 
     def hover_command(self) -> float:
         """The motor command [0..1] at which the four rotors hold the body's weight, level and still: a bisection
