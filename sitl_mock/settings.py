@@ -2,7 +2,8 @@
 
 Only the keys that describe the plant and the simulated autopilot are used: ``scenario.{dt_s, disturbance_kind,
 disturbance | disturbance_deg_s2, initial_attitude_deg, initial_body_rates_deg_s}``, ``plant.*``,
-``mock.*`` and ``offboard.{rate_limit_deg_s, hover_thrust}``. Everything here is pure.
+``mock.*`` (``mock.plant`` and its keys among them) and ``offboard.{rate_limit_deg_s, hover_thrust}``. Everything
+here is pure.
 """
 
 from __future__ import annotations
