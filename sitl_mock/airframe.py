@@ -125,8 +125,9 @@ class Airframe:
         s = self.gyro_noise_rad_s
         return (w0 + s[0] * n0, w1 + s[1] * n1, w2 + s[2] * n2)
 
-    def prepare(self, t_s: float, dt_s: float, state: VehicleState) -> None:
-        """Work of the next step that does not depend on the client: d/J within it (``prepare_disturbance``)."""
+    def prepare(self, t_s: float, dt_s: float, state: VehicleState, motor_sp: tuple | None = None) -> None:
+        """Work of the next step that does not depend on the client: d/J within it (``prepare_disturbance``); the
+        step gives the same result without it."""
         self.body.prepare_disturbance(t_s, dt_s, state.body_rates_rad_s)
 
     def truth(self, t_s, euler_rad, body_rates_rad_s, torque_nm, body_accel_rad_s2, disturbance_nm) -> tuple:

@@ -476,9 +476,12 @@ class MockVehicle:
             self._reported = state
 
     def prepare_step(self) -> None:
-        """Work of the next ``step`` that does not depend on the client (the disturbance within the step); call it
-        while waiting for a setpoint. Optional: ``step`` gives the same result without it."""
-        self.plant.prepare(self.t_s, self.dt_s, self.state)  # the rigid body: d/J within the step
+        """Work of the next ``step`` that does not depend on the client, ``Plant.prepare`` (the rigid body: the
+        disturbance within the step; JSBSim: the step itself); call it while waiting for a setpoint. Optional: on
+        the rigid body ``step`` gives the same result without it; on JSBSim too, unless arming, disarming or a
+        reboot comes between: that acts from the step after."""
+        # the rigid body: d/J within the step; JSBSim: the step itself (the commands held, or disarmed)
+        self.plant.prepare(self.t_s, self.dt_s, self.state, self._held[0] if self.armed else None)
 
     def due_messages(self) -> list[int]:
         """Message ids due at the current step (HEARTBEAT and SYS_STATUS at 1 Hz sim time, then the streams)."""

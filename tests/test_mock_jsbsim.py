@@ -162,3 +162,18 @@ def test_both_flavours_fly_the_jsbsim_plant_over_udp_in_lockstep(mock, flavor, t
     delta = np.array([[float(r[f"delta_{a}_rad_s2"]) for a in ("roll", "pitch", "yaw")] for r in rows])
     d = np.array([[float(r[f"d_{a}_nm"]) for a in "xyz"] for r in rows])
     assert np.isfinite(delta).all() and np.isfinite(d).all() and np.abs(d[:, 1]).max() > 0.05  # the demo's d_y
+
+
+def test_arming_while_the_step_is_computed_ahead_acts_from_the_step_after(hover):
+    """JSBSim's step cannot be undone: prepared while the mock waits (disarmed: the ESCs at 0), it is the step
+    flown even when an arming comes before it; the motors spin up from the next step on."""
+    cfg = config(disturbance=None)
+    v, w = (vehicle(cfg, PX4, start="air", hover_thrust=hover) for _ in range(2))
+    v.prepare_step()
+    for x in (v, w):
+        assert x.arm_disarm(1.0) == 0
+    v.step(), w.step()
+    assert v.translation.velocity_ned_m_s[2] == pytest.approx(G * v.dt_s, rel=0.01)  # it fell for that step
+    assert abs(w.translation.velocity_ned_m_s[2]) < 1e-4
+    v.step(), w.step()
+    assert v.plant.motors == w.plant.motors == pytest.approx((hover,) * 4, abs=0.02)

@@ -159,3 +159,17 @@ def test_the_motor_order_is_the_autopilots_on_both_frames(hover, frame, axis):
     assert peak > math.radians(10.0) and rates[:, axis].argmax() < round(0.3 / DT)  # up while the column is +
     assert abs(rates[-1, axis]) < 0.2 * peak  # and back while it is -
     assert np.abs(np.delete(rates, axis, axis=1)).max() < 0.02 * peak  # that axis only
+
+
+def test_a_step_computed_ahead_is_the_step(hover):
+    """``prepare`` flies the next step while the mock waits for its client: ``step`` then takes it, the same to the
+    bit as a step computed then; until it does, the state and the translation are those of now."""
+    plants = [in_air(hover), in_air(hover)]
+    for k in range(50):
+        t, u = k * DT, (hover + 0.01 * math.sin(k), hover, hover, hover)
+        before = plants[1].translation
+        plants[1].prepare(t, DT, plants[1].state, u)
+        assert plants[1].translation is before
+        a, b = (p.step(p.state, u, t, DT) for p in plants)
+        assert np.array_equal(a.state.euler_rad, b.state.euler_rad) and np.array_equal(a.torque_nm, b.torque_nm)
+        assert plants[0].translation == plants[1].translation

@@ -87,9 +87,11 @@ class Plant(Protocol):
         """What the autopilot's gyro reads of ``state`` [rad/s] (body rates plus the plant's sensor noise)."""
         ...
 
-    def prepare(self, t_s: float, dt_s: float, state: VehicleState) -> None:
-        """Work of the next step that does not depend on the client, done while the mock waits for it (optional:
-        the step gives the same result without it)."""
+    def prepare(self, t_s: float, dt_s: float, state: VehicleState, motor_sp: tuple | None = None) -> None:
+        """Work of the next step that does not depend on the client, done while the mock waits for it; ``motor_sp``
+        the commands held for it (None: disarmed). Optional: the rigid body's step gives the same result without
+        it; an outside plant may compute the step itself ahead, then a command that changes the motors before the
+        step acts from the step after."""
         ...
 
     def truth(self, t_s, euler_rad, body_rates_rad_s, torque_nm, body_accel_rad_s2, disturbance_nm) -> tuple:

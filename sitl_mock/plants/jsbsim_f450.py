@@ -67,6 +67,7 @@ NAME = "F450-funnelpilot"
 ESC_INPUTS = ("fcs/cmdEscFR_nd", "fcs/cmdEscAL_nd", "fcs/cmdEscFL_nd", "fcs/cmdEscAR_nd")
 
 _SQRT_HALF = math.sqrt(0.5)
+_STOPPED = (0.0, 0.0, 0.0, 0.0)
 
 
 def rotor_layout(frame: str, arm_m: float) -> tuple[tuple[float, float], ...]:
@@ -236,6 +237,7 @@ class JsbsimF450:
         self._home_ne_ft = (0.0, 0.0)
         self._rest_agl_ft = 0.0
         self._translation: Translation | None = None
+        self._ahead: tuple | None = None  #: the step ``prepare`` computed: (t [s], motor outputs, ``Step``)
         self._start(settings)
         self.mass_kg = fdm["inertia/mass-slugs"] * 14.593902937206364  #: [kg]
         self.inertia_kg_m2 = tuple(fdm[f"inertia/i{a}{a}-slugs_ft2"] * SLUGFT2 for a in "xyz")  #: diagonal [kg m^2]
@@ -282,7 +284,7 @@ class JsbsimF450:
             )
             self._home_ne_ft = (fdm["position/from-start-neu-n-ft"], fdm["position/from-start-neu-e-ft"])
         self._fresh = True  #: no step since the initial conditions (``spin_at`` may set them again)
-        self._read()
+        self._publish()
 
     # ------------------------------------------------------------------ the contract
 
@@ -304,20 +306,55 @@ class JsbsimF450:
             self._initial_conditions(
                 self._rest_agl_ft * FT + s.rig_height_m, s.initial_attitude_rad, s.initial_body_rates_rad_s
             )
-        self.motors = (u, u, u, u)
-        self._read()
+            self._publish()
+        self.motors = (u, u, u, u)  # the body did not move: the state is as it was
         return True
 
     def step(self, state: VehicleState, motor_sp: tuple, t_s: float, dt_s: float) -> Step:
         """One physics step of ``dt_s`` [s] from ``t_s`` flying the motor commands ``motor_sp`` (four, clipped to
-        [0, 1] by the ESCs); ``state`` is not used (the plant has its own). The record's values are at ``t_s``."""
+        [0, 1] by the ESCs); ``state`` is not used (the plant has its own). The record's values are at ``t_s``.
+        The step ``prepare`` computed ahead for ``t_s``, if any, is the one taken (with the commands it flew)."""
+        ahead, self._ahead = self._ahead, None
+        if ahead is None:
+            motors, step = self._clip(motor_sp), self._advance(motor_sp, t_s, dt_s)
+        elif ahead[0] == t_s:
+            _, motors, step = ahead
+        else:
+            raise RuntimeError(f"the JSBSim plant computed the step at t={ahead[0]} s ahead, asked for t={t_s} s")
+        self.motors, self.state, self._translation = motors, step.state, None
+        return step
+
+    def rest(self, state: VehicleState, t_s: float, dt_s: float) -> Step:
+        """A disarmed step: the ESCs at 0 (the rotors run down against their drag), the body free (it rests on the
+        ground, or falls)."""
+        return self.step(state, _STOPPED, t_s, dt_s)
+
+    def prepare(self, t_s: float, dt_s: float, state: VehicleState, motor_sp: tuple | None = None) -> None:
+        """The next step computed ahead, while the mock waits for its client: it flies ``motor_sp`` (the commands
+        held since the last control tick; None: disarmed, the ESCs at 0), whatever happens before ``step`` takes
+        it (JSBSim's step cannot be undone: a command that changes the motors meanwhile, arming, disarming, a
+        reboot, acts from the step after). ``state`` and ``translation`` stay those of ``t_s`` until then."""
+        if self._ahead is not None:
+            return
+        self.translation  # noqa: B018 - read now: JSBSim's properties are the next step's once it ran
+        motor_sp = _STOPPED if motor_sp is None else motor_sp
+        self._ahead = (t_s, self._clip(motor_sp), self._advance(motor_sp, t_s, dt_s))
+
+    @staticmethod
+    def _clip(motor_sp: tuple) -> tuple[float, float, float, float]:
+        """The ESCs' outputs of four commands: each clipped to [0, 1]."""
+        u0, u1, u2, u3 = motor_sp
+        return (min(max(u0, 0.0), 1.0), min(max(u1, 0.0), 1.0), min(max(u2, 0.0), 1.0), min(max(u3, 0.0), 1.0))
+
+    def _advance(self, motor_sp: tuple, t_s: float, dt_s: float) -> Step:
+        """JSBSim's frames of one step: the ESC commands, the disturbance moment and the gust set, ``substeps``
+        frames run; the state reached and the values at the step's start."""
         if dt_s != self.dt_s:
             raise ValueError(f"the JSBSim plant steps {self.dt_s} s, asked for {dt_s} s")
         start = self._record
         esc = self._esc
         u0, u1, u2, u3 = motor_sp
         esc[0](u0), esc[1](u1), esc[2](u2), esc[3](u3)
-        self.motors = (min(max(u0, 0.0), 1.0), min(max(u1, 0.0), 1.0), min(max(u2, 0.0), 1.0), min(max(u3, 0.0), 1.0))
         t_act = t_s + self._lead_s
         if self._disturbance is not None:
             d = self._disturbance(t_act)
@@ -335,13 +372,7 @@ class JsbsimF450:
         for _ in range(self.substeps):
             run()
         self._fresh = False
-        self._read()
-        return Step(self.state, *start)
-
-    def rest(self, state: VehicleState, t_s: float, dt_s: float) -> Step:
-        """A disarmed step: the ESCs at 0 (the rotors run down against their drag), the body free (it rests on the
-        ground, or falls)."""
-        return self.step(state, (0.0, 0.0, 0.0, 0.0), t_s, dt_s)
+        return Step(self._read(), *start)
 
     def gyro(self, state: VehicleState) -> tuple[float, float, float]:
         """What the autopilot's gyro reads: the body rates [rad/s], plus noise when ``gyro_noise_deg_s`` is set."""
@@ -351,9 +382,6 @@ class JsbsimF450:
         n0, n1, n2 = self._noise.standard_normal(3).tolist()
         s = self.gyro_noise_rad_s
         return (w0 + s[0] * n0, w1 + s[1] * n1, w2 + s[2] * n2)
-
-    def prepare(self, t_s: float, dt_s: float, state: VehicleState) -> None:
-        """Nothing to do ahead: JSBSim's step cannot be computed and then undone."""
 
     def truth(self, t_s, euler_rad, body_rates_rad_s, torque_nm, body_accel_rad_s2, disturbance_nm) -> tuple:
         """The disturbance torque that acted [N m] (as recorded) and the true Delta of eq. (3) [rad/s^2] of states,
@@ -365,16 +393,19 @@ class JsbsimF450:
 
     # ------------------------------------------------------------------ reading JSBSim
 
-    def _read(self) -> None:
-        """The state and the next record's start values, from JSBSim's properties (the translation is read when
-        asked: ``translation``)."""
+    def _read(self) -> VehicleState:
+        """The state JSBSim reached, and the next record's start values, from its properties (the translation is
+        read when asked: ``translation``)."""
         phi, theta, psi, p, q, r, pd, qd, rd, ml, mm, mn = [f() for f in self._attitude_reads]
         if psi > math.pi:
             psi -= TWO_PI
-        self.state = VehicleState(np.array((phi, theta, psi)), np.array((p, q, r)))
         #: at the next step's start: the rotors' moment [N m], omega_dot [rad/s^2], the disturbance in effect [N m]
         self._record = (np.array((ml * LBFT, mm * LBFT, mn * LBFT)), np.array((pd, qd, rd)), self._applied)
-        self._translation = None
+        return VehicleState(np.array((phi, theta, psi)), np.array((p, q, r)))
+
+    def _publish(self) -> None:
+        """The state now is JSBSim's (after setting it up, not a step): read, the translation with it."""
+        self.state, self._translation = self._read(), None
 
     @property
     def translation(self) -> Translation:
@@ -415,9 +446,9 @@ class JsbsimF450:
                     set_u(mid)
                 for _ in range(round(SPIN_UP_S / fdm.get_delta_t())):
                     self._run()
-                self._read()
+                self._publish()
                 lo, hi = (lo, mid) if self.translation.accel_ned_m_s2[2] < 0.0 else (mid, hi)
         finally:
             fdm["simulation/models/FGPropagate/enabled"] = 1
-            self._read()
+            self._publish()
         return 0.5 * (lo + hi)
