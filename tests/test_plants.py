@@ -8,6 +8,7 @@ import sys
 import pytest
 
 from funnelpilot.config import ConfigError, load_config, validate
+from funnelpilot.cli import main as cli_main
 from sitl_mock.__main__ import main as mock_main
 from sitl_mock.plants import Translation, require
 from sitl_mock.settings import PX4, settings_from_config
@@ -60,3 +61,5 @@ def test_a_missing_jsbsim_names_the_extra_to_install(monkeypatch, capsys):
     assert mock_main(["--plant", "jsbsim-f450", "--bind", "127.0.0.1:0", "--target", "none"]) == 2
     err = capsys.readouterr().err
     assert "sitl_mock: error: --plant: jsbsim-f450 needs the 'jsbsim' package" in err and ".[plant]" in err
+    assert cli_main(["demo", "--plant", "jsbsim-f450"]) == 2  # before anything starts
+    assert "config error: --plant: jsbsim-f450 needs the 'jsbsim' package" in capsys.readouterr().err
