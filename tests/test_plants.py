@@ -7,8 +7,8 @@ import sys
 
 import pytest
 
-from funnelpilot.config import ConfigError, load_config, validate
 from funnelpilot.cli import main as cli_main
+from funnelpilot.config import ConfigError, load_config, validate
 from sitl_mock.__main__ import main as mock_main
 from sitl_mock.plants import Translation, require
 from sitl_mock.settings import PX4, settings_from_config
