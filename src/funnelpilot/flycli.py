@@ -105,6 +105,8 @@ def funnel_line(flight: dict[str, Any]) -> str:
 EXIT_USAGE = 2
 #: Exit status of a flight that did not end as planned.
 EXIT_FAILED = 1
+#: Exit status of a run interrupted (Ctrl-C, SIGTERM) before it flew (the shell's 128 + SIGINT).
+EXIT_INTERRUPTED = 130
 
 
 def seconds(text: str, *, zero: bool = False, infinite: bool = False) -> float:
@@ -391,6 +393,8 @@ def _demo(args: argparse.Namespace, cfg: dict[str, Any], duration: float) -> int
             print(f"wrote {len(paths)} figures to {args.plot}")
     if plot_error:
         print(f"funnelpilot demo: {plot_error}", file=sys.stderr)
+    if result.stop_reason is StopReason.INTERRUPTED and not result.engaged:
+        return EXIT_INTERRUPTED  # a Ctrl-C before control engaged: nothing was flown, and nothing failed
     return 0 if result.stop_reason in CLEAN_STOPS and result.engaged and not plot_error else 1
 
 
