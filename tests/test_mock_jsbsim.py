@@ -187,4 +187,6 @@ def test_arming_while_the_step_is_computed_ahead_acts_from_the_step_after(hover)
     assert v.translation.velocity_ned_m_s[2] == pytest.approx(G * v.dt_s, rel=0.01)  # it fell for that step
     assert abs(w.translation.velocity_ned_m_s[2]) < 1e-4
     v.step(), w.step()
-    assert v.plant.motors == w.plant.motors == pytest.approx((hover,) * 4, abs=0.02)
+    # both at hover (v's POSCTL height controller already answering the step it fell)
+    assert v.plant.motors == pytest.approx((hover,) * 4, abs=0.02)
+    assert w.plant.motors == pytest.approx((hover,) * 4, abs=0.02)

@@ -63,6 +63,20 @@ def test_px4_thrust_vector_attitude_and_tilt_limit():
     assert math.atan2(nose[1], nose[0]) == pytest.approx(0.3, abs=1e-6)  # the yaw setpoint kept
 
 
+@pytest.mark.parametrize("decouple", [True, False])
+def test_px4_the_idle_acceleration_on_the_ground_is_level_at_minimum_thrust_unless_coupled(decouple):
+    """mc_pos_control's "no thrust" setpoint on the ground (acceleration (0, 0, 100)): with MPC_ACC_DECOUPLE 1 (the
+    default) the body z axis is vertical and the collective MPC_THR_MIN; coupled, the specific force points down
+    and ``limitTilt``'s corner case leans it to MPC_TILTMAX to the north, as PX4 would."""
+    pc = PositionControl(PositionGains(decouple=decouple), 0.5)
+    pc.set_limits(0.12, 3.0, 1.5, math.radians(45.0))
+    thr = pc.update((0, 0, 0), (0, 0, 0), (0, 0, 0), (NAN, NAN, NAN), (NAN, NAN, NAN), (0.0, 0.0, 100.0), 0.004)
+    q, collective = thrust_to_attitude(thr, 0.0)
+    tilt = math.degrees(math.acos(qrotate(q, (0.0, 0.0, 1.0))[2]))
+    assert collective == pytest.approx(0.12)
+    assert tilt == pytest.approx(0.0 if decouple else 45.0, abs=1e-6)
+
+
 def test_px4_takeoff_handling_spools_up_then_ramps_the_climb_limit():
     tk = TakeoffHandling(spoolup_time_s=1.0, ramp_time_s=3.0, z_vel_p=4.0)
     assert tk.update_state(0.0, True, True, False) == SPOOLUP

@@ -249,7 +249,8 @@ class Px4Autopilot(Autopilot):
         self._taken_off = False
         self._auto_disarm = Hysteresis(False)
         self.flight.reset()
-        self.land = LandDetected(not (armed and (in_air or vehicle.on_rig)), True, True, False, False)
+        grounded = not (armed and (in_air or vehicle.on_rig))  # armed in the air: flying, no ground contact
+        self.land = LandDetected(grounded, grounded, grounded, False, False)
         self.detector = MulticopterLandDetector(self.detector.params)
         if armed:
             self._armed_t = vehicle.t_s

@@ -113,6 +113,7 @@ class Px4Flight:
             thr_max=p["MPC_THR_MAX"],
             tilt_max_air_rad=math.radians(p["MPC_TILTMAX_AIR"]),
             tilt_max_lnd_rad=math.radians(p["MPC_TILTMAX_LND"]),
+            decouple=p["MPC_ACC_DECOUPLE"] != 0,
         )
         if self._version < 0:
             self.pc = PositionControl(gains, p["MPC_THR_HOVER"])

@@ -88,6 +88,7 @@ def _position_params() -> tuple[Param, ...]:
         real("MPC_JERK_AUTO", 4.0, 1.0, 80.0, "m/s^3", f"{_POS}: jerk limit in the auto modes"),
         real("MPC_TILTMAX_AIR", 45.0, 20.0, 89.0, "deg", f"{_POS}: tilt limit in flight"),
         real("MPC_TILTMAX_LND", 12.0, 5.0, 89.0, "deg", f"{_POS}: tilt limit before the take-off is over"),
+        integer("MPC_ACC_DECOUPLE", 1, 0, 1, "", f"{_POS}: tilt from the horizontal acceleration only"),
         real("MPC_TKO_SPEED", 1.5, 1.0, 5.0, "m/s", f"{_POS}: take-off climb rate"),
         real("MPC_TKO_RAMP_T", 3.0, 0.0, 5.0, "s", f"{_POS}: take-off ramp time"),
         real("MPC_LAND_SPEED", 0.7, 0.6, 4.0, "m/s", f"{_POS}: landing descent rate (max: mock)"),

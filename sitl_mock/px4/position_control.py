@@ -4,10 +4,11 @@
   velocity setpoint (limited to MPC_XY_VEL_MAX and the up/down limits) -> velocity PID (MPC_XY_VEL_*_ACC,
   MPC_Z_VEL_*_ACC; the z integrator within +-g, held where the thrust is saturated; the horizontal anti-windup of
   ``_velocityControl``) -> acceleration -> thrust vector (``_accelerationControl``: the body z axis from the
-  acceleration and gravity, tilt limited to MPC_TILTMAX_AIR (MPC_TILTMAX_LND before the take-off is over), the
-  collective = (a_z hover / g - hover) / cos(tilt), at least the minimum thrust), the horizontal thrust limited
-  to what the collective leaves under MPC_THR_MAX; the attitude setpoint of that thrust at the yaw setpoint
-  (``ControlMath::thrustToAttitude``). A NaN setpoint component is not controlled (its feed-forward only).
+  horizontal acceleration and gravity (and the vertical acceleration if MPC_ACC_DECOUPLE is 0), tilt limited to
+  MPC_TILTMAX_AIR (MPC_TILTMAX_LND before the take-off is over), the collective = (a_z hover / g - hover) /
+  cos(tilt), at least the minimum thrust), the horizontal thrust limited to what the collective leaves under
+  MPC_THR_MAX; the attitude setpoint of that thrust at the yaw setpoint (``ControlMath::thrustToAttitude``). A NaN
+  setpoint component is not controlled (its feed-forward only).
 - ``TakeoffHandling`` (mc_pos_control/Takeoff/Takeoff.cpp): disarmed -> spool-up (COM_SPOOLUP_TIME after arming)
   -> ready for take-off -> ramp-up (when a take-off is wanted: the upward velocity limit rises from -g /
   MPC_Z_VEL_P_ACC to the take-off speed over MPC_TKO_RAMP_T) -> flight (until landed).
@@ -40,6 +41,7 @@ class PositionGains(NamedTuple):
     thr_max: float = 1.0  #: MPC_THR_MAX
     tilt_max_air_rad: float = math.radians(45.0)  #: MPC_TILTMAX_AIR
     tilt_max_lnd_rad: float = math.radians(12.0)  #: MPC_TILTMAX_LND
+    decouple: bool = True  #: MPC_ACC_DECOUPLE: the tilt from the horizontal acceleration alone (z taken as -g)
 
 
 def _nan(x: float) -> bool:
@@ -146,7 +148,8 @@ class PositionControl:
         return self.thr_sp
 
     def _acceleration_control(self, acc: list) -> tuple[float, float, float]:
-        body_z = [-acc[0], -acc[1], ONE_G - acc[2]]  # -(acc - g)
+        # the body z axis against the specific force: -g in z, plus the z acceleration unless decoupled
+        body_z = [-acc[0], -acc[1], ONE_G if self.gains.decouple else ONE_G - acc[2]]
         n = math.sqrt(sum(x * x for x in body_z))
         body_z = [x / n for x in body_z] if n > 0.0 else [0.0, 0.0, 1.0]
         body_z = _limit_tilt(body_z, self.tilt_max_rad)
