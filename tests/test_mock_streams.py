@@ -49,8 +49,8 @@ def sim_rates(m, wall_s: float, kinds: set) -> tuple[dict, dict]:
 
 
 def test_px4_streams_the_height_and_phase_messages_at_its_onboard_rates(mock):
-    m = mock(PX4, "--speed", "4", clock="--realtime")
-    rates, first = sim_rates(m, 1.5, set(PX4_ONBOARD_HZ))
+    m = mock(PX4, "--speed", "8", clock="--realtime")
+    rates, first = sim_rates(m, 0.8, set(PX4_ONBOARD_HZ))
     for kind, hz in PX4_ONBOARD_HZ.items():
         assert rates[kind] == pytest.approx(hz, rel=0.06), (kind, rates)
     # the rig: 10 m above home, disarmed (the land detector: landed)
@@ -69,8 +69,8 @@ def test_px4_streams_the_height_and_phase_messages_at_its_onboard_rates(mock):
     assert m.command(511, LPN, 20_000).result == 0 and m.command(511, ESS, 100_000).result == 0
     m.conn.mav.command_long_send(1, 1, 510, 0, LPN, 0, 0, 0, 0, 0, 0)
     assert m.recv("MESSAGE_INTERVAL", cond=lambda x: x.message_id == LPN).interval_us == 20_000
-    time.sleep(0.2)
-    rates, _ = sim_rates(m, 1.2, {"LOCAL_POSITION_NED", "EXTENDED_SYS_STATE"})
+    time.sleep(0.1)
+    rates, _ = sim_rates(m, 0.6, {"LOCAL_POSITION_NED", "EXTENDED_SYS_STATE"})
     assert rates["LOCAL_POSITION_NED"] == pytest.approx(50, rel=0.06)
     assert rates["EXTENDED_SYS_STATE"] == pytest.approx(10, rel=0.1)
     assert m.command(511, ALT, -1).result == 0 and m.command(511, LPN, 0).result == 0
@@ -84,16 +84,16 @@ def test_ardupilot_streams_them_when_asked_groups_and_refusals(mock):
     """SITL's SERIAL0 (SR0_* 0): nothing streamed until asked; SET_MESSAGE_INTERVAL streams each, ALTITUDE has no
     ap_message (DENIED, with ArduPilot's STATUSTEXT); REQUEST_DATA_STREAM POSITION gives GPI and LPN, EXTRA2
     VFR_HUD; EXTENDED_SYS_STATE reports vtol_state MC as Copter does."""
-    m = mock(ARDUPILOT, "--speed", "4", clock="--realtime")
+    m = mock(ARDUPILOT, "--speed", "8", clock="--realtime")
     assert m.command(511, 30, 10_000).result == 0  # ATTITUDE, for the clock of sim_rates
-    rates, _ = sim_rates(m, 0.6, {"LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "VFR_HUD", "EXTENDED_SYS_STATE"})
+    rates, _ = sim_rates(m, 0.3, {"LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "VFR_HUD", "EXTENDED_SYS_STATE"})
     assert rates == {}
     for msg_id, interval_us in ((LPN, 50_000), (GPI, 100_000), (VFR, 200_000), (ESS, 250_000)):
         assert m.command(511, msg_id, interval_us).result == 0
     ack = m.command(511, ALT, 100_000)
     assert ack.result == 2  # MAV_RESULT_DENIED
     assert m.recv("STATUSTEXT").text == "No ap_message for mavlink id (141)"
-    rates, first = sim_rates(m, 2.0, {"LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "VFR_HUD", "EXTENDED_SYS_STATE"})
+    rates, first = sim_rates(m, 1.0, {"LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "VFR_HUD", "EXTENDED_SYS_STATE"})
     for kind, hz in (
         ("LOCAL_POSITION_NED", 20),
         ("GLOBAL_POSITION_INT", 10),
@@ -110,8 +110,8 @@ def test_ardupilot_streams_them_when_asked_groups_and_refusals(mock):
     for msg_id in (LPN, GPI, VFR, ESS):
         assert m.command(511, msg_id, -1).result == 0
     m.conn.mav.request_data_stream_send(1, 1, 6, 5, 1)  # MAV_DATA_STREAM_POSITION at 5 Hz
-    time.sleep(0.1)
-    rates, _ = sim_rates(m, 1.5, {"LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "VFR_HUD"})
+    time.sleep(0.05)
+    rates, _ = sim_rates(m, 0.8, {"LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "VFR_HUD"})
     assert set(rates) == {"LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"}
     assert rates["GLOBAL_POSITION_INT"] == pytest.approx(5, rel=0.15)
 
