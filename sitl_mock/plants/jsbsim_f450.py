@@ -306,8 +306,10 @@ class JsbsimF450:
             self._initial_conditions(
                 self._rest_agl_ft * FT + s.rig_height_m, s.initial_attitude_rad, s.initial_body_rates_rad_s
             )
-            self._publish()
-        self.motors = (u, u, u, u)  # the body did not move: the state is as it was
+        state = self._read()  # the body did not move; the rotors' moment and omega_dot of the next record did
+        if self._ahead is None:  # (else the state stays the one before the step computed ahead, until it is taken)
+            self.state, self._translation = state, None
+        self.motors = (u, u, u, u)
         return True
 
     def step(self, state: VehicleState, motor_sp: tuple, t_s: float, dt_s: float) -> Step:
