@@ -25,7 +25,7 @@ import numpy as np
 
 from funnelpilot.types import Command, VehicleState
 from funnelpilot.vehicle.rigid_body import Disturbance, RigidBody
-from sitl_mock.plants import RIGID_BODY, Step, rig_translation
+from sitl_mock.plants import HOMES, RIGID_BODY, Step, rig_translation
 from sitl_mock.settings import MockSettings
 
 _R2 = 1.0 / math.sqrt(2.0)
@@ -74,6 +74,7 @@ class Airframe:
             np.array(settings.initial_attitude_rad, dtype=float), np.array(settings.initial_body_rates_rad_s, float)
         )
         self.translation = rig_translation(settings.rig_height_m)  #: on the rig: never moves
+        self.home = HOMES[settings.flavor]  #: the rig's foot: latitude, longitude [deg], ground above sea level [m]
 
     def rest(self, state: VehicleState, t_s: float, dt_s: float) -> Step:
         """Disarmed: the motors stop and the body is held still (at its attitude, no rates, no torque)."""

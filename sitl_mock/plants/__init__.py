@@ -26,6 +26,12 @@ if TYPE_CHECKING:
 RIGID_BODY = "rigid-body"
 JSBSIM_F450 = "jsbsim-f450"
 PLANTS = (RIGID_BODY, JSBSIM_F450)
+#: Where each flavour's SITL puts its vehicle, the home point: latitude, longitude [deg] and the ground's height
+#: above sea level [m] (PX4's default PX4_HOME_LAT/LON/ALT, ArduPilot's CMAC field)
+HOMES: dict[str, tuple[float, float, float]] = {
+    "px4": (47.397742, 8.545594, 488.0),
+    "ardupilot": (-35.363262, 149.165237, 584.0),
+}
 #: What a plant needs installed beyond the project's own dependencies: (module, the extra that installs it, the
 #: requirement, as pyproject.toml's extra has it)
 NEEDS: dict[str, tuple[str, str, str]] = {JSBSIM_F450: ("jsbsim", "plant", "jsbsim>=1.3.3")}
@@ -61,9 +67,12 @@ class Plant(Protocol):
     """The contract of a plant under the mock (both flavours fly it through their motor commands).
 
     ``state``: the attitude and body rates now; ``motors``: the motor outputs u_i [0..1] in the autopilot's own
-    motor order (after the plant's motor model); ``translation``: a ``Translation``, updated after every step."""
+    motor order (after the plant's motor model); ``translation``: a ``Translation``, updated after every step;
+    ``home``: the home point ``translation`` is measured from (``HOMES``: latitude, longitude [deg], the ground
+    above sea level [m])."""
 
     name: str
+    home: tuple[float, float, float]
     state: VehicleState
     motors: tuple[float, float, float, float]
     translation: Translation

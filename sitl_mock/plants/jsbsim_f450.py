@@ -40,7 +40,7 @@ from funnelpilot.expressions import scalar_values
 from funnelpilot.types import VehicleState
 from funnelpilot.vehicle.kinematics import body_to_euler_rates, euler_accel
 from funnelpilot.vehicle.rigid_body import Disturbance, column, no_disturbance
-from sitl_mock.plants import JSBSIM_F450, Step, Translation
+from sitl_mock.plants import HOMES, JSBSIM_F450, Step, Translation
 from sitl_mock.settings import MockSettings
 
 FT = 0.3048  #: m per ft
@@ -56,12 +56,6 @@ SUBSTEPS = 4
 SETTLE_S = 1.0
 #: Arming in the air: the motors spin up this long while the body is held, before the step goes on [s]
 SPIN_UP_S = 0.6
-#: Where each flavour's SITL puts its vehicle: latitude, longitude [deg] and ground height above sea level [m]
-#: (PX4's default PX4_HOME_*, ArduPilot's CMAC field)
-HOMES: dict[str, tuple[float, float, float]] = {
-    "px4": (47.397742, 8.545594, 488.0),
-    "ardupilot": (-35.363262, 149.165237, 584.0),
-}
 NAME = "F450-funnelpilot"
 #: The shipped F450's ESC inputs, one per engine, in JSBSim's engine order (= the autopilot's motor order)
 ESC_INPUTS = ("fcs/cmdEscFR_nd", "fcs/cmdEscAL_nd", "fcs/cmdEscFL_nd", "fcs/cmdEscAR_nd")
