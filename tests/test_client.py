@@ -101,9 +101,14 @@ class FakeAutopilot(threading.Thread):
         guid_options: int = 8,
         initial_euler_deg=(0.0, 0.0, 0.0),
         boot_s: float = 7.0,
+        position: bool = True,
     ) -> None:
         super().__init__(daemon=True)
         self.flavor = flavor
+        #: stream LOCAL_POSITION_NED when asked: a vehicle held at 10 m (its height does not move), as on a rig
+        self.position = position
+        self.position_interval_s: float | None = None
+        self._next_position = 0.0
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sink = _Sink(self.sock)
@@ -184,6 +189,9 @@ class FakeAutopilot(threading.Thread):
             t_ms = int(round(self.t * 1000))
             self.mav.send(self.mav.attitude_encode(t_ms, e[0], e[1], e[2], w[0], w[1], w[2]))
             sent_attitude = True
+        if self.position_interval_s is not None and self.t >= self._next_position - 1e-9:
+            self._next_position += self.position_interval_s
+            self.mav.send(self.mav.local_position_ned_encode(int(round(self.t * 1000)), 0.0, 0.0, -10.0, 0.0, 0.0, 0.0))
         self._got_setpoint = False
         deadline = time.monotonic() + (0.05 if sent_attitude else self.dt)
         while not self.stopped.is_set():
@@ -226,8 +234,12 @@ class FakeAutopilot(threading.Thread):
             params = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
             self.commands.append((msg.command, params))
             if msg.command == codec.MAV_CMD_SET_MESSAGE_INTERVAL:
-                self.interval_s = params[1] * 1e-6
-                self._next_attitude = self.t
+                if int(params[0]) == codec.MSG_ID_ATTITUDE:
+                    self.interval_s = params[1] * 1e-6
+                    self._next_attitude = self.t
+                elif int(params[0]) == codec.MSG_ID_LOCAL_POSITION_NED and self.position:
+                    self.position_interval_s = params[1] * 1e-6
+                    self._next_position = self.t
                 self._ack(msg.command, codec.MAV_RESULT_ACCEPTED)
             elif msg.command == codec.MAV_CMD_DO_SET_MODE:
                 wanted = (
@@ -315,7 +327,9 @@ def test_fake_flight_engages_and_tracks(flavor, tmp_path):
     assert result.commands_out >= n and result.attitude_in >= n
     assert result.gaps == 0
     assert "accepted" in result.handback
-    assert codec.is_offboard_mode(flavor, fake.custom_mode) is False  # handed back to a hold mode
+    # handed back to a mode that holds the position without RC sticks (ArduPilot's GUIDED holds its stopping point)
+    hold = codec.PX4_AUTO_LOITER if flavor == "px4" else codec.ARDUPILOT_MODE_GUIDED
+    assert fake.custom_mode == hold, codec.mode_name(flavor, fake.custom_mode)
     # the USDE sees the disturbance (0.1-0.5 rad/s^2 plus the rate-loop model error) and stays bounded
     assert np.all(np.isfinite(result.delta_hat)) and 0.05 < np.max(np.abs(result.delta_hat)) < 2.0
     commands = [c for c, _ in fake.commands]
@@ -414,7 +428,11 @@ class SlowIntervalAutopilot(FakeAutopilot):
         self._interval_due: tuple[float, float, int] | None = None
 
     def _handle(self, msg) -> None:
-        if msg.get_type() == "COMMAND_LONG" and msg.command == codec.MAV_CMD_SET_MESSAGE_INTERVAL:
+        if (
+            msg.get_type() == "COMMAND_LONG"
+            and msg.command == codec.MAV_CMD_SET_MESSAGE_INTERVAL
+            and int(msg.param1) == codec.MSG_ID_ATTITUDE
+        ):
             self._interval_due = (self.t + 0.2, msg.param2 * 1e-6, msg.command)
             return
         super()._handle(msg)
@@ -525,8 +543,9 @@ def test_fake_keyboard_interrupt_hands_back():
         fake.stop()
     assert result.stop_reason is StopReason.INTERRUPTED
     assert result.engaged and result.t[-1] == pytest.approx(0.5, abs=0.01)
-    assert result.handback == "hold: LOITER accepted"
-    assert fake.custom_mode == codec.ARDUPILOT_MODE_LOITER
+    # GUIDED holds the stopping point without RC sticks (LOITER would read a missing throttle stick as "down")
+    assert result.handback == "hold: GUIDED accepted (a position estimate: hold it without RC)"
+    assert fake.custom_mode == codec.ARDUPILOT_MODE_GUIDED
 
 
 def test_no_autopilot_is_a_clear_error():

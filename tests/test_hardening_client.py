@@ -73,6 +73,7 @@ class RecordingFake(FakeAutopilot):
             self.ignore_interval
             and msg.get_type() == "COMMAND_LONG"
             and msg.command == codec.MAV_CMD_SET_MESSAGE_INTERVAL
+            and int(msg.param1) == codec.MSG_ID_ATTITUDE
         ):
             self._ack(msg.command, codec.MAV_RESULT_ACCEPTED)
             return
@@ -306,11 +307,18 @@ def test_autopilot_reboot_mid_flight_reengages():
     assert result.t[-1] == pytest.approx(3.0, abs=0.05)
     assert np.all(np.diff(result.t) > 0)  # time since engagement continues across the re-engagement
     commands = [c for c, _ in fake.commands]
-    assert commands.count(codec.MAV_CMD_SET_MESSAGE_INTERVAL) >= 2
+    assert attitude_interval_requests(fake) >= 2
     assert commands.count(codec.MAV_CMD_COMPONENT_ARM_DISARM) >= 2
 
 
 # --------------------------------------------------------------------------------------- 7. stream rate
+
+
+def attitude_interval_requests(fake) -> int:
+    """SET_MESSAGE_INTERVAL requests of ATTITUDE the fake received (the client also asks for its height streams)."""
+    return sum(
+        1 for c, p in fake.commands if c == codec.MAV_CMD_SET_MESSAGE_INTERVAL and int(p[0]) == codec.MSG_ID_ATTITUDE
+    )
 
 
 def _drop_rate(ignore: bool):
@@ -326,8 +334,7 @@ def test_stream_rate_drop_is_resent_and_recovers():
     result, fake = _fly(6.0, during=_drop_rate(False), settings=fast_settings(stale_timeout_s=2.0))
     assert result.stop_reason is StopReason.DURATION, result.message
     assert any("rate dropped" in w for w in result.warnings)
-    commands = [c for c, _ in fake.commands]
-    assert commands.count(codec.MAV_CMD_SET_MESSAGE_INTERVAL) >= 2
+    assert attitude_interval_requests(fake) >= 2
 
 
 def test_stream_rate_drop_that_persists_stops():

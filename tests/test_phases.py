@@ -19,21 +19,18 @@ from funnelpilot.mavlink.phases import (
 
 
 @pytest.mark.parametrize(
-    ("state", "armed", "landed"),
+    ("state", "landed"),
     [
-        (LANDED_ON_GROUND, True, True),
-        (LANDED_ON_GROUND, False, True),
-        (LANDED_IN_AIR, True, False),
-        (LANDED_TAKEOFF, True, False),
-        (LANDED_LANDING, True, False),
-        (LANDED_UNDEFINED, True, False),
-        (LANDED_UNDEFINED, False, True),
-        (None, True, False),
-        (None, False, True),
+        (LANDED_ON_GROUND, True),
+        (LANDED_IN_AIR, False),
+        (LANDED_TAKEOFF, False),
+        (LANDED_LANDING, False),
+        (LANDED_UNDEFINED, False),
+        (None, False),
     ],
 )
-def test_landed_is_the_autopilots_word_or_else_the_arming(state, armed, landed):
-    assert is_landed(state, armed) is landed
+def test_landed_is_the_autopilots_word(state, landed):
+    assert is_landed(state) is landed
 
 
 def test_the_autopilot_takes_off_where_it_can():

@@ -54,6 +54,7 @@ from funnelpilot.mavlink.flight import (
 from funnelpilot.mavlink.handback import HandBack
 from funnelpilot.mavlink.handshake import Handshake
 from funnelpilot.mavlink.height import HeightChannel, VerticalSettings
+from funnelpilot.mavlink.phases import LANDED_IN_AIR, LANDED_ON_GROUND, POSITION_FRESH_S
 from funnelpilot.mavlink.rate_watch import RATE_WINDOW_S, RESEND, STOP, StreamRateWatch
 from funnelpilot.mavlink.recorder import NAN3, FlightRecorder
 from funnelpilot.mavlink.session import (
@@ -91,6 +92,8 @@ REBOOT_BACKSTEP_AFTER_LOSS_MS = 100
 DURATION_SLACK_S = 1e-9
 #: Re-engagements after autopilot reboots before the flight ends (``autopilot-reboot``).
 MAX_REENGAGEMENTS = 3
+#: The body rates of a neutral setpoint [rad/s].
+ZERO_RATES = (0.0, 0.0, 0.0)
 #: Relative slack on the rate limit in the send guard (float32 rounding on the wire is applied after the guard).
 GUARD_RATE_SLACK = 1e-9
 
@@ -115,11 +118,15 @@ class OffboardClient(Handshake, HandBack):
         autopilot: str = "auto",
         arm: bool = False,
         log_path: str | Path | None = None,
+        vertical: VerticalSettings | None = None,
     ) -> FlightResult:
         """Fly ``law`` on ``reference_fn(t_since_engage [s])`` for ``duration_s`` [s] of autopilot time.
 
         ``autopilot``: "auto" | "px4" | "ardupilot" (heartbeats of another autopilot are ignored).
         ``log_path``: write a .tlog there and the controller internals to the same name with suffix .csv.
+        ``vertical``: the thrust (``height.VerticalSettings``: the height law holding the height at engagement by
+        default, a reference, a climb rate, or the fixed ``hover_thrust``), the take-off from the ground and the
+        landing at the end; None: ``VerticalSettings()``.
         ``reference_fn`` is a function of time: it is evaluated for the next ATTITUDE expected (one period ahead)
         while the autopilot computes, so that the command goes out sooner; never beyond ``duration_s``.
         Raises ``AutopilotNotFoundError`` / ``ClientError`` when no flight could start; every other end is a
@@ -130,7 +137,7 @@ class OffboardClient(Handshake, HandBack):
         if not duration_s > 0:
             raise ClientError(f"duration must be > 0 s, got {duration_s!r}")
         self.open()
-        self._start_run(law, reference_fn, duration_s, autopilot, log_path)
+        self._start_run(law, reference_fn, duration_s, autopilot, log_path, vertical)
         try:
             try:
                 self._fly_engagements(arm)
@@ -278,6 +285,35 @@ class OffboardClient(Handshake, HandBack):
         self._phase = _Phase.DONE  # do not fight the pilot: nothing more is sent
         self._pending_stop = _Stop(StopReason.MODE_LEFT, message)
 
+    def _on_local_position(self, msg: Any) -> None:
+        """LOCAL_POSITION_NED: the height (up, -z) and climb rate (-vz) for the vertical channel, on the clock of
+        the ATTITUDE stream (before its first sample the clock is not known: the sample is dropped)."""
+        if self._attitude_t is None:
+            return
+        height, climb = -float(msg.z), -float(msg.vz)
+        if not (math.isfinite(height) and math.isfinite(climb)):
+            self._reject("position-non-finite")
+            return
+        t_s = self._unwrap.peek(msg.time_boot_ms)
+        if abs(t_s - self._attitude_t) > 1.0:  # not this clock: a reordered frame from before a reboot
+            self._reject("position-time")
+            return
+        self._position_t = t_s
+        self._height.on_height(t_s, height, climb)
+
+    def _has_position(self) -> bool:
+        """A position estimate: a LOCAL_POSITION_NED within ``phases.POSITION_FRESH_S`` of the last ATTITUDE."""
+        return (
+            self._position_t is not None
+            and self._attitude_t is not None
+            and self._attitude_t - self._position_t <= POSITION_FRESH_S
+        )
+
+    def _event(self, t_s: float | None, text: str) -> None:
+        """Note a phase of the flight (``FlightResult.phases``) on the autopilot's clock."""
+        self._events.append(f"t={t_s:.2f} s {text}" if t_s is not None else text)
+        log.info("%s", self._events[-1])
+
     def _on_attitude(self, msg: Any, arrival: float) -> None:
         # poll for the next ATTITUDE when this one answered our last command at once (lockstep)
         self._link.spin_s = SPIN_WINDOW_S if arrival - self._command_sent_at < SPIN_WINDOW_S else 0.0
@@ -334,6 +370,14 @@ class OffboardClient(Handshake, HandBack):
             self._engage(t_s, state)
             phase = _Phase.ENGAGED
         if phase is _Phase.ENGAGED:
+            if not self._airborne:  # the client's take-off: the ground ramp until lift-off
+                if not self._lift_off(t_s, state):
+                    self._send_rates(msg.time_boot_ms, ZERO_RATES, self._step.thrust(t_s, state))
+                    self._command_sent_at = time.perf_counter()
+                    return
+            elif self._ground_or_stale(t_s):
+                self._send_neutral(msg.time_boot_ms, state)
+                return
             if t_s - self._t0 >= self._duration - DURATION_SLACK_S:
                 self._phase = _Phase.HANDBACK
                 self._pending_stop = _Stop(StopReason.DURATION, f"{self._duration:g} s flown")
@@ -354,6 +398,48 @@ class OffboardClient(Handshake, HandBack):
             self._send_neutral(msg.time_boot_ms, state)
             self._command_sent_at = time.perf_counter()
 
+    def _lift_off(self, t_s: float, state: VehicleState) -> bool:
+        """The client's take-off: True once the vehicle lifted off (the height channel saw it), the attitude law
+        started there (its reference time, the duration and the funnel from then)."""
+        if self._height.phase != "climb":
+            return False
+        self._t0 = t_s - self._flown_s
+        self._step.t0_s = self._t0
+        try:
+            self._step.start(t_s, state)
+        except Exception as err:  # noqa: BLE001 - any law failure ends the flight as law-error
+            raise _LawError(err) from err
+        self._widened = np.asarray(getattr(self._law, "widened_at_start", np.zeros(3, bool)), dtype=bool)
+        self._airborne = True
+        thrust = self._height.ramp_thrust(t_s)
+        self._event(t_s, f"lift-off at thrust {thrust:.3f}: the attitude law engaged, the height law climbs")
+        return True
+
+    def _ground_or_stale(self, t_s: float) -> bool:
+        """While the law flies: a touch-down (the autopilot's landed state back to ON_GROUND after IN_AIR) stops the
+        flight (``landed``); so does a height stream gone quiet while the height law flies (stale-telemetry).
+        True when the step must not be flown."""
+        state = self._landed_state
+        if state == LANDED_IN_AIR:
+            self._was_in_air = True
+        elif state == LANDED_ON_GROUND and self._was_in_air:
+            self._phase = _Phase.HANDBACK
+            self._pending_stop = _Stop(
+                StopReason.LANDED,
+                f"the vehicle touched down (EXTENDED_SYS_STATE ON_GROUND) at t = {t_s - self._t0:.2f} s: the law "
+                "is not flown on the ground",
+            )
+            return True
+        if self._height.law.running and t_s - self._position_t > self._vertical.position_timeout_s:
+            self._phase = _Phase.HANDBACK
+            self._pending_stop = _Stop(
+                StopReason.STALE_TELEMETRY,
+                f"no LOCAL_POSITION_NED for {t_s - self._position_t:.2f} s (autopilot clock) while the height law "
+                "flies",
+            )
+            return True
+        return False
+
     def _engage(self, t_s: float, state: VehicleState) -> None:
         s = self.settings
         self._t0 = t_s - self._flown_s
@@ -368,14 +454,25 @@ class OffboardClient(Handshake, HandBack):
                 self._height,
                 self._t0,
                 yaw0,
-                s.hover_thrust,
-                self._interface.tilt_compensation,
+                self._hover_sent,
+                self._tilt_sent,
             )
-            self._step.start(t_s, state)
+            if self._takeoff != "client":
+                self._step.start(t_s, state)
         except Exception as err:  # noqa: BLE001 - any law failure ends the flight as law-error
             raise _LawError(err) from err
         self._widened = np.asarray(getattr(self._law, "widened_at_start", np.zeros(3, bool)), dtype=bool)
         self._engaged_rows.append(self._recorder.track.n)
+        if self._takeoff == "client":  # on the ground in the offboard mode: the law waits for the lift-off
+            self._height.start_takeoff(t_s)
+            self._airborne = False
+            self._event(t_s, f"{self._mode_name()}: the client's take-off, the thrust ramped until lift-off")
+        else:
+            self._airborne = True
+            if self._vertical.flies_height and not self._height_why and not self._height.engage(t_s):
+                self._height_why = "no LOCAL_POSITION_NED at engagement"
+                self._warn(f"the height law does not fly ({self._height_why}): the thrust is offboard.hover_thrust")
+            self._event(t_s, f"engaged in {self._mode_name()}")
         self._phase = _Phase.ENGAGED
         if not self._armed:
             self._warn(f"engaged in {self._mode_name()} but the heartbeat shows the vehicle disarmed")
@@ -442,7 +539,7 @@ class OffboardClient(Handshake, HandBack):
             self._reject("command-guard")
             if self._guarded <= 3:
                 self._warn(f"unsafe setpoint replaced by zero rates at hover thrust: {rates!r}, thrust {thrust!r}")
-            rates, thrust = np.zeros(3), self.settings.hover_thrust
+            rates, thrust = np.zeros(3), self._hover_sent
         link = self._link
         mav = link.mav
         if not self._fast_frames():
@@ -465,15 +562,23 @@ class OffboardClient(Handshake, HandBack):
         self._commands_out += 1
 
     def _send_neutral(self, time_boot_ms: int, state: VehicleState | None) -> None:
-        s = self.settings
-        thrust = s.hover_thrust
+        thrust = self._hover_sent
         if state is not None:
-            thrust = thrust_setpoint(state.euler_rad, s.hover_thrust, self._interface.tilt_compensation)
+            thrust = thrust_setpoint(state.euler_rad, thrust, self._tilt_sent)
         self._send_rates(time_boot_ms, np.zeros(3), thrust)
         self._neutral_sent += 1
 
-    def _start_run(self, law: Any, reference_fn: Callable, duration_s: float, autopilot: str, log_path) -> None:
+    def _start_run(
+        self,
+        law: Any,
+        reference_fn: Callable,
+        duration_s: float,
+        autopilot: str,
+        log_path,
+        vertical: VerticalSettings | None = None,
+    ) -> None:
         self._law, self._reference_fn, self._duration, self._want = law, reference_fn, float(duration_s), autopilot
+        self._vertical = vertical = vertical or VerticalSettings()
         s = self.settings
         #: T_r [s] and omega_max [rad/s], three floats each (the settings' tuples, read as they are by the rate
         #: mapping and by the send guard)
@@ -483,7 +588,18 @@ class OffboardClient(Handshake, HandBack):
             INTERFACE_PARAMS["px4"], s.rate_loop_time_constant_s, s.rate_limit_rad_s, 1.0 / s.attitude_rate_hz, True
         )
         self._interface = replace(self._interface, tilt_compensation=s.tilt_compensation)
-        self._height = HeightChannel(VerticalSettings(mode="fixed-thrust"), s.hover_thrust, s.tilt_compensation)
+        self._hover_sent, self._tilt_sent = s.hover_thrust, s.tilt_compensation  #: the neutral thrust's rule
+        self._climb_rate_thrust = False  #: ArduPilot reads the thrust as a climb rate (GUID_OPTIONS bit 3 clear)
+        self._height = HeightChannel(vertical, s.hover_thrust, s.tilt_compensation)  #: remade by the handshake
+        self._height_why = ""  #: why the height law does not fly, where it does not
+        self._hover_param: float | None = None  #: the autopilot's own hover thrust (MPC_THR_HOVER, MOT_THST_HOVER)
+        self._landed_state: int | None = None  #: EXTENDED_SYS_STATE.landed_state (MAV_LANDED_STATE), None: none yet
+        self._amsl_m: tuple[float, float] | None = None  #: GLOBAL_POSITION_INT (alt AMSL, relative alt) [m]
+        self._position_t: float | None = None  #: autopilot time of the last LOCAL_POSITION_NED [s]
+        self._takeoff: str | None = None  #: who took off from the ground ("autopilot", "client"), None: no take-off
+        self._airborne = False  #: the attitude law flies (the client's take-off: from its lift-off)
+        self._was_in_air = False  #: EXTENDED_SYS_STATE said IN_AIR while the law flew (a touch-down is a change)
+        self._events: list[str] = []  #: ``FlightResult.phases``
         #: a longer step between two ATTITUDE is a gap [s]; 1 us over 3 periods, so that a step of exactly 3 periods
         #: in whole milliseconds (12 ms at 250 Hz) is none, whatever the rounding of its seconds
         self._gap_s = 3.0 / s.attitude_rate_hz + 1e-6
@@ -610,7 +726,23 @@ class OffboardClient(Handshake, HandBack):
             unknown_by_id=unknown_by_id,
             rate_limit_rad_s=tuple(self._rate_limit),
             interface=list(self._interface.sources),
+            vertical=self._vertical_figures(),
+            phases=list(self._events),
         )
+
+    def _vertical_figures(self) -> dict[str, Any]:
+        """``FlightResult.vertical``: the height channel's figures where its law ran, else why it did not."""
+        height = self._height
+        if height.rows:
+            out = height.figures()
+            out["source"] = "LOCAL_POSITION_NED"
+        else:
+            why = self._height_why or ("vertical.mode fixed-thrust" if not self._vertical.flies_height else "not run")
+            out = {"mode": "fixed-thrust", "why": why, "hover_thrust_guess": self.settings.hover_thrust}
+        out["hover_thrust_param"] = self._hover_param
+        out["takeoff"] = self._takeoff
+        out["compensates_tilt"] = height.compensate_tilt
+        return out
 
 
 def _median(ordered: list[float]) -> float:

@@ -40,6 +40,8 @@ class StopReason(str, Enum):
     LAW_ERROR = "law-error"
     AUTOPILOT_REBOOT = "autopilot-reboot"
     STREAM_RATE = "stream-rate"
+    ON_GROUND = "on-ground"  #: landed at engagement and no take-off asked: the law is not engaged on the ground
+    LANDED = "landed"  #: the vehicle touched down while the law flew
 
     def __str__(self) -> str:
         return self.value
@@ -210,6 +212,12 @@ class FlightResult:
     #: the rate limits the setpoints were clipped to [rad/s] (the client's, lowered by ArduPilot's ATC_RATE_*_MAX)
     rate_limit_rad_s: tuple[float, float, float] = tuple(float(np.deg2rad(v)) for v in PX4_RATE_MAX_DEG_S)
     interface: list[str] = field(default_factory=list)  #: what the mapping was built from (``Interface.sources``)
+    #: the vertical channel's figures (``HeightChannel.figures``: height_rms_m, height_max_error_m, thrust_min,
+    #: thrust_max, hover_thrust_estimate, ...), its mode and the autopilot's own hover thrust parameter
+    vertical: dict[str, Any] = field(default_factory=dict)
+    #: what the flight went through, in order, each "t=... s <event>" on the autopilot's clock (take-off, lift-off,
+    #: climb done, engaged, landing, disarmed)
+    phases: list[str] = field(default_factory=list)
 
     def rate_limited_fraction(self, after_s: float = RATE_LIMIT_SETTLE_S) -> tuple[float, list[float]]:
         """The share of engaged steps later than ``after_s`` [s] since engagement with the rate setpoint at its
@@ -271,6 +279,18 @@ class FlightResult:
                 f"max |e|/theta_b against the law's own funnel (restarted and widened where |e| reached 0.98 theta_b;"
                 f" restarts r/p/y {restarts}): {ratio}; widened at start: {self.widened_axes or 'none'}"
             )
+        v = self.vertical
+        if v.get("samples"):
+            lines.append(
+                f"height ({v['mode']}): RMS {v['height_rms_m']:.3f} m, max |e| {v['height_max_error_m']:.3f} m after "
+                f"the climb; thrust {v['thrust_min']:.3f}..{v['thrust_max']:.3f}; hover thrust estimated "
+                f"{v['hover_thrust_estimate']:.3f} (guess {v['hover_thrust_guess']:.3f}, the autopilot's "
+                f"{v.get('hover_thrust_param', 'unknown')})"
+            )
+        elif v:
+            lines.append(f"height: {v.get('mode', 'fixed-thrust')} ({v.get('why', 'the thrust is fixed')})")
+        if self.phases:
+            lines.append("phases: " + "; ".join(self.phases))
         lines += [f"warning: {w}" for w in self.warnings]
         return "\n".join(lines)
 

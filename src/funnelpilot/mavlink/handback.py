@@ -1,23 +1,31 @@
 """The hand-back room: what the client leaves the autopilot in when it stops commanding.
 
-``on_exit: hold``: a mode that holds the vehicle without RC sticks where it has a position estimate, LAND where it
-has none (``phases.handback_modes``); ``zero-rates``: a few zero-rate, hover-thrust setpoints, then silence (the
+``vertical.land`` (``--land``): the autopilot's LAND, waiting until it disarmed on the ground; ``on_exit: hold``: a
+mode that holds the vehicle without RC sticks where it has a position estimate, LAND where it has none
+(``phases.handback_modes``); ``zero-rates``: a few zero-rate, hover-thrust setpoints, then silence (the
 autopilot's offboard-loss failsafe). Nothing is switched when the pilot took over (``mode-left``), or when the
 autopilot rebooted or disarmed (its mode is not the client's).
 """
 
 from __future__ import annotations
 
+import math
 import time
 
 from funnelpilot.mavlink import codec
 from funnelpilot.mavlink.flight import ClientError, StopReason
+from funnelpilot.mavlink.phases import handback_modes, land_mode
 from funnelpilot.mavlink.session import Session, _Phase, _Stop
 
 #: The hand-back after a reboot was seen: the client does not switch the mode of a rebooted autopilot.
 REBOOTED_HANDBACK = "none (the autopilot rebooted: it is in its boot mode, not the one the client asked for)"
 #: The hand-back when the HEARTBEAT shows the vehicle disarmed after it flew armed.
 DISARMED_HANDBACK = "none (the vehicle is disarmed: rebooted or landed; its mode is left as it is)"
+
+
+#: ``--land`` waits for the disarm this long: the height at this descent rate [m/s], plus this [s].
+LAND_MIN_RATE_M_S = 0.3
+LAND_SLACK_S = 30.0
 
 
 class HandBack(Session):
@@ -44,7 +52,9 @@ class HandBack(Session):
             return
         self._phase = _Phase.HANDBACK
         try:
-            if s.on_exit == "zero-rates":
+            if self._vertical.land:
+                self._exit_land()
+            elif s.on_exit == "zero-rates":
                 self._exit_zero_rates()
             else:
                 self._exit_hold()
@@ -69,11 +79,45 @@ class HandBack(Session):
         self._handback = f"zero rates at {thrust} ({self._neutral_sent - start} setpoints)"
 
     def _exit_hold(self) -> None:
-        if self.autopilot == "px4":
-            modes = [codec.PX4_AUTO_LOITER]
-        else:
-            modes = [codec.ARDUPILOT_MODE_LOITER, codec.ARDUPILOT_MODE_BRAKE]
-        tried = []
+        """``phases.handback_modes``: the first mode accepted of those that hold without RC sticks, or LAND."""
+        plan = handback_modes(self.autopilot, self._offboard_mode(), self._has_position())
+        name, tried = self._ask_modes(plan.modes)
+        if name == "":  # left alone (``_handback`` says why)
+            return
+        if name is not None:
+            self._handback = f"hold: {name} accepted ({plan.why})"
+            return
+        self._handback = "hold failed (" + "; ".join(tried) + "); the autopilot's offboard-loss failsafe applies"
+        self._warn(self._handback)
+
+    def _exit_land(self) -> None:
+        """``--land``: the autopilot's landing mode (``phases.land_mode``), then wait for it to disarm on the ground
+        (PX4 COM_DISARM_LAND, ArduPilot's LAND disarms once landed); a refused LAND falls back to the hold."""
+        mode = land_mode(self.autopilot)
+        name, tried = self._ask_modes((mode,))
+        if name == "":
+            return
+        if name is None:
+            self._warn(f"landing refused ({'; '.join(tried)}): handing back to a hold mode")
+            self._exit_hold()
+            return
+        t_start = self._attitude_t
+        self._event(t_start, f"landing: {name}")
+        height = self._height.sample[1] if self._height.sample is not None else 0.0
+        timeout = max(height, 0.0) / LAND_MIN_RATE_M_S + LAND_SLACK_S
+        self._pump_quietly(timeout, lambda: not self._armed)
+        took = self._attitude_t - t_start if self._attitude_t is not None and t_start is not None else math.nan
+        if self._armed:
+            self._handback = f"land: {name} accepted; not disarmed within {timeout:.0f} s"
+            self._warn(self._handback)
+            return
+        self._event(self._attitude_t, "on the ground, disarmed")
+        self._handback = f"land: {name} accepted; on the ground and disarmed {took:.1f} s later"
+
+    def _ask_modes(self, modes: tuple[int, ...]) -> tuple[str | None, list[str]]:
+        """DO_SET_MODE of each mode in turn until one is accepted: (its name, the refusals before it); (None, the
+        refusals) when none was; ("", ...) when the autopilot must be left alone (``_handback`` set)."""
+        tried: list[str] = []
         for mode in modes:
             name = codec.mode_name(self.autopilot, mode)
             params = codec.set_mode_params(self.autopilot, mode)
@@ -83,13 +127,11 @@ class HandBack(Session):
             left_alone = self._left_alone()
             if left_alone is not None:  # e.g. the retry of a hand-back begun in a reboot's silence
                 self._handback = left_alone
-                return
+                return "", tried
             if result == codec.MAV_RESULT_ACCEPTED:
-                self._handback = f"hold: {name} accepted"
-                return
+                return name, tried
             tried.append(f"{name}: {self._refusal(result)}")
-        self._handback = "hold failed (" + "; ".join(tried) + "); the autopilot's offboard-loss failsafe applies"
-        self._warn(self._handback)
+        return None, tried
 
     def _left_alone(self) -> str | None:
         """Why the hand-back must leave the autopilot's mode alone, or None: a reboot was seen (``time_boot_ms``

@@ -2,8 +2,7 @@
 
 Nothing here sends or waits; the client (``client.OffboardClient``) asks and acts. The landed state is the
 autopilot's own (EXTENDED_SYS_STATE.landed_state, MAV_LANDED_STATE), read as the autopilots' land detectors
-mean it; where the autopilot sends none, a disarmed vehicle is taken as landed and an armed one as in the air
-(what the client did before issue 17).
+mean it; where the autopilot sends none the vehicle is taken to fly (what the client did before issue 17).
 """
 
 from __future__ import annotations
@@ -19,14 +18,11 @@ LANDED_NAMES = {0: "UNDEFINED", 1: "ON_GROUND", 2: "IN_AIR", 3: "TAKEOFF", 4: "L
 POSITION_FRESH_S = 1.0
 
 
-def is_landed(landed_state: int | None, armed: bool) -> bool:
-    """True when the vehicle is on the ground: the autopilot says ON_GROUND; or it says nothing (None or
-    UNDEFINED) and the vehicle is disarmed."""
-    if landed_state in (LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDING):
-        return False
-    if landed_state == LANDED_ON_GROUND:
-        return True
-    return not armed
+def is_landed(landed_state: int | None) -> bool:
+    """True when the autopilot says the vehicle is on the ground (EXTENDED_SYS_STATE ON_GROUND). An autopilot that
+    says nothing (None, or UNDEFINED) is taken to fly, as before issue 17: PX4 and ArduPilot both send it (the
+    client asks for it at 5 Hz), and a disarmed vehicle on a test rig or in a bench test is not on the ground."""
+    return landed_state == LANDED_ON_GROUND
 
 
 def takeoff_by(choice: str, has_position: bool) -> str:

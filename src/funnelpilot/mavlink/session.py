@@ -77,8 +77,13 @@ class _Phase(Enum):
     SETUP = 1  # target known, neutral setpoints streamed
     ENGAGING = 2  # mode requested; engage on the first ATTITUDE in the offboard mode
     ENGAGED = 3
-    HANDBACK = 4  # neutral setpoints while the exit mode is requested
+    HANDBACK = 4  # neutral setpoints while the exit mode is requested (and while the autopilot lands)
     DONE = 5
+    TAKEOFF = 6  # the autopilot's own take-off: nothing is sent (ArduPilot's GUIDED would fly it instead)
+
+
+#: The phases in which telemetry must flow (stale telemetry stops the flight).
+LIVE_PHASES = (_Phase.SETUP, _Phase.ENGAGING, _Phase.ENGAGED, _Phase.TAKEOFF)
 
 
 class _LawError(Exception):
@@ -295,7 +300,7 @@ class Session:
             self._flush_due = now + LOG_FLUSH_INTERVAL_S
             if self._recorder is not None:
                 self._recorder.flush()
-        if self._phase in (_Phase.SETUP, _Phase.ENGAGING, _Phase.ENGAGED) and self._attitude_wall is not None:
+        if self._phase in LIVE_PHASES and self._attitude_wall is not None:
             silent = now - self._attitude_wall
             if silent > self.settings.stale_timeout_s:
                 raise _Stop(StopReason.STALE_TELEMETRY, f"no valid ATTITUDE for {silent:.2f} s")
@@ -337,6 +342,12 @@ class Session:
             return
         if kind == "ATTITUDE":
             self._on_attitude(msg, arrival)
+        elif kind == "LOCAL_POSITION_NED":
+            self._on_local_position(msg)
+        elif kind == "EXTENDED_SYS_STATE":
+            self._landed_state = int(msg.landed_state)
+        elif kind == "GLOBAL_POSITION_INT":
+            self._amsl_m = (msg.alt * 1e-3, msg.relative_alt * 1e-3)
         elif kind == "COMMAND_ACK":
             if getattr(msg, "target_system", 0) in (0, self.settings.source_system):
                 self._acks[msg.command] = msg.result
