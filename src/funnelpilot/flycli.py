@@ -23,6 +23,7 @@ from funnelpilot import jsonout, metrics
 from funnelpilot.config import load_config
 from funnelpilot.mavlink import ClientError, FlightResult, OffboardClient, OffboardSettings, StopReason
 from funnelpilot.mavlink.flight import RATE_LIMIT_SETTLE_S, LinkError, Terminated, log_paths
+from funnelpilot.mavlink.height import VerticalSettings
 from funnelpilot.mavlink.signing import read_signing_key
 from funnelpilot.plots import checked_plot_dir, write_plots
 from funnelpilot.scenario import DEG, FunnelSpec, ReferenceSignal, build_law
@@ -69,6 +70,8 @@ def flight_summary(result: FlightResult, cfg: dict[str, Any]) -> dict[str, Any]:
     out["rate_limited_fraction"], out["rate_limited_by_axis"] = fraction, by_axis
     out["rate_limited_window_s"] = [RATE_LIMIT_SETTLE_S, float(result.t[-1])] if result.t.size else None
     out["interface"] = list(result.interface)
+    out["vertical"] = dict(result.vertical)
+    out["phases"] = list(result.phases)
     if result.t.size >= 2:
         m = cfg["metrics"]
         theta_b = FunnelSpec.from_config(cfg).engaged_bound(result.t, result.engaged_rows, result.theta_b)
@@ -170,6 +173,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
         law = build_law(cfg)
         ref = ReferenceSignal(cfg["scenario"]["reference_deg"])
         settings = OffboardSettings.from_config(cfg, **{k: v for k, v in overrides.items() if v is not None})
+        vertical = vertical_settings(cfg, args)
         client = OffboardClient(args.url, settings, signing_key=key).open()
     except (ClientError, ValueError, TypeError) as exc:
         print(f"funnelpilot fly: {exc}", file=sys.stderr)
@@ -177,7 +181,9 @@ def cmd_fly(args: argparse.Namespace) -> int:
     gc.freeze()  # what set-up built lives until the end: keep the collector's full passes off it in flight
     try:
         with sigterm_ends_flight():
-            result = client.fly(law, ref, duration, autopilot=args.autopilot, arm=args.arm, log_path=args.log)
+            result = client.fly(
+                law, ref, duration, autopilot=args.autopilot, arm=args.arm, log_path=args.log, vertical=vertical
+            )
     except LinkError as exc:
         print(f"funnelpilot fly: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -202,6 +208,27 @@ def cmd_fly(args: argparse.Namespace) -> int:
     if result.stop_reason is StopReason.LAW_ERROR:
         print(f"funnelpilot fly: stopped: {result.message}", file=sys.stderr)
     return 0 if result.stop_reason in CLEAN_STOPS else EXIT_FAILED
+
+
+def vertical_settings(cfg: dict[str, Any], args: argparse.Namespace) -> VerticalSettings:
+    """The config's ``vertical`` section with ``--takeoff M`` and ``--land`` over it."""
+    overrides: dict[str, Any] = {}
+    if args.takeoff is not None:
+        overrides["takeoff_m"] = args.takeoff
+    if args.land:
+        overrides["land"] = True
+    return VerticalSettings.from_config(cfg, **overrides)
+
+
+def takeoff_m(text: str) -> float:
+    """``--takeoff M``: a height above the ground, 0 < M <= 500 [m]."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a height in metres, got {text!r}") from None
+    if not (0.0 < value <= 500.0):
+        raise argparse.ArgumentTypeError(f"must be a height in (0, 500] m, got {text}")
+    return value
 
 
 def _start_mock(
@@ -439,6 +466,17 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
         help="wait this long for the autopilot's HEARTBEAT (default: offboard.heartbeat_timeout_s, 10 s)",
     )
     f.add_argument("--json", action="store_true", help="print the flight's figures as one JSON object")
+    f.add_argument(
+        "--takeoff",
+        type=takeoff_m,
+        default=None,
+        metavar="M",
+        help="on the ground, take off to M metres first (the autopilot's own take-off where it has a position "
+        "estimate, else the client's; vertical.takeoff_by); without it the client does not engage on the ground",
+    )
+    f.add_argument(
+        "--land", action="store_true", help="at the end, land (the autopilot's LAND mode) and wait for the disarm"
+    )
     f.add_argument(
         "--signing-key",
         default=None,
