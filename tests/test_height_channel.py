@@ -111,12 +111,12 @@ def test_fixed_thrust_sends_the_neutral_thrust_and_never_runs_the_law():
     assert math.isnan(channel.figures()["height_rms_m"])
 
 
-def test_no_height_sample_no_engagement_and_a_landed_vehicle_holds_the_law():
+def test_no_height_sample_no_engagement_and_a_stopped_channel_holds_the_law():
     channel = HeightChannel(VerticalSettings(), hover_guess=0.5, compensate_tilt=True)
     assert not channel.engage(0.0)
     channel.on_height(0.0, 10.0, 0.0)
     assert channel.engage(0.0)
-    channel.landed()
+    channel.stop()
     assert not channel.law.running and channel.thrust(0.1, 1.0, 1.0, neutral=0.33) == 0.33
 
 

@@ -160,6 +160,7 @@ class OffboardClient(Handshake, HandBack):
                 self._safe_hand_back()
                 raise
             log.info("stopping: %s: %s", self._stop_reason, self._stop_message)
+            self._height.stop()  # the height law's record ends with the flight, not with the landing after it
             self._safe_hand_back()
         finally:
             self._close_logs()
@@ -466,13 +467,13 @@ class OffboardClient(Handshake, HandBack):
         if self._takeoff == "client":  # on the ground in the offboard mode: the law waits for the lift-off
             self._height.start_takeoff(t_s)
             self._airborne = False
-            self._event(t_s, f"{self._mode_name()}: the client's take-off, the thrust ramped until lift-off")
+            self._event(t_s, f"{self._offboard_mode_name()}: the client's take-off, the thrust ramped until lift-off")
         else:
             self._airborne = True
             if self._vertical.flies_height and not self._height_why and not self._height.engage(t_s):
                 self._height_why = "no LOCAL_POSITION_NED at engagement"
                 self._warn(f"the height law does not fly ({self._height_why}): the thrust is offboard.hover_thrust")
-            self._event(t_s, f"engaged in {self._mode_name()}")
+            self._event(t_s, f"engaged in {self._offboard_mode_name()}")
         self._phase = _Phase.ENGAGED
         if not self._armed:
             self._warn(f"engaged in {self._mode_name()} but the heartbeat shows the vehicle disarmed")

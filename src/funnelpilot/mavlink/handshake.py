@@ -214,7 +214,7 @@ class Handshake(Session):
         result = self._command(codec.MAV_CMD_NAV_TAKEOFF, (nan, 0.0, 0.0, nan, nan, nan, float(altitude)))
         if result != codec.MAV_RESULT_ACCEPTED:
             raise _Stop(StopReason.AUTOPILOT_REFUSED, "take-off refused: " + self._refusal(result))
-        self._event(self._attitude_t, f"take-off accepted ({self._mode_name()}), climbing to {v.takeoff_m:g} m")
+        self._event(self._attitude_t, f"take-off accepted, climbing to {v.takeoff_m:g} m")
         timeout = v.takeoff_m / TAKEOFF_MIN_CLIMB_M_S + TAKEOFF_SLACK_S
 
         def reached() -> bool:

@@ -220,11 +220,11 @@ class HeightChannel:
         t_start, thrust0 = self._ramp
         return min(thrust0 + TAKEOFF_THRUST_RAMP_PER_S * max(t_s - t_start, 0.0), self.settings.thrust_limits[1])
 
-    def landed(self) -> None:
-        """The vehicle is on the ground: the law is held (dropped; ``engage`` starts it again)."""
+    def stop(self) -> None:
+        """The client stopped commanding (or the vehicle landed): the law is dropped and records nothing more
+        (``engage`` starts it again)."""
         self.law.stop()
-        if self.phase != "ground-ramp":
-            self.phase = "idle"
+        self.phase = "idle"
 
     @property
     def climbed_at(self) -> float | None:
