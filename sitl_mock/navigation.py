@@ -4,12 +4,10 @@ position, the heights and speeds that LOCAL_POSITION_NED, GLOBAL_POSITION_INT, A
 The mock's estimator is perfect: it reports the plant's true ``Translation`` (``sitl_mock.plants``; the rig's fixed
 point on the rigid body) from the moment the position estimate is valid (``mock.position_estimate_after_s``) on.
 
-Home, where each SITL boots (read from their logs, /work/shared/sitl and docs/mock.md):
-
-- PX4 SIH: SIH_LOC_LAT0 47.397742, SIH_LOC_LON0 8.545594 (sih_params.c); the ground at 488.95 m AMSL (the
-  GLOBAL_POSITION_INT.alt and HOME_POSITION.altitude a resting SIH vehicle reports);
-- ArduPilot SITL: CMAC, -35.3632621, 149.1652374 (GPS_GLOBAL_ORIGIN / HOME_POSITION of the SITL logs), the ground at
-  584.09 m AMSL.
+Home, where the vehicle booted, is the plant's (``Plant.home``, ``sitl_mock.plants.HOMES``: the SITLs' default
+homes, PX4's 47.397742, 8.545594 at 488 m, ArduPilot's CMAC -35.363262, 149.165237 at 584 m). The SITLs' logs
+show them within 1e-7 degree and 1 m: PX4 SIH reports 488.95 m resting, ArduPilot's HOME_POSITION is -35.3632621,
+149.1652374 at 584.09 m.
 
 Geodetic positions: PX4 with its azimuthal equidistant projection (``MapProjection::reproject``, radius 6371 km),
 ArduPilot with its flat-earth offset (``Location::offset``, LOCATION_SCALING_FACTOR). Angles in radians, degrees
@@ -28,17 +26,12 @@ LOCATION_SCALING_FACTOR = 0.011131884502145034
 
 
 class Home(NamedTuple):
-    """The home point (where the vehicle booted, on the ground): latitude, longitude [deg], ground AMSL [m]."""
+    """The home point (where the vehicle booted, on the ground): latitude, longitude [deg], ground AMSL [m]; a
+    plant's ``home`` as ``Home(*plant.home)``."""
 
     lat_deg: float
     lon_deg: float
     alt_m: float
-
-
-HOMES: dict[str, Home] = {
-    "px4": Home(47.397742, 8.545594, 488.95),
-    "ardupilot": Home(-35.3632621, 149.1652374, 584.09),
-}
 
 
 def px4_reproject(home: Home, north_m: float, east_m: float) -> tuple[float, float]:
@@ -87,13 +80,13 @@ def navigation(
     position_ned_m: tuple[float, float, float],
     velocity_ned_m_s: tuple[float, float, float],
     yaw_rad: float,
+    home: Home,
 ) -> Navigation:
     """The estimate of the true position and velocity (from ``Translation``), as ``flavor``'s estimator reports it.
 
     Without a position estimate (``valid`` False) the horizontal position is unknown (0, 0 from home, home's
     latitude and longitude are reported as the autopilots send them stale) while the height and climb rate (baro)
     stay known, as both estimators keep the vertical channel on the barometer."""
-    home = HOMES[flavor]
     n, e, d = (float(x) for x in position_ned_m)
     vn, ve, vd = (float(x) for x in velocity_ned_m_s)
     if not valid:

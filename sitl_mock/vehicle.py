@@ -28,7 +28,7 @@ from funnelpilot.types import VehicleState
 from funnelpilot.vehicle.kinematics import euler_to_quaternion, quaternion_to_euler
 from funnelpilot.vehicle.rigid_body import no_disturbance
 from sitl_mock.autopilot import Autopilot, Target
-from sitl_mock.navigation import Navigation, navigation
+from sitl_mock.navigation import Home, Navigation, navigation
 from sitl_mock.params import ParamTable
 from sitl_mock.plants import RIGID_BODY, Translation, make_plant
 from sitl_mock.protocol import (
@@ -220,7 +220,8 @@ class MockVehicle:
         """What the estimator reports (``sitl_mock.navigation``): the true translation and heading."""
         tr = self.plant.translation
         yaw = float(self.state.euler_rad[2])
-        return navigation(self.flavor, self.position_valid, tr.position_ned_m, tr.velocity_ned_m_s, yaw)
+        home = Home(*self.plant.home)
+        return navigation(self.flavor, self.position_valid, tr.position_ned_m, tr.velocity_ned_m_s, yaw, home)
 
     @property
     def landed_state(self) -> int:

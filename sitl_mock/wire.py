@@ -26,7 +26,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from funnelpilot import mavframe
 from funnelpilot.vehicle.kinematics import euler_to_quaternion
-from sitl_mock.navigation import HOMES
+from sitl_mock.navigation import Home
 from sitl_mock.protocol import (
     MSG_ALTITUDE,
     MSG_ATTITUDE,
@@ -161,7 +161,7 @@ def position_fields(v: MockVehicle, msg_id: int) -> tuple | None:
         if not nav.valid and not px4:
             return None
         return v.time_boot_ms, n, e, d, vn, ve, vd
-    home = HOMES[v.flavor]
+    home = Home(*v.plant.home)
     heading_deg = math.degrees(nav.heading_rad)
     yaw_sensor = _int(math.degrees(math.remainder(nav.heading_rad, 2.0 * math.pi)) * 100.0, 32)
     if yaw_sensor < 0:
@@ -171,7 +171,9 @@ def position_fields(v: MockVehicle, msg_id: int) -> tuple | None:
             if not nav.valid:
                 return None
             lat, lon = _int(nav.lat_deg * 1e7, 32), _int(nav.lon_deg * 1e7, 32)
-            alt, rel = _int(nav.alt_amsl_m * 1000.0, 32), _int((nav.alt_amsl_m - home.alt_m) * 1000.0, 32)
+            # float32, as vehicle_global_position.alt and home_position.alt are
+            alt_f, home_f, k = np.float32(nav.alt_amsl_m), np.float32(home.alt_m), np.float32(1000.0)
+            alt, rel = _int(float(alt_f * k), 32), _int(float((alt_f - home_f) * k), 32)
             hdg = _int(heading_deg * 100.0, 16, signed=False)
         else:
             lat = round(nav.lat_deg * 1e7) if nav.valid else 0

@@ -15,7 +15,8 @@ from pymavlink.dialects.v20 import ardupilotmega as apm
 
 from funnelpilot.config import load_config
 from funnelpilot.types import VehicleState
-from sitl_mock.navigation import HOMES, ardupilot_offset, px4_reproject
+from sitl_mock.navigation import Home, ardupilot_offset, px4_reproject
+from sitl_mock.plants import HOMES as PLANT_HOMES
 from sitl_mock.plants import Translation
 from sitl_mock.protocol import POSITION_STREAMS
 from sitl_mock.settings import ARDUPILOT, PX4, settings_from_config
@@ -23,6 +24,7 @@ from sitl_mock.vehicle import MockVehicle
 from sitl_mock.wire import Codec, position_fields
 
 LPN, GPI, VFR, ALT, ESS = 32, 33, 74, 141, 245
+HOMES = {flavor: Home(*home) for flavor, home in PLANT_HOMES.items()}  #: the plants' homes, as navigation has them
 #: PX4's onboard link (mavlink_main.cpp MAVLINK_MODE_ONBOARD), as PX4 v1.17 SITL streams them on 14540 [Hz]
 PX4_ONBOARD_HZ = {"LOCAL_POSITION_NED": 30, "GLOBAL_POSITION_INT": 50, "ALTITUDE": 10, "EXTENDED_SYS_STATE": 5,
                   "VFR_HUD": 10, "ATTITUDE": 100}  # fmt: skip
