@@ -16,7 +16,6 @@ from sitl_mock.params import ParamTable
 from sitl_mock.protocol import (
     MASK_ATTITUDE_IGNORE,
     MAV_LANDED_STATE_IN_AIR,
-    MAV_LANDED_STATE_ON_GROUND,
     MAV_VTOL_STATE_UNDEFINED,
 )
 
@@ -105,8 +104,10 @@ class Autopilot:
         return None
 
     def landed_state(self, vehicle: MockVehicle) -> int:
-        """EXTENDED_SYS_STATE.landed_state: by default on the ground disarmed, in the air armed (the rig)."""
-        return MAV_LANDED_STATE_IN_AIR if vehicle.armed else MAV_LANDED_STATE_ON_GROUND
+        """EXTENDED_SYS_STATE.landed_state: by default (the rig) in the air, armed or not: the rig holds the vehicle
+        up, and no land detector runs there (a real one says landed whenever disarmed; on the rig that would keep a
+        client that checks the landed state from ever engaging there)."""
+        return MAV_LANDED_STATE_IN_AIR
 
     #: EXTENDED_SYS_STATE.vtol_state
     vtol_state: int = MAV_VTOL_STATE_UNDEFINED

@@ -260,3 +260,4 @@ def test_on_the_rig_the_modes_hold_level_at_hover_thrust_and_it_never_lands(flav
             assert math.hypot(q[1], q[2]) < 1e-9 or abs(q[0]) < 1e-9
         assert v.thrust == pytest.approx(0.5) and v.armed and v.landed_state in (IN_AIR, LANDING, TAKEOFF)
     assert not v.statustexts
+    assert v.arm_disarm(0.0) == ACCEPTED and v.landed_state == IN_AIR  # disarmed too: the rig holds it up

@@ -55,7 +55,7 @@ def test_px4_streams_the_height_and_phase_messages_at_its_onboard_rates(mock):
     rates, first = sim_rates(m, 0.8, set(PX4_ONBOARD_HZ))
     for kind, hz in PX4_ONBOARD_HZ.items():
         assert rates[kind] == pytest.approx(hz, rel=0.06), (kind, rates)
-    # the rig: 10 m above home, disarmed (the land detector: landed)
+    # the rig: 10 m above home, disarmed, in the air (the rig holds it; no land detector runs there)
     lpn, gpi, alt, ess, vfr = (first[k] for k in ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ALTITUDE",
                                                    "EXTENDED_SYS_STATE", "VFR_HUD"))  # fmt: skip
     assert (lpn.x, lpn.y, lpn.z, lpn.vz) == (0.0, 0.0, -10.0, 0.0)
@@ -65,7 +65,7 @@ def test_px4_streams_the_height_and_phase_messages_at_its_onboard_rates(mock):
     assert (gpi.vx, gpi.vy, gpi.vz) == (0, 0, 0) and 0 <= gpi.hdg < 36000  # cm/s, cdeg
     assert alt.altitude_local == 10.0 and alt.altitude_relative == 10.0 and alt.bottom_clearance == 10.0
     assert alt.altitude_amsl == pytest.approx(home.alt_m + 10.0) and alt.altitude_terrain == 0.0
-    assert (ess.vtol_state, ess.landed_state) == (0, 1)  # MAV_VTOL_STATE_UNDEFINED, MAV_LANDED_STATE_ON_GROUND
+    assert (ess.vtol_state, ess.landed_state) == (0, 2)  # MAV_VTOL_STATE_UNDEFINED, MAV_LANDED_STATE_IN_AIR
     assert math.isnan(vfr.airspeed) and vfr.throttle == 0 and vfr.alt == pytest.approx(home.alt_m + 10.0)
     # SET_MESSAGE_INTERVAL for each; GET answers the interval; 0 is the default again
     assert m.command(511, LPN, 20_000).result == 0 and m.command(511, ESS, 100_000).result == 0
@@ -104,7 +104,7 @@ def test_ardupilot_streams_them_when_asked_groups_and_refusals(mock):
     ):
         assert rates[kind] == pytest.approx(hz, rel=0.12), (kind, rates)
     ess, gpi, vfr = first["EXTENDED_SYS_STATE"], first["GLOBAL_POSITION_INT"], first["VFR_HUD"]
-    assert (ess.vtol_state, ess.landed_state) == (3, 1)  # MAV_VTOL_STATE_MC; disarmed: land_complete
+    assert (ess.vtol_state, ess.landed_state) == (3, 2)  # MAV_VTOL_STATE_MC; the rig: in the air
     lat_deg, lon_deg = ardupilot_offset(HOMES[ARDUPILOT], 0.0, 0.0)
     assert (gpi.lat, gpi.lon) == (round(lat_deg * 1e7), round(lon_deg * 1e7)) and gpi.relative_alt == 10_000
     assert gpi.alt == round((HOMES[ARDUPILOT].alt_m + 10.0) * 100) * 10  # the cm of a Location, in mm

@@ -224,7 +224,7 @@ class ArduPilotAutopilot(Autopilot):
 
     def landed_state(self, vehicle) -> int:
         """``GCS_MAVLINK_Copter::landed_state``: ON_GROUND while land_complete, LANDING in LAND, TAKEOFF while
-        GUIDED takes off, else IN_AIR (the rig: on the ground disarmed, in the air armed)."""
+        GUIDED takes off, else IN_AIR (the rig: in the air)."""
         if vehicle.on_rig:
             return super().landed_state(vehicle)
         if self.land.land_complete:

@@ -275,7 +275,10 @@ class Px4Autopilot(Autopilot):
 
     def landed_state(self, vehicle) -> int:
         """EXTENDED_SYS_STATE (streams/EXTENDED_SYS_STATE.hpp): ON_GROUND when the land detector says landed,
-        else TAKEOFF or LANDING while the navigator's setpoint is a take-off or a landing, else IN_AIR."""
+        else TAKEOFF or LANDING while the navigator's setpoint is a take-off or a landing, else IN_AIR (the rig: in
+        the air)."""
+        if vehicle.on_rig:
+            return super().landed_state(vehicle)
         if self.land.landed:
             return MAV_LANDED_STATE_ON_GROUND
         if _is_takeoff(vehicle.custom_mode) and not self.flight.takeoff_done:
