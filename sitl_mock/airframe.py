@@ -87,21 +87,39 @@ class Airframe:
     def step(self, state: VehicleState, motor_sp: tuple, t_s: float, dt_s: float) -> tuple[VehicleState, np.ndarray]:
         """The state after one step of ``dt_s`` [s] from ``t_s`` with the motor commands ``motor_sp`` (four floats
         in [0, 1]), and the torque applied [N m] (after the damper and the plant's saturation)."""
+        new_state, torque, self.motors = self.advance(state, motor_sp, t_s, dt_s)
+        return new_state, torque
+
+    def advance(
+        self, state: VehicleState, motor_sp: tuple, t_s: float, dt_s: float
+    ) -> tuple[VehicleState, np.ndarray, tuple]:
+        """``step`` without keeping the motors' outputs: (the state, the torque applied, the motor outputs after
+        their lag), for a step computed ahead (``MockVehicle.prepare_step``). The plant's memo of d/J changes as in
+        ``step``."""
         k = 1.0 if self.tau_s <= 0.0 else min(dt_s / self.tau_s, 1.0)
         m = self.motors
-        m = self.motors = (
+        m = (
             m[0] + k * (motor_sp[0] - m[0]),
             m[1] + k * (motor_sp[1] - m[1]),
             m[2] + k * (motor_sp[2] - m[2]),
             m[3] + k * (motor_sp[3] - m[3]),
         )
-        tx, ty, tz = self.torque(m)
+        r, p, y = self.columns
+        g = self._gain
+        m0, m1, m2, m3 = m
+        tx = g[0] * (r[0] * m0 + r[1] * m1 + r[2] * m2 + r[3] * m3)  # ``torque``, inlined
+        ty = g[1] * (p[0] * m0 + p[1] * m1 + p[2] * m2 + p[3] * m3)
+        tz = g[2] * (y[0] * m0 + y[1] * m1 + y[2] * m2 + y[3] * m3)
         if self.damping:
             w0, w1, w2 = state.body_rates_rad_s.tolist()
             c = self.damping
             tx, ty, tz = tx - c * w0, ty - c * w1, tz - c * w2
-        torque = self.body.saturate(np.array((tx, ty, tz)))
-        return self.body.step_applied(state, torque, t_s, dt_s), torque
+        body = self.body
+        limits = body.limit_floats
+        if limits is not None:  # ``body.saturate`` on floats: numpy's maximum, then minimum, NaN kept
+            (l0, l1, l2), (n0, n1, n2) = limits
+            tx, ty, tz = min(max(tx, n0), l0), min(max(ty, n1), l1), min(max(tz, n2), l2)
+        return body.step_floats(state, tx, ty, tz, t_s, dt_s), np.array((tx, ty, tz)), m
 
     def gyro(self, state: VehicleState) -> tuple[float, float, float]:
         """What the autopilot's gyro reads: the body rates [rad/s], plus noise when ``gyro_noise_deg_s`` is set."""

@@ -82,7 +82,17 @@ class Autopilot:
     def control(self, vehicle: MockVehicle, state: VehicleState, gyro: tuple, dt_s: float) -> tuple:
         """One control tick while armed, on the state just reached and the gyro sample (three floats, rad/s):
         (the four motor commands [0..1] for the next physics step, the rate loop's body-rate setpoint [rad/s]
-        (3,), the thrust [-], the attitude flown (w, x, y, z) or None)."""
+        (3,), the thrust [-], the attitude flown (w, x, y, z) or None). ``sense`` then ``act``."""
+        self.sense(gyro)
+        return self.act(vehicle, state, dt_s)
+
+    def sense(self, gyro: tuple) -> None:
+        """The first part of a control tick: the gyro sample (three floats, rad/s) through the autopilot's filters
+        (``reported_rates``); it does not depend on the setpoint."""
+        raise NotImplementedError
+
+    def act(self, vehicle: MockVehicle, state: VehicleState, dt_s: float) -> tuple:
+        """The rest of the control tick, after ``sense``: what ``control`` returns."""
         raise NotImplementedError
 
     def target_report(self, vehicle: MockVehicle) -> tuple[int, list[float], list[float], float]:

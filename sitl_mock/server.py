@@ -8,14 +8,17 @@ work); replies (COMMAND_ACK, PARAM_VALUE, ...) go to the sender. Clocks:
 - lockstep: once setpoints flow (one arrived within ``lockstep_timeout_s`` of wall time) and an attitude stream is on,
   the mock sends an ATTITUDE (or, if ATTITUDE is off, ATTITUDE_QUATERNION) and then waits until a SET_ATTITUDE_TARGET
   arrives before it steps on; if none comes within ``lockstep_timeout_s`` it falls back to the wall clock until the
-  next setpoint. While it waits it first does the work that does not need the answer (the next step's disturbance
-  and rate-loop terms), then polls the socket for up to ``LOCKSTEP_SPIN_S`` before sleeping in ``select`` (a
-  sleeping process takes tens of microseconds to wake; the client answers in about a hundred), as long as the
-  client's last answer came within that time (a slow client, or a busy machine, is waited for asleep). The CSV
-  rows of the steps flown wait in memory: for a client answering within the poll they are written
-  ``LOCKSTEP_LOG_ROWS`` at a time (their truth on arrays, then their formatting), in one pause; a slower client's
-  wait writes them a few at a time. Written a row per step between steps, they cost each step 8-16 us more (the
-  row's truth and formatting evict the step's own code from the caches: measured, docs/performance.md).
+  next setpoint. A step's ATTITUDE reports its physics and the autopilot's filtered gyro, so it goes out before the
+  controllers run on the setpoint that answered (``MockVehicle.advance``, then ``finish_step``; the other way round on
+  a step that also sends ATTITUDE_TARGET, which reports them). So while the client computes, the mock does the work
+  that does not need its answer (those controllers, then, as it starts to wait, the next physics step, which flies the
+  motor commands they hold, and its disturbance), then polls the socket for up to ``LOCKSTEP_SPIN_S`` before sleeping
+  in ``select`` (a sleeping process takes tens of microseconds to wake; the client answers in about a hundred), as
+  long as the client's last answer came within that time (a slow client, or a busy machine, is waited for asleep). The
+  CSV rows of the steps flown wait in memory: for a client answering within the poll they are written
+  ``LOCKSTEP_LOG_ROWS`` at a time (their truth on arrays, then their formatting), in one pause; a slower client's wait
+  writes them a few at a time. Written a row per step between steps, they cost each step 8-16 us more (the row's truth
+  and formatting evict the step's own code from the caches: measured, docs/performance.md).
   In lockstep a new peer (the first datagram from an address) is greeted with a HEARTBEAT at once, as the boot
   HEARTBEAT greets the target, rather than at the next 1 Hz one.
 
@@ -79,6 +82,9 @@ LOCKSTEP_LOG_ROWS = 1024
 #: In lockstep, poll the socket this long [s] for the client's answer before sleeping (0 with a single CPU).
 _CPUS = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 LOCKSTEP_SPIN_S = 1e-3 if _CPUS > 1 else 0.0
+#: Messages that report only what ``MockVehicle.advance`` made (the physics and the filtered gyro): when nothing else
+#: is due, the step's controllers (``finish_step``) run after they are sent, while the client computes.
+_SENSED = frozenset({mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION})
 #: Linux SO_TIMESTAMPNS / SCM_TIMESTAMPNS (not in Python's socket module): kernel receive times in nanoseconds.
 SO_TIMESTAMPNS = 35
 _TIMESPEC = struct.Struct("@qq")
@@ -482,10 +488,15 @@ class MockServer:
             self._reboot_t = v.t_s
             self.owner = None  # the rebooted autopilot has forgotten whom it obeyed
             v.reboot()
-        record = v.step()
+        record = v.advance()
         self._prepared = False
+        due = v.due_messages()
+        if not _SENSED.issuperset(due):  # a message that reports the controllers' output: they run first
+            v.finish_step()
         self._show_events()
-        sent = self._emit()
+        sent = self._emit(due)
+        v.finish_step()  # the controllers on the setpoint that answered, while the client computes the next
+        self._show_events()
         if self._log is not None:
             self._pending.append(record)
             if not (sent and self.options.lockstep):  # in lockstep the row is written while the client computes
@@ -561,13 +572,14 @@ class MockServer:
         for data, dest in self.faults.release(time.monotonic()):
             self._raw_send(data, dest)
 
-    def _emit(self) -> bool:
-        """Send the telemetry due at this step; True if the lockstep's attitude message went out (not lost)."""
+    def _emit(self, due: list[int] | None = None) -> bool:
+        """Send the telemetry due at this step (``due``: ``due_messages()`` if None); True if the lockstep's attitude
+        message went out (not lost)."""
         v = self.vehicle
         lock_sent = False
         lock_id = v.lockstep_message
         dests = self._dests
-        for msg_id in v.due_messages():
+        for msg_id in v.due_messages() if due is None else due:
             if msg_id in STREAMABLE and v.drop_outgoing():
                 self.lost_out += 1
                 continue

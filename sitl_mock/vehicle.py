@@ -174,6 +174,10 @@ class MockVehicle:
         self._rngs: tuple[np.random.Generator, ...] | None = None  #: (noise, outgoing loss, incoming loss), lazily
         self._held = _IDLE  #: (motor commands, rate setpoint [rad/s], thrust) the next physics step flies
         self._reported = self.state  #: the state ATTITUDE reports now (true attitude, the autopilot's gyro)
+        self._tick_due = False  #: ``advance`` ran, ``finish_step`` not yet
+        #: the physics step ``prepare_step`` computed ahead: (its state, held commands and motors; the plant's memo
+        #: before it; the state, applied torque and motors after it), or None
+        self._ahead: tuple | None = None
         if self.armed:
             self.autopilot.reset(self.state)
             self.airframe.spin_at(self.autopilot.hover_thrust)
@@ -403,20 +407,44 @@ class MockVehicle:
         The physics step flies the motor commands of the last control tick; the autopilot's controllers then run
         on the state reached and the setpoint at hand, and their commands are held over the next step. So a
         setpoint answering the ATTITUDE of step k moves the motors in step k + 1, as on PX4's lockstep SITL (and
-        within ArduPilot's one to two 400 Hz loops)."""
+        within ArduPilot's one to two 400 Hz loops).
+
+        ``advance`` then ``finish_step``: the server sends the step's ATTITUDE between the two (it reports the
+        physics and the filtered gyro, not the controllers' output)."""
+        record = self.advance(truth)
+        self.finish_step()
+        return record
+
+    def advance(self, truth: bool = False) -> StepRecord:
+        """The first part of ``step``: the failsafes, the physics step (the one ``prepare_step`` computed ahead, if
+        nothing it depends on changed since), and the gyro the autopilot reads of the state reached, so that
+        ``measured`` is the step's. ``finish_step`` (the controllers on the setpoint at hand) must follow before
+        anything else is asked of the vehicle."""
+        if self._tick_due:
+            self.finish_step()
         self.autopilot.failsafes(self)
         t = self.t_s
         state = self.state
-        motors, rate_sp, thrust = self._held
+        motors, rate_sp, thrust = held = self._held
+        ahead, self._ahead = self._ahead, None
+        if ahead is not None and not (
+            self.armed and ahead[0] is state and ahead[1] is held and ahead[2] is self.airframe.motors
+        ):  # armed, disarmed or rebooted since: not taken, and the plant's memo as it was before it
+            self.plant.__dict__.update(ahead[3])
+            ahead = None
         if self.armed:
-            self.state, torque = self.airframe.step(state, motors, t, self.dt_s)
+            if ahead is not None:
+                self.state, torque, self.airframe.motors = ahead[4], ahead[5], ahead[6]
+            else:
+                self.state, torque = self.airframe.step(state, motors, t, self.dt_s)
         else:
             torque = np.zeros(3)
             self.airframe.rest()
             self.state = VehicleState(state.euler_rad, np.zeros(3))  # on the ground: nothing moves
         self.rate_sp_rad_s, self.thrust, self.torque_nm = rate_sp, thrust, torque
         self.step_index += 1
-        self._control()
+        self._sense()
+        self._tick_due = True
         self._history.append(self._reported)
         self.measured = self._measure()
         # t_s, euler_rad, body_rates_rad_s, rate_sp_rad_s, torque_nm, disturbance_nm, delta_rad_s2, armed, custom_mode
@@ -424,6 +452,13 @@ class MockVehicle:
             t, state.euler_rad, state.body_rates_rad_s, rate_sp, torque, None, None, self.armed, self.custom_mode
         )
         return self.with_truth(record) if truth else record
+
+    def finish_step(self) -> None:
+        """The second part of ``step`` (after ``advance``; nothing if it is done): the autopilot's controllers on the
+        state reached and the setpoint at hand, whose motor commands the next physics step flies."""
+        if self._tick_due:
+            self._tick_due = False
+            self._act()
 
     def with_truth(self, record: StepRecord) -> StepRecord:
         """``record`` with the true d(t) [N m] and lumped Delta [rad/s^2] of its step (pure: from the record's state
@@ -464,20 +499,47 @@ class MockVehicle:
     def _control(self) -> None:
         """The autopilot's control tick on the state just reached: the motor commands held over the next step, and
         the state ATTITUDE reports (the true attitude, the autopilot's filtered gyro)."""
+        self._tick_due = False
+        self._sense()
+        self._act()
+
+    def _sense(self) -> None:
+        """The first part of the control tick: the gyro sample and its filters (what ATTITUDE reports)."""
         state = self.state
         if self.armed:
-            gyro = self.airframe.gyro(state)
-            motors, rate_sp, thrust, self.attitude_sp_q = self.autopilot.control(self, state, gyro, self.dt_s)
-            self._held = (motors, rate_sp, thrust)
+            self.autopilot.sense(self.airframe.gyro(state))
             self._reported = VehicleState(state.euler_rad, np.array(self.autopilot.reported_rates))
         else:
-            self._held, self.attitude_sp_q = _IDLE, None
             self._reported = state
 
+    def _act(self) -> None:
+        """The rest of the control tick: the controllers on the setpoint at hand (after ``_sense``)."""
+        if self.armed:
+            motors, rate_sp, thrust, self.attitude_sp_q = self.autopilot.act(self, self.state, self.dt_s)
+            self._held = (motors, rate_sp, thrust)
+        else:
+            self._held, self.attitude_sp_q = _IDLE, None
+
     def prepare_step(self) -> None:
-        """Work of the next ``step`` that does not depend on the client (the disturbance within the step); call it
-        while waiting for a setpoint. Optional: ``step`` gives the same result without it."""
-        self.plant.prepare_disturbance(self.t_s, self.dt_s, self.state.body_rates_rad_s)  # d/J within the step
+        """Work of the next ``step`` that does not depend on the client, done ahead; call it while waiting for a
+        setpoint. Optional: ``step`` gives the same result without it, to the bit. The disturbance within the step,
+        and, armed, the physics step itself: it flies the motor commands held since the last control tick, so a
+        setpoint arriving before the step does not change it. ``step`` takes it unless the state, the commands held
+        or the motors changed since (arming, a reboot), and then restores the plant's memo of its last d/J as it
+        was, so that nothing done ahead shows."""
+        if self._tick_due:
+            self.finish_step()
+        ahead, self._ahead = self._ahead, None
+        if ahead is not None:  # prepared again: from the plant's memo as the step before left it
+            self.plant.__dict__.update(ahead[3])
+        t, state = self.t_s, self.state
+        self.plant.prepare_disturbance(t, self.dt_s, state.body_rates_rad_s)  # d/J within the step
+        if self.armed:
+            plant = self.plant.__dict__
+            memo = {"_last_disturbance": plant.get("_last_disturbance")}
+            held, motors = self._held, self.airframe.motors
+            new_state, torque, new_motors = self.airframe.advance(state, held[0], t, self.dt_s)
+            self._ahead = (state, held, motors, memo, new_state, torque, new_motors)
 
     def due_messages(self) -> list[int]:
         """Message ids due at the current step (HEARTBEAT and SYS_STATUS at 1 Hz sim time, then the streams)."""

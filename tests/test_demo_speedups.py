@@ -249,3 +249,124 @@ def test_one_vehicles_rate_loop_on_floats_is_the_batch_loop_to_the_bit():
         most = max(most, float(np.nanmax(np.abs(one.integral))))
         rate = 0.8 * rate + rng.normal(0.0, 0.3, 3)
     assert most == 0.3  # the integrator limit was reached
+
+
+def _same_vehicle(a: MockVehicle, b: MockVehicle) -> None:
+    """Two vehicles in the same state, to the bit: the true and the reported state, what they fly next, the
+    motors and the plant's memo of d/J."""
+    for x, y in (
+        (a.state.euler_rad, b.state.euler_rad),
+        (a.state.body_rates_rad_s, b.state.body_rates_rad_s),
+        (a.measured.euler_rad, b.measured.euler_rad),
+        (a.measured.body_rates_rad_s, b.measured.body_rates_rad_s),
+        (a.rate_sp_rad_s, b.rate_sp_rad_s),
+        (a.torque_nm, b.torque_nm),
+        (a._held[1], b._held[1]),
+    ):
+        assert np.array_equal(x, y, equal_nan=True)
+    assert a._held[0] == b._held[0] and a._held[2] == b._held[2] and a.airframe.motors == b.airframe.motors
+    assert (a.armed, a.custom_mode, a.step_index, a.thrust) == (b.armed, b.custom_mode, b.step_index, b.thrust)
+    kept_a, kept_b = (v.plant.__dict__.get("_last_disturbance") for v in (a, b))
+    assert (kept_a is None) == (kept_b is None)
+    if kept_a is not None:
+        assert kept_a[0] == kept_b[0] and np.array_equal(kept_a[1], kept_b[1])
+
+
+@pytest.mark.parametrize("flavor", [PX4, "ardupilot"])
+def test_the_physics_step_prepared_ahead_and_the_split_step_fly_as_the_step_alone(flavor):
+    """``prepare_step`` computes the physics step ahead (it flies the commands held since the last control tick),
+    and the server runs ``advance``, sends the ATTITUDE, then ``finish_step``: the same states, records, commands
+    and plant memo as ``step`` alone, to the bit, through arming and disarming, a reboot and a parameter change
+    between the preparation and the step, a preparation done twice and steps flown without one; on the demo's
+    airframe and on one with motor lag, damping, gyro noise, attitude noise and latency, and under a disturbance
+    that tells t + dt from the next step's t (they differ in the last bit now and then: the step's start takes
+    the d/J its last step kept for t + dt, and a preparation must not change which it takes)."""
+    cfg = load_config(None)
+    noisy = dict(angular_damping_nm_s=0.02, gyro_noise_deg_s=(3.0, 2.0, 1.0), noise_deg=0.2, latency_s=0.008)
+    for extra in ({}, noisy, {"fine": True}):
+        if extra.pop("fine", False):
+            cfg = load_config(None)
+            cfg["scenario"]["disturbance"] = ["0.05*sin(1000000000*t)", "0.04*cos(3000000000*t)", "0.01*sin(t)"]
+        settings = settings_from_config(cfg, flavor, armed_at_boot=True, seed=3, **extra)
+        plain, ahead = MockVehicle(settings), MockVehicle(settings)
+        rng = np.random.default_rng(7)
+        offboard = (1, 6, 0) if flavor == PX4 else (1, 20, 0)
+        gain = "MC_ROLLRATE_P" if flavor == PX4 else "ATC_RAT_RLL_P"
+        taken = 0
+        for k in range(700):
+            rates = tuple(rng.uniform(-2.0, 2.0, 3).tolist())
+            for v in (plain, ahead):
+                v.set_attitude_target(128, (1.0, 0.0, 0.0, 0.0), rates, 0.5)
+                if k in (3, 303):
+                    v.command(176, offboard)
+            if k % 11 != 4:  # and some steps without one
+                ahead.prepare_step()
+                if k % 3 == 1:
+                    ahead.prepare_step()  # again: from the memo the last step left
+            for v in (plain, ahead):  # between the preparation and the step
+                if k in (150, 175):  # 176: t + dt of step 175 is not step 176's t, to the bit
+                    v.arm_disarm(0.0)
+                elif k in (170, 176):
+                    v.arm_disarm(1.0)
+                elif k == 300:
+                    v.reboot()
+                    v.arm_disarm(1.0)
+                elif k == 400:
+                    assert v.set_param(gain, 0.2)
+            before = ahead._ahead
+            a = plain.step()
+            if k % 2:
+                b = ahead.step()
+            else:
+                b = ahead.advance()
+                ahead.finish_step()
+            taken += before is not None and ahead._ahead is None and k not in (150, 170, 175, 176, 300)
+            for x, y in zip(a, b):
+                assert type(x) is type(y)
+                if isinstance(x, np.ndarray):
+                    assert np.array_equal(x, y, equal_nan=True)
+                else:
+                    assert x == y
+            _same_vehicle(plain, ahead)
+        assert plain.armed and plain.in_offboard and taken > 500
+
+
+@pytest.mark.parametrize("flavor", [PX4, "ardupilot"])
+def test_the_server_sends_the_same_bytes_with_the_controllers_after_the_attitude(flavor):
+    """The server runs a step's controllers after its ATTITUDE went out (``advance``, the telemetry, then
+    ``finish_step``; first when a message that reports them is due, ATTITUDE_TARGET) and the physics step ahead
+    while it waits: every datagram it sends is the one it sent running ``step`` whole before the telemetry, byte
+    for byte, over a flight with ATTITUDE, ATTITUDE_QUATERNION, ATTITUDE_TARGET and HEARTBEAT streamed."""
+    import io
+
+    from funnelpilot.mavlink import codec
+    from sitl_mock.server import MockServer, ServerOptions
+
+    cfg = load_config(None)
+    sent: dict[str, list[bytes]] = {"split": [], "whole": []}
+    servers = {}
+    for how in sent:
+        v = MockVehicle(settings_from_config(cfg, flavor, armed_at_boot=True))
+        for msg_id, interval_us in ((30, 4000), (31, 20000), (83, 100000)):
+            v.set_message_interval(msg_id, interval_us)
+        server = MockServer(v, ServerOptions(bind=("127.0.0.1", 0), target=("127.0.0.1", 9)), err=io.StringIO())
+        server.sock.close()
+        server._raw_send = lambda data, dest, out=sent[how]: out.append(data)
+        if how == "whole":  # as before: the step whole, then the telemetry
+            v.advance = lambda truth=False, v=v: (MockVehicle.advance(v, truth), v.finish_step())[0]
+        servers[how] = server
+    rng = np.random.default_rng(2)
+    peer = ("127.0.0.1", 14540)
+    for k in range(800):
+        frame = codec.rates_command_frame(k, rng.uniform(-1.5, 1.5, 3), 0.5, k % 256, 255, 190)
+        for how, server in servers.items():
+            assert server.receive(frame, peer)
+            if k == 2:
+                assert server.vehicle.command(176, (1, 6, 0) if flavor == PX4 else (1, 20, 0)) == 0
+            if how == "split" and k % 5:
+                server.vehicle.prepare_step()
+            server._step()
+    assert servers["split"].vehicle.in_offboard and servers["split"].vehicle.armed
+    ids = [data[7] for data in sent["split"]]
+    assert {0, 30, 31, 83} <= set(ids) and ids.count(30) == 2 * 800  # to the target and to the client
+    assert sent["split"] == sent["whole"]

@@ -110,11 +110,13 @@ class ArduPilotAutopilot(Autopilot):
             vehicle._event(f"guided timeout (no setpoint for {self.params['GUID_TIMEOUT']:g} s) -> level, yaw held")
         return self._hold_since_t is not None
 
-    def control(self, vehicle, state: VehicleState, gyro: tuple, dt_s: float) -> tuple:
+    def sense(self, gyro: tuple) -> None:
+        self.attitude_control.filter_gyro(gyro)
+
+    def act(self, vehicle, state: VehicleState, dt_s: float) -> tuple:
         ac = self.attitude_control
         p = self.params
         hover = p["MOT_THST_HOVER"]
-        ac.filter_gyro(gyro)
         if not self.in_offboard(vehicle.custom_mode) or self._guided_hold(vehicle):
             q_sp, rates, thrust = ac.level_at_target_yaw(), None, hover
         else:

@@ -119,12 +119,14 @@ class Px4Autopilot(Autopilot):
                 vehicle._event(f"offboard lost (no setpoint for {loss_s:g} s) -> {name} (COM_OBL_RC_ACT {action})")
                 vehicle.custom_mode = custom_mode
 
-    def control(self, vehicle, state: VehicleState, gyro: tuple, dt_s: float) -> tuple:
+    def sense(self, gyro: tuple) -> None:
+        self.control_loops.filter_gyro(gyro)
+
+    def act(self, vehicle, state: VehicleState, dt_s: float) -> tuple:
         """The rate setpoint of the tick: outside OFFBOARD (or before a setpoint) zero rates at MPC_THR_HOVER; body
         rates as sent; an attitude through ``attitude_rates``, unless body rates came with it and a message arrived
         since the last tick (both publish the rate setpoint: the receiver's is the newer)."""
         loops = self.control_loops
-        loops.filter_gyro(gyro)
         target = vehicle.target
         q_sp = None
         if target is None or not self.in_offboard(vehicle.custom_mode):

@@ -155,8 +155,12 @@ class RigidBody:
         #: one vehicle's constants as floats, for ``step_applied`` (None for a batch)
         self._floats = (tuple(self._gyro_coef.tolist()), tuple(self._inv_inertia.tolist())) if j.ndim == 1 else None
         self._limits = None
+        #: one vehicle's (+F_max, -F_max) as floats (None without a limit, or for a batch)
+        self.limit_floats: tuple[tuple[float, ...], tuple[float, ...]] | None = None
         if self.torque_limit_nm is not None:
             self._limits = (self.torque_limit_nm, -self.torque_limit_nm)  #: (+F_max, -F_max), ``saturate``'s
+            if self._limits[0].ndim == 1 and j.ndim == 1:
+                self.limit_floats = (tuple(self._limits[0].tolist()), tuple(self._limits[1].tolist()))
 
     def disturbance_torque(self, t_s: float, like: np.ndarray) -> np.ndarray:
         """d(t) [N m], broadcast like ``like``."""
@@ -240,24 +244,34 @@ class RigidBody:
         """``step`` with F already through the plant's saturation (``applied_torque``) [N m]: for a caller that
         keeps the applied torque too (the mock autopilot's log)."""
         like = state.body_rates_rad_s
+        if like.ndim == 1 and self._floats is not None:  # one vehicle: on floats (numpy costs 0.3 us an operation)
+            f0, f1, f2 = applied_nm.tolist()
+            return self.step_floats(state, f0, f1, f2, t_s, dt_s)
         h = dt_s
         times = (t_s, t_s + 0.5 * h, t_s + h)
-        if like.ndim == 1 and self._floats is not None:  # one vehicle: on floats (numpy costs 0.3 us an operation)
-            gyro, (i0, i1, i2) = self._floats
-            f0, f1, f2 = applied_nm.tolist()
-            f0, f1, f2 = f0 * i0, f1 * i1, f2 * i2  # F / J [rad/s^2]
-            accel = []
-            for t in times:
-                d0, d1, d2 = self._disturbance_floats(t, like)
-                accel.append((f0 + d0, f1 + d1, f2 + d2))
-            x1 = rk4_step((*state.euler_rad.tolist(), *like.tolist()), *accel, gyro, h)
-            return VehicleState(np.array(x1[:3]), np.array(x1[3:]))
         force = applied_nm * column(self._inv_inertia, like)  # F / J [rad/s^2]
         gyro = components(column(self._gyro_coef, like))
         x0 = np.concatenate((state.euler_rad, like))
         accel = [components(force + self.disturbance_accel(t, like)) for t in times]
         x1 = rk4_step(x0, *accel, gyro, h)
         return VehicleState(np.asarray(x1[:3]), np.asarray(x1[3:]))
+
+    def step_floats(
+        self, state: VehicleState, f0: float, f1: float, f2: float, t_s: float, dt_s: float
+    ) -> VehicleState:
+        """``step_applied`` of one vehicle with F (already through the saturation) as three floats [N m]."""
+        like = state.body_rates_rad_s
+        h = dt_s
+        gyro, (i0, i1, i2) = self._floats
+        f0, f1, f2 = f0 * i0, f1 * i1, f2 * i2  # F / J [rad/s^2]
+        d0, d1, d2 = self._disturbance_floats(t_s, like)
+        start = (f0 + d0, f1 + d1, f2 + d2)
+        d0, d1, d2 = self._disturbance_floats(t_s + 0.5 * h, like)
+        mid = (f0 + d0, f1 + d1, f2 + d2)
+        d0, d1, d2 = self._disturbance_floats(t_s + h, like)
+        end = (f0 + d0, f1 + d1, f2 + d2)
+        x1 = rk4_step((*state.euler_rad.tolist(), *like.tolist()), start, mid, end, gyro, h)
+        return VehicleState(np.array(x1[:3]), np.array(x1[3:]))
 
     def lumped_disturbance(
         self, state: VehicleState, command: Command, t_s: float, disturbance_nm: np.ndarray | None = None
