@@ -331,6 +331,54 @@ def test_the_physics_step_prepared_ahead_and_the_split_step_fly_as_the_step_alon
         assert plain.armed and plain.in_offboard and taken > 500
 
 
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_the_interface_mappings_setpoint_on_floats_is_the_array_path_to_the_bit(autopilot):
+    """``InterfaceMapping.setpoint`` on floats (float (3,) arrays in, as the client gives them) against its path
+    through ``body_rate_setpoint`` (``_setpoint_arrays``) and the lags written as loops, as they were: the same
+    setpoint, applied u and lagged u, to the bit, through the rate clip, ArduPilot's slew, the pitch limit, NaN and
+    a period that changes; u itself comes back when nothing was clipped or slewed."""
+    from funnelpilot.control.interface import PARAMS, Interface
+
+    interface = Interface.from_params(autopilot, PARAMS[autopilot], (0.07, 0.07, 0.3), (3.8, 3.8, 3.5), 0.004)
+    fast, slow = interface.mapping(), interface.mapping()
+    lagged = [[0.0, 0.0, 0.0] for _ in interface.lags_s]
+    rng = np.random.default_rng(17)
+    kinds = {"clipped": 0, "slewed": 0, "as is": 0}
+    for k in range(600):
+        euler = rng.uniform(-0.5, 0.5, 3)
+        if k % 50 == 7:
+            euler[1] = 1.55  # beyond the pitch limit
+        calm = 200 <= k < 300  # a setpoint that moves slowly: not slewed
+        rates = np.full(3, 0.1) if calm else rng.uniform(-1.0, 1.0, 3)
+        u = rng.uniform(-0.01, 0.01, 3) if calm else rng.uniform(-5.0, 5.0, 3) if k % 3 else rng.uniform(-200, 200, 3)
+        if k in (100, 400):
+            u[k % 3] = np.nan
+        period = 0.004 if k % 97 else 0.008
+        a = fast.setpoint(euler, rates, u, period)
+        b = slow._setpoint_arrays(euler, rates, u, period)
+        assert all(np.array_equal(x, y, equal_nan=True) for x, y in zip(a, b)), k
+        assert all(type(x) is np.ndarray and x.shape == (3,) for x in a)
+        x = b[1].tolist()  # the lags as they were written: a loop per stage
+        factors = [[math.exp(-period / tau) if tau > 0.0 else 0.0 for tau in stage] for stage in interface.lags_s]
+        for state, f in zip(lagged, factors):
+            for i in range(3):
+                state[i] = f[i] * state[i] + (1.0 - f[i]) * x[i]
+            x = state
+        assert np.array_equal(a[2], np.array(x), equal_nan=True)
+        omega_sp, applied = body_rate_setpoint(euler, rates, u, (0.07, 0.07, 0.3), (3.8, 3.8, 3.5))
+        kinds["slewed"] += not np.array_equal(a[0], omega_sp, equal_nan=True)
+        kinds["clipped"] += applied is not u
+        if a[1] is u:
+            kinds["as is"] += 1
+    assert kinds["clipped"] > 20 and kinds["as is"] > 20 and (kinds["slewed"] > 20) == (autopilot == "ardupilot")
+    # anything else than float (3,) arrays takes the array path
+    fast.reset()
+    slow.reset()
+    euler, rates, u = np.array([0.1, 0.2, 0.3]), np.zeros(3, dtype=np.float32), np.array([1.0, 2.0, 3.0])
+    a, b = fast.setpoint(euler, rates, u, 0.004), slow._setpoint_arrays(euler, rates, u, 0.004)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b))
+
+
 @pytest.mark.parametrize("flavor", [PX4, "ardupilot"])
 def test_the_server_sends_the_same_bytes_with_the_controllers_after_the_attitude(flavor):
     """The server runs a step's controllers after its ATTITUDE went out (``advance``, the telemetry, then

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from funnelpilot.control.rate_mapping import body_rate_setpoint
+from funnelpilot.control.rate_mapping import _refuse, body_rate_setpoint, setpoint_floats
 from funnelpilot.vehicle.kinematics import PITCH_LIMIT_RAD, attitude_trig, gamma_times
 
 #: Share of ArduPilot's ATC_ACCEL_*_MAX the mapping slews its setpoint by (ArduPilot's own shaper then passes it).
@@ -202,6 +202,8 @@ class InterfaceMapping:
     def __init__(self, interface: Interface, pitch_limit_rad: float = PITCH_LIMIT_RAD) -> None:
         self.interface = interface
         self.pitch_limit_rad = pitch_limit_rad
+        #: the same as a Python float (PITCH_LIMIT_RAD is numpy's: a comparison with it costs 0.3 us)
+        self._pitch_limit = math.inf if pitch_limit_rad is None else float(pitch_limit_rad)
         self._t_r = interface.time_constant_s
         self._limit = interface.rate_limit_rad_s
         self.reset()
@@ -216,7 +218,55 @@ class InterfaceMapping:
         self, euler_rad: np.ndarray, body_rates_rad_s: np.ndarray, u_rad_s2: np.ndarray, period_s: float
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(omega_sp [rad/s] to send, u_applied [rad/s^2] it realises (M2), u_L [rad/s^2] for the USDE (M4)) for the
-        law's u at the measured attitude and body rates, ``period_s`` [s] after the previous step."""
+        law's u at the measured attitude and body rates, ``period_s`` [s] after the previous step.
+
+        On floats (numpy costs about 0.3 us per operation on (3,)) when the three come as float (3,) arrays and T_r
+        and the limits as tuples, as the client gives them; else through ``body_rate_setpoint``. The same
+        arithmetic in the same order either way; u_applied is the law's u itself when nothing was clipped or
+        slewed."""
+        t_r, limit = self._t_r, self._limit
+        if not (
+            type(u_rad_s2) is np.ndarray
+            and type(euler_rad) is np.ndarray
+            and type(body_rates_rad_s) is np.ndarray
+            and u_rad_s2.shape == (3,)
+            and euler_rad.shape == (3,)
+            and body_rates_rad_s.shape == (3,)
+            and u_rad_s2.dtype == euler_rad.dtype == body_rates_rad_s.dtype == np.float64
+            and type(t_r) is tuple
+            and type(limit) is tuple
+        ):
+            return self._setpoint_arrays(euler_rad, body_rates_rad_s, u_rad_s2, period_s)
+        t0, t1, t2 = t_r
+        l0, l1, l2 = limit
+        if not (t0 > 0 and t1 > 0 and t2 > 0 and l0 > 0 and l1 > 0 and l2 > 0):  # NaN fails it too
+            _refuse(t0 > 0 and t1 > 0 and t2 > 0, t_r, limit)
+        w0, w1, w2 = body_rates_rad_s.tolist()
+        phi, theta = euler_rad.tolist()[:2]
+        trig = attitude_trig(phi, theta, self._pitch_limit)
+        u0, u1, u2 = u_rad_s2.tolist()
+        omega_sp, applied = setpoint_floats(trig, w0, w1, w2, u0, u1, u2, t_r, limit)
+        slew = self.interface.slew_rad_s2
+        if slew is not None:
+            sent = list(omega_sp)
+            prev = self._previous
+            h = max(period_s, 0.0)
+            slewed = [min(max(w, p - a * h), p + a * h) for w, p, a in zip(sent, prev, slew)]
+            if slewed != sent:  # (M2) of the slewed setpoint
+                trig = attitude_trig(phi, theta, self.pitch_limit_rad)
+                applied = gamma_times(trig, (slewed[0] - w0) / t0, (slewed[1] - w1) / t1, (slewed[2] - w2) / t2)
+                omega_sp = slewed
+            self._previous = tuple(slewed)
+        if applied is None:
+            lagged = self._lag_floats(u0, u1, u2, period_s)
+            return np.array(omega_sp), u_rad_s2, np.array(lagged)
+        return np.array(omega_sp), np.array(applied), np.array(self._lag_floats(*applied, period_s))
+
+    def _setpoint_arrays(
+        self, euler_rad: np.ndarray, body_rates_rad_s: np.ndarray, u_rad_s2: np.ndarray, period_s: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``setpoint`` of other inputs than float (3,) arrays (or T_r, limits not tuples), through
+        ``body_rate_setpoint``."""
         omega_sp, u_applied = body_rate_setpoint(
             euler_rad, body_rates_rad_s, u_rad_s2, self._t_r, self._limit, self.pitch_limit_rad
         )
@@ -241,14 +291,19 @@ class InterfaceMapping:
     def _lag(self, u: np.ndarray, period_s: float) -> np.ndarray:
         """(M4): u through the first-order lags in series, each advanced exactly over ``period_s`` with its input
         held."""
-        if self._factors is None or self._factors[0] != period_s:
-            self._factors = (
+        return np.array(self._lag_floats(*u.tolist(), period_s))
+
+    def _lag_floats(self, x0: float, x1: float, x2: float, period_s: float) -> tuple[float, float, float]:
+        """``_lag`` of u as three floats."""
+        factors = self._factors
+        if factors is None or factors[0] != period_s:
+            factors = self._factors = (
                 period_s,
                 [[math.exp(-period_s / tau) if tau > 0.0 else 0.0 for tau in stage] for stage in self.interface.lags_s],
             )
-        x = u.tolist()
-        for state, a in zip(self._lagged, self._factors[1]):
-            for i in range(3):
-                state[i] = a[i] * state[i] + (1.0 - a[i]) * x[i]
-            x = state
-        return np.array(x)
+        for state, a in zip(self._lagged, factors[1]):
+            a0, a1, a2 = a
+            x0 = state[0] = a0 * state[0] + (1.0 - a0) * x0
+            x1 = state[1] = a1 * state[1] + (1.0 - a1) * x1
+            x2 = state[2] = a2 * state[2] + (1.0 - a2) * x2
+        return x0, x1, x2

@@ -195,8 +195,9 @@ class UsdeFunnelLaw:
         if not self._one:
             self._usde = self._usde[:4] + (u_rad_s2,)
             return
-        u = np.asarray(u_rad_s2, dtype=float).reshape(3).tolist()
-        self._usde = tuple(s[:4] + (x,) for s, x in zip(self._usde, u))
+        u0, u1, u2 = np.asarray(u_rad_s2, dtype=float).reshape(3).tolist()
+        s0, s1, s2 = self._usde  # no generator expression: this runs every step
+        self._usde = (s0[:4] + (u0,), s1[:4] + (u1,), s2[:4] + (u2,))
 
     @property
     def held_input(self) -> np.ndarray:

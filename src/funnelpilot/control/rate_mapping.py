@@ -119,13 +119,24 @@ def _setpoint_floats(euler_rad, body_rates_rad_s, u_rad_s2, time_constant_s, rat
     phi, pitch = np.asarray(euler_rad, dtype=float).tolist()[:2]
     limit_rad = math.inf if pitch_limit_rad is None else pitch_limit_rad
     trig = attitude_trig(phi, pitch, limit_rad)  # Gamma^-1 of (M1), Gamma of (M2) at the same attitude
-    b0, b1, b2 = gamma_inv_times(trig, *u.tolist())
+    u0, u1, u2 = u.tolist()
+    omega_sp, u_applied = setpoint_floats(trig, w0, w1, w2, u0, u1, u2, t_r, limit)
+    return np.array(omega_sp), (u if u_applied is None else np.array(u_applied))
+
+
+def setpoint_floats(trig: tuple, w0, w1, w2, u0, u1, u2, time_constant_s: tuple, rate_limit_rad_s: tuple) -> tuple:
+    """(M1), the clip and (M2) of one vehicle on floats, at the attitude of ``trig`` (``attitude_trig``, the pitch
+    clipped as the law clips it), for the body rates w and the law's u; T_r and omega_max as three floats each,
+    already checked > 0. Returns (omega_sp, u_applied) as three floats each, u_applied None when nothing was
+    clipped (it is u)."""
+    t0, t1, t2 = time_constant_s
+    l0, l1, l2 = rate_limit_rad_s
+    b0, b1, b2 = gamma_inv_times(trig, u0, u1, u2)
     v0, v1, v2 = w0 + t0 * b0, w1 + t1 * b1, w2 + t2 * b2  # (M1)
     c0, c1, c2 = min(max(v0, -l0), l0), min(max(v1, -l1), l1), min(max(v2, -l2), l2)
     if c0 == v0 and c1 == v1 and c2 == v2:  # nothing clipped (a NaN compares unequal: the (M2) path)
-        return np.array((v0, v1, v2)), u
-    u_applied = gamma_times(trig, (c0 - w0) / t0, (c1 - w1) / t1, (c2 - w2) / t2)  # (M2)
-    return np.array((c0, c1, c2)), np.array(u_applied)
+        return (v0, v1, v2), None
+    return (c0, c1, c2), gamma_times(trig, (c0 - w0) / t0, (c1 - w1) / t1, (c2 - w2) / t2)  # (M2)
 
 
 def _refuse(time_constant_ok: bool, time_constant_s, rate_limit_rad_s) -> NoReturn:
