@@ -102,6 +102,10 @@ class DisturbanceSignal:
         self._scalar = tuple(e.scalar_function() for e in self._exprs)
         self._values: dict[float, np.ndarray] = {}
 
+    def floats(self, t_s: float) -> list[float]:
+        """d(t_s) as three floats: the values of ``self(t_s)`` (``RigidBody`` asks one vehicle's this way)."""
+        return scalar_values(self._exprs, self._scalar, float(t_s))
+
     def __call__(self, t_s: float | np.ndarray) -> np.ndarray:
         """d(t_s), (3,), or at an array of times (K,), (3, K) (the log's truth for several steps at once)."""
         if isinstance(t_s, np.ndarray):

@@ -11,6 +11,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from funnelpilot.config import load_config
 from funnelpilot.control.rate_mapping import body_rate_setpoint, thrust_setpoint
+from funnelpilot.types import VehicleState
 from funnelpilot.vehicle.rate_loop import RateLoop
 from sitl_mock.faults import FaultSettings, LinkFaults
 from sitl_mock.settings import PX4, settings_from_config
@@ -266,10 +267,11 @@ def _same_vehicle(a: MockVehicle, b: MockVehicle) -> None:
         assert np.array_equal(x, y, equal_nan=True)
     assert a._held[0] == b._held[0] and a._held[2] == b._held[2] and a.airframe.motors == b.airframe.motors
     assert (a.armed, a.custom_mode, a.step_index, a.thrust) == (b.armed, b.custom_mode, b.step_index, b.thrust)
-    kept_a, kept_b = (v.plant.__dict__.get("_last_disturbance") for v in (a, b))
+    kept_a, kept_b = (v.plant.__dict__.get("_last_disturbance") for v in (a, b))  # (t, array, floats)
     assert (kept_a is None) == (kept_b is None)
-    if kept_a is not None:
-        assert kept_a[0] == kept_b[0] and np.array_equal(kept_a[1], kept_b[1])
+    if kept_a is not None:  # the same values, kept as an array or as floats
+        values_a, values_b = (k[1].tolist() if k[2] is None else list(k[2]) for k in (kept_a, kept_b))
+        assert kept_a[0] == kept_b[0] and values_a == values_b
 
 
 @pytest.mark.parametrize("flavor", [PX4, "ardupilot"])
@@ -418,3 +420,37 @@ def test_the_server_sends_the_same_bytes_with_the_controllers_after_the_attitude
     ids = [data[7] for data in sent["split"]]
     assert {0, 30, 31, 83} <= set(ids) and ids.count(30) == 2 * 800  # to the target and to the client
     assert sent["split"] == sent["whole"]
+
+
+def test_the_rigid_bodys_disturbance_prepared_on_floats_flies_as_without():
+    """One vehicle's d/J computed ahead on floats (from the disturbance's ``floats``, or through its array when it
+    has none), its arrays made only when asked for: the same states, to the bit, as steps without a preparation,
+    for a torque and an acceleration disturbance, with the arrays asked for in between (``disturbance_accel``)."""
+    from funnelpilot.expressions import parse_expression
+    from funnelpilot.vehicle.rigid_body import RigidBody
+    from sitl_mock.vehicle import DisturbanceSignal
+
+    texts = ["0.05*sin(1000000000*t) + 0.02", "0.04*cos(3000000000*t)", "0.01*sin(t)"]
+    signal = DisturbanceSignal(tuple(parse_expression(x, "d") for x in texts))
+    plain_fn = lambda t: signal(t).copy()  # noqa: E731 - a disturbance without floats
+    for kind in ("torque", "acceleration"):
+        for disturbance in (signal, plain_fn):
+            make = lambda d=disturbance, kind=kind: RigidBody(  # noqa: E731
+                np.array([0.029, 0.029, 0.055]), np.array([0.004, 0.004, 0.006]), d, kind
+            )
+            plain, ahead = make(), make()
+            a = b = VehicleState(np.array([0.1, -0.2, 0.3]), np.array([0.5, -0.4, 0.2]))
+            torque = np.array([0.3, -0.2, 0.1])
+            for k in range(300):
+                t = k * 0.004
+                if k % 7:
+                    ahead.prepare_disturbance(t, 0.004, b.body_rates_rad_s)
+                if k % 5 == 0:
+                    assert np.array_equal(
+                        plain.disturbance_accel(t, a.body_rates_rad_s), ahead.disturbance_accel(t, b.body_rates_rad_s)
+                    )
+                a = plain.step_applied(a, torque, t, 0.004)
+                b = ahead.step_applied(b, torque, t, 0.004)
+                assert np.array_equal(a.euler_rad, b.euler_rad) and np.array_equal(
+                    a.body_rates_rad_s, b.body_rates_rad_s
+                )

@@ -230,7 +230,12 @@ class AttitudeControl:
         setpoint's attitude (w, x, y, z) or None (rates only) and body rates [rad/s] or None (zero); call
         ``filter_gyro`` first."""
         gyro = self.gyro_f
-        cmd = (0.0, 0.0, 0.0) if rates is None else tuple(float(x) for x in rates)
+        if rates is None:
+            cmd = (0.0, 0.0, 0.0)
+        elif type(rates) is np.ndarray and rates.ndim == 1 and rates.dtype == np.float64:
+            cmd = tuple(rates.tolist())  # the same floats, without a generator expression
+        else:
+            cmd = tuple(float(x) for x in rates)
         if q_sp is None:
             self._input_rate_bf(cmd, dt_s)
         else:

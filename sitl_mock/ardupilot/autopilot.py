@@ -20,7 +20,6 @@ from __future__ import annotations
 import numpy as np
 
 from funnelpilot.types import VehicleState
-from funnelpilot.vehicle.kinematics import euler_to_quaternion
 from sitl_mock.airframe import FRAMES
 from sitl_mock.ardupilot.attitude_control import AttitudeControl
 from sitl_mock.ardupilot.modes import (
@@ -41,6 +40,7 @@ from sitl_mock.protocol import (
     MAV_RESULT_DENIED,
     MAV_RESULT_FAILED,
 )
+from sitl_mock.quaternion import from_euler
 from sitl_mock.settings import ARDUPILOT, MockSettings
 
 #: GUID_OPTIONS bit 3: SET_ATTITUDE_TARGET thrust is thrust, not a climb rate.
@@ -122,7 +122,7 @@ class ArduPilotAutopilot(Autopilot):
         else:
             target = vehicle.target
             q_sp, rates, thrust = target.attitude_q, target.body_rates_rad_s, target.thrust
-        body = tuple(euler_to_quaternion(state.euler_rad).tolist())
+        body = from_euler(*state.euler_rad.tolist())  # euler_to_quaternion's arithmetic, on floats
         rpy = ac.update(body, q_sp, rates, dt_s)
         throttle = boosted_throttle(thrust, body, p["ATC_ANGLE_BOOST"] != 0.0)
         motors, ac.limited = mix(self.columns, rpy, throttle, hover, p["MOT_YAW_HEADROOM"])

@@ -42,7 +42,7 @@ def mix(columns: tuple, rpy: tuple, throttle: float, hover: float, yaw_headroom:
     avg_max = max(t, t * (1.0 - THR_MIX_MAX) + min(max(hover, 0.125), 0.6875) * THR_MIX_MAX)
     avg_max = min(max(avg_max, t), 1.0)
     b = min(0.5, avg_max)
-    s = [r * rf[i] + p * pf[i] for i in range(4)]
+    s = [r * rf[0] + p * pf[0], r * rf[1] + p * pf[1], r * rf[2] + p * pf[2], r * rf[3] + p * pf[3]]
     allowed = 1.0
     for i in range(4):
         if yf[i] == 0.0:
@@ -53,9 +53,8 @@ def mix(columns: tuple, rpy: tuple, throttle: float, hover: float, yaw_headroom:
     limit_yaw = abs(y) > allowed
     if limit_yaw:
         y = min(max(y, -allowed), allowed)
-    for i in range(4):
-        s[i] += y * yf[i]
-    lo, hi = min(1.0, *s), max(-1.0, *s)
+    s0, s1, s2, s3 = s[0] + y * yf[0], s[1] + y * yf[1], s[2] + y * yf[2], s[3] + y * yf[3]
+    lo, hi = min(1.0, s0, s1, s2, s3), max(-1.0, s0, s1, s2, s3)
     scale = 1.0 / (hi - lo) if hi - lo > 1.0 else 1.0
     if avg_max + lo < 0.0:
         scale = min(scale, -avg_max / lo)
@@ -68,5 +67,5 @@ def mix(columns: tuple, rpy: tuple, throttle: float, hover: float, yaw_headroom:
     elif adjust > 1.0 - (best + hi):
         adjust = 1.0 - (best + hi)
     base = best + adjust
-    motors = tuple(base + scale * x for x in s)
+    motors = (base + scale * s0, base + scale * s1, base + scale * s2, base + scale * s3)
     return motors, (limited, limited, limited or limit_yaw)

@@ -83,14 +83,21 @@ def allocate(columns: tuple, torque: tuple, thrust: float) -> list[float]:
 
 def quantized(motors: list) -> tuple[float, float, float, float]:
     """The motor commands as the simulator reads them from the PWM: multiples of 0.001."""
-    return tuple(round(1000.0 * x) * 0.001 for x in motors)
+    u0, u1, u2, u3 = motors
+    return (
+        round(1000.0 * u0) * 0.001,
+        round(1000.0 * u1) * 0.001,
+        round(1000.0 * u2) * 0.001,
+        round(1000.0 * u3) * 0.001,
+    )
 
 
 def allocated(columns: tuple, motors: list) -> tuple[float, float, float]:
     """The normalized torque four motor commands give: (m_a . u)/(m_a . m_a) per axis (``getAllocatedControl``)."""
     u0, u1, u2, u3 = motors
-    out = [
-        (c[0] * u0 + c[1] * u1 + c[2] * u2 + c[3] * u3) / (c[0] * c[0] + c[1] * c[1] + c[2] * c[2] + c[3] * c[3])
-        for c in columns
-    ]
-    return (out[0], out[1], out[2])
+    r, p, y = columns
+    return (
+        (r[0] * u0 + r[1] * u1 + r[2] * u2 + r[3] * u3) / (r[0] * r[0] + r[1] * r[1] + r[2] * r[2] + r[3] * r[3]),
+        (p[0] * u0 + p[1] * u1 + p[2] * u2 + p[3] * u3) / (p[0] * p[0] + p[1] * p[1] + p[2] * p[2] + p[3] * p[3]),
+        (y[0] * u0 + y[1] * u1 + y[2] * u2 + y[3] * u3) / (y[0] * y[0] + y[1] * y[1] + y[2] * y[2] + y[3] * y[3]),
+    )

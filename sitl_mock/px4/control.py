@@ -163,19 +163,27 @@ class Px4Control:
     def rates_to_motors(self, rate_sp: tuple, thrust: float) -> tuple:
         """One tick of the rate loop and the allocation: the motor commands (four floats) for the rate setpoint
         [rad/s] (a NaN axis flies omega_f) and the collective thrust [0..1]; call ``filter_gyro`` first."""
-        w, a = self.rate_f, self.accel
-        sp = rate_sp if rate_sp[2] == rate_sp[2] else (rate_sp[0], rate_sp[1], w[2])  # NaN yaw: hold the rate
-        t0, t1, t2 = (self._axis(i, sp[i] - w[i], sp[i], a[i]) for i in (0, 1, 2))
+        w0, w1, w2 = self.rate_f
+        a0, a1, a2 = self.accel
+        sp = rate_sp if rate_sp[2] == rate_sp[2] else (rate_sp[0], rate_sp[1], w2)  # NaN yaw: hold the rate
+        s0, s1, s2 = sp
+        t0 = self._axis(0, s0 - w0, s0, a0)  # one call per axis: no generator expression on this path
+        t1 = self._axis(1, s1 - w1, s1, a1)
+        t2 = self._axis(2, s2 - w2, s2, a2)
         self.yaw_torque += self.yaw_alpha * (t2 - self.yaw_torque)
         torque = (t0, t1, self.yaw_torque)
         self.rate_sp, self.torque_sp = sp, torque
         motors = allocate(self.columns, torque, thrust)
         if self.tick % 2 == 0:  # the allocator's status, every 5 ms: every second 4 ms tick
-            got = allocated(self.columns, motors)
-            missing = [t - g for t, g in zip(torque, got)]
-            achieved = sum(x * x for x in missing) < 1e-6
+            g0, g1, g2 = allocated(self.columns, motors)
+            m0, m1, m2 = t0 - g0, t1 - g1, torque[2] - g2
+            achieved = sum((m0 * m0, m1 * m1, m2 * m2)) < 1e-6
             eps = 1.1920929e-07
-            self.sat_pos = [not achieved and x > eps for x in missing]
-            self.sat_neg = [not achieved and x < -eps for x in missing]
+            if achieved:
+                self.sat_pos = [False, False, False]
+                self.sat_neg = [False, False, False]
+            else:
+                self.sat_pos = [m0 > eps, m1 > eps, m2 > eps]
+                self.sat_neg = [m0 < -eps, m1 < -eps, m2 < -eps]
         self.tick += 1
         return quantized(motors)

@@ -169,36 +169,81 @@ class RigidBody:
 
     def disturbance_accel(self, t_s: float, like: np.ndarray) -> np.ndarray:
         """d(t) / J [rad/s^2], broadcast like ``like``; the last value is kept: RK4's d(t + h) is the next step's
-        d(t). Values computed ahead by ``prepare_disturbance`` are looked up."""
+        d(t). Values computed ahead by ``prepare_disturbance`` are looked up.
+
+        Kept and prepared values are (array, floats) pairs: one vehicle's are computed as floats, and their array
+        is made when it is first asked for (``np.array`` of the same floats)."""
         prepared = self.__dict__.get("_prepared_accel")
         entry = None if prepared is None else prepared.get(t_s)
-        if entry is not None and entry[0].ndim == like.ndim:
-            self._last_disturbance = (t_s, entry[0])
-            return entry[0]
+        if entry is not None:
+            a = entry[0]
+            if a is None and like.ndim == 1:
+                a = np.array(entry[1])
+                prepared[t_s] = (a, entry[1])
+            if a is not None and a.ndim == like.ndim:
+                self._last_disturbance = (t_s, a, entry[1])
+                return a
         a = self._kept_accel(t_s, like)
         if a is not None:
             return a
         a = self._accel_of_disturbance(t_s, like)
-        self._last_disturbance = (t_s, a)
+        self._last_disturbance = (t_s, a, None)
         return a
 
     def _kept_accel(self, t_s: float, like: np.ndarray) -> np.ndarray | None:
         """The last d / J kept, if it is that of ``t_s`` and shaped like ``like``; else None."""
         kept = self.__dict__.get("_last_disturbance")
-        if kept is not None and abs(kept[0] - t_s) < 1e-12 and kept[1].ndim == like.ndim:
-            return kept[1]
-        return None
+        if kept is None or not abs(kept[0] - t_s) < 1e-12:
+            return None
+        a = kept[1]
+        if a is None:  # kept as floats only (one vehicle)
+            if like.ndim != 1:
+                return None
+            a = np.array(kept[2])
+            self._last_disturbance = (kept[0], a, kept[2])
+        return a if a.ndim == like.ndim else None
+
+    def _kept_entry(self, t_s: float) -> tuple | None:
+        """The last d / J kept of one vehicle, as (array or None, floats), if it is that of ``t_s``; else None."""
+        kept = self.__dict__.get("_last_disturbance")
+        if kept is None or not abs(kept[0] - t_s) < 1e-12:
+            return None
+        if kept[2] is not None:
+            return kept[1], kept[2]
+        return (kept[1], kept[1].tolist()) if kept[1].ndim == 1 else None
 
     def _accel_of_disturbance(self, t_s: float, like: np.ndarray) -> np.ndarray:
         """d(t) / J [rad/s^2]; an acceleration disturbance is used as given (no J a / J round trip)."""
         a = column(np.asarray(self.disturbance(t_s), dtype=float), like)
         return a if self.disturbance_kind == "acceleration" else a * column(self._inv_inertia, like)
 
+    def _accel_floats(self, t_s: float, like: np.ndarray) -> tuple | list:
+        """``_accel_of_disturbance`` of one vehicle as three floats: from the disturbance's ``floats(t)`` if it has
+        one (d(t) as three floats, the values its call gives: ``sitl_mock``'s), times 1/J on floats (the products
+        numpy's would give)."""
+        floats = getattr(self.disturbance, "floats", None)
+        if floats is None:
+            return self._accel_of_disturbance(t_s, like).tolist()
+        d0, d1, d2 = floats(t_s)
+        if self.disturbance_kind == "acceleration":
+            return (d0, d1, d2)
+        i0, i1, i2 = self._floats[1]
+        return (d0 * i0, d1 * i1, d2 * i2)
+
     def prepare_disturbance(self, t_s: float, dt_s: float, like: np.ndarray) -> None:
         """d / J at t + dt/2 and t + dt of the step from ``t_s`` [s] (the floats ``step`` computes), computed ahead,
         e.g. while the mock autopilot waits for its client: ``step`` then looks them up. d depends on time alone,
         so a value computed ahead is the value ``step`` would compute. Each is kept as (array, floats or None): one
-        vehicle's step reads the floats, and its start's value (the last step's d(t + h)) is among them."""
+        vehicle's step reads the floats (its arrays are made if asked for), and its start's value (the last step's
+        d(t + h)) is among them."""
+        if like.ndim == 1 and self._floats is not None:  # one vehicle: on floats
+            times = (t_s + 0.5 * dt_s, t_s + dt_s)
+            accel = {t: (None, self._accel_floats(t, like)) for t in times}
+            start = self._kept_entry(t_s)
+            if start is not None:
+                accel[t_s] = start
+            self._prepared_accel = accel
+            return
         accel = {t: self._accel_of_disturbance(t, like) for t in (t_s + 0.5 * dt_s, t_s + dt_s)}
         start = self._kept_accel(t_s, like)
         if start is not None:
@@ -212,7 +257,7 @@ class RigidBody:
         entry = None if prepared is None else prepared.get(t_s)
         if entry is None or entry[1] is None:
             return self.disturbance_accel(t_s, like).tolist()
-        self._last_disturbance = (t_s, entry[0])
+        self._last_disturbance = (t_s, entry[0], entry[1])
         return entry[1]
 
     def applied_torque(self, command: Command) -> np.ndarray:
