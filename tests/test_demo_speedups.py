@@ -342,7 +342,7 @@ def test_the_interface_mappings_setpoint_on_floats_is_the_array_path_to_the_bit(
     from funnelpilot.control.interface import PARAMS, Interface
 
     interface = Interface.from_params(autopilot, PARAMS[autopilot], (0.07, 0.07, 0.3), (3.8, 3.8, 3.5), 0.004)
-    fast, slow = interface.mapping(), interface.mapping()
+    fast, slow, values = interface.mapping(), interface.mapping(), interface.mapping()
     lagged = [[0.0, 0.0, 0.0] for _ in interface.lags_s]
     rng = np.random.default_rng(17)
     kinds = {"clipped": 0, "slewed": 0, "as is": 0}
@@ -359,6 +359,9 @@ def test_the_interface_mappings_setpoint_on_floats_is_the_array_path_to_the_bit(
         a = fast.setpoint(euler, rates, u, period)
         b = slow._setpoint_arrays(euler, rates, u, period)
         assert all(np.array_equal(x, y, equal_nan=True) for x, y in zip(a, b)), k
+        c = values.setpoint_values(euler, rates, u, period)  # the client's: floats where it made floats
+        assert all(np.array_equal(x, np.asarray(y), equal_nan=True) for x, y in zip(a, c)), k
+        assert (c[1] is u) == (a[1] is u) and type(c[2]) is np.ndarray
         assert all(type(x) is np.ndarray and x.shape == (3,) for x in a)
         x = b[1].tolist()  # the lags as they were written: a loop per stage
         factors = [[math.exp(-period / tau) if tau > 0.0 else 0.0 for tau in stage] for stage in interface.lags_s]
@@ -454,3 +457,19 @@ def test_the_rigid_bodys_disturbance_prepared_on_floats_flies_as_without():
                 assert np.array_equal(a.euler_rad, b.euler_rad) and np.array_equal(
                     a.body_rates_rad_s, b.body_rates_rad_s
                 )
+
+
+def test_the_thrust_setpoint_of_one_vehicle_takes_euler_trigs_cosines():
+    """One vehicle's tilt compensation takes cos(phi) cos(theta) with ``math`` (the pitch unclipped, as
+    ``euler_trig`` gave it without a limit), its sines no longer computed: the same thrust to the bit, tilted
+    beyond the floor, inverted, and with NaN."""
+    from funnelpilot.vehicle.kinematics import attitude_trig
+
+    rng = np.random.default_rng(4)
+    angles = list(rng.uniform(-3.5, 3.5, (400, 3))) + [np.array([math.nan, 0.1, 0.0]), np.array([0.2, math.nan, 0.0])]
+    for euler in angles:
+        _, cos_phi, _, cos_theta = attitude_trig(float(euler[0]), float(euler[1]), math.inf)
+        want = min(max(0.45 / max(cos_phi * cos_theta, 0.5), 0.0), 1.0)
+        got = thrust_setpoint(euler, 0.45, True)
+        assert type(got) is float and (got == want or math.isnan(got) and math.isnan(want))
+        assert thrust_setpoint(euler, 0.45, False) == 0.45

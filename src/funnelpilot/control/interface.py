@@ -224,6 +224,20 @@ class InterfaceMapping:
         and the limits as tuples, as the client gives them; else through ``body_rate_setpoint``. The same
         arithmetic in the same order either way; u_applied is the law's u itself when nothing was clipped or
         slewed."""
+        omega_sp, u_applied, u_lagged = self.setpoint_values(euler_rad, body_rates_rad_s, u_rad_s2, period_s)
+        if type(omega_sp) is not np.ndarray:
+            omega_sp = np.array(omega_sp)
+        if type(u_applied) is not np.ndarray:
+            u_applied = np.array(u_applied)
+        return omega_sp, u_applied, u_lagged
+
+    def setpoint_values(
+        self, euler_rad: np.ndarray, body_rates_rad_s: np.ndarray, u_rad_s2: np.ndarray, period_s: float
+    ) -> tuple:
+        """``setpoint`` with omega_sp and u_applied as three floats each (a list or tuple) where they were computed
+        on floats (u_applied stays the law's u, an array, when nothing was clipped or slewed): for the client,
+        which sends the floats and logs them. u_L is an array (the controller contract's ``hold_input`` takes
+        one)."""
         t_r, limit = self._t_r, self._limit
         if not (
             type(u_rad_s2) is np.ndarray
@@ -258,9 +272,8 @@ class InterfaceMapping:
                 omega_sp = slewed
             self._previous = tuple(slewed)
         if applied is None:
-            lagged = self._lag_floats(u0, u1, u2, period_s)
-            return np.array(omega_sp), u_rad_s2, np.array(lagged)
-        return np.array(omega_sp), np.array(applied), np.array(self._lag_floats(*applied, period_s))
+            return omega_sp, u_rad_s2, np.array(self._lag_floats(u0, u1, u2, period_s))
+        return omega_sp, applied, np.array(self._lag_floats(*applied, period_s))
 
     def _setpoint_arrays(
         self, euler_rad: np.ndarray, body_rates_rad_s: np.ndarray, u_rad_s2: np.ndarray, period_s: float

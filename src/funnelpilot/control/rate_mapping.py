@@ -157,7 +157,11 @@ def thrust_setpoint(euler_rad: np.ndarray, hover_thrust: float, tilt_compensatio
     euler = np.asarray(euler_rad, dtype=float)
     thrust = float(hover_thrust)
     if tilt_compensation:
-        _, cos_phi, _, cos_theta = euler_trig(euler)  # floats for one vehicle, rows for a batch
+        if euler.ndim == 1:  # one vehicle: euler_trig's cosines (its pitch unclipped), without its sines
+            phi, pitch = euler.tolist()[:2]
+            cos_phi, cos_theta = math.cos(phi), math.cos(pitch)
+        else:
+            _, cos_phi, _, cos_theta = euler_trig(euler)  # rows for a batch
         tilt = cos_phi * cos_theta
         thrust = thrust / (max(tilt, TILT_COS_FLOOR) if isinstance(tilt, float) else np.maximum(tilt, TILT_COS_FLOOR))
     if isinstance(thrust, float):

@@ -875,7 +875,7 @@ class OffboardClient:
         except Exception as err:  # noqa: BLE001 - any law failure ends the flight as law-error
             raise _LawError(err) from err
         period = self._period_ms * 1e-3 if self._period_ms > 0 else 1.0 / s.attitude_rate_hz
-        omega_sp, u_applied, self._u_estimator = self._mapping.setpoint(
+        omega_sp, u_applied, self._u_estimator = self._mapping.setpoint_values(  # floats where it made floats
             state.euler_rad, state.body_rates_rad_s, command.euler_accel_rad_s2, period
         )
         thrust = thrust_setpoint(state.euler_rad, s.hover_thrust, self._interface.tilt_compensation)
