@@ -66,6 +66,11 @@ class Airframe:
             self._noise = np.random.default_rng(np.random.SeedSequence(int(settings.seed)).spawn(4)[3])
         self.motors = (0.0, 0.0, 0.0, 0.0)
 
+    @property
+    def noisy(self) -> bool:
+        """``gyro`` draws random numbers (gyro noise is set)."""
+        return self._noise is not None
+
     def rest(self) -> None:
         """Disarmed: the motors stop."""
         self.motors = (0.0, 0.0, 0.0, 0.0)

@@ -95,6 +95,15 @@ class Autopilot:
         """The rest of the control tick, after ``sense``: what ``control`` returns."""
         raise NotImplementedError
 
+    def sense_state(self) -> tuple | None:
+        """What ``sense`` changes, as a value ``set_sense_state`` puts back (so that a ``sense`` can be computed
+        ahead and kept or undone); None when the next ``sense`` would also re-read changed parameters, or when the
+        flavour keeps no such value (nothing is computed ahead then)."""
+        return None
+
+    def set_sense_state(self, state: tuple) -> None:
+        raise NotImplementedError
+
     def target_report(self, vehicle: MockVehicle) -> tuple[int, list[float], list[float], float]:
         """ATTITUDE_TARGET's (type_mask, q (w, x, y, z), body rates [rad/s], thrust): what the flavour reports it
         flies. By default the rate setpoint and thrust, with the attitude flown (type_mask 0) or the measured one

@@ -36,6 +36,13 @@ class Butterworth2:
         self.d1 = self.d2 = 0.0
         self.started = False
 
+    def state(self) -> tuple[float, float, bool]:
+        """What ``apply`` changes, for ``set_state``."""
+        return self.d1, self.d2, self.started
+
+    def set_state(self, state: tuple[float, float, bool]) -> None:
+        self.d1, self.d2, self.started = state
+
     def apply(self, x: float) -> float:
         """The filtered value of the next sample ``x``."""
         if not self.on:

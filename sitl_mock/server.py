@@ -12,13 +12,14 @@ work); replies (COMMAND_ACK, PARAM_VALUE, ...) go to the sender. Clocks:
   controllers run on the setpoint that answered (``MockVehicle.advance``, then ``finish_step``; the other way round on
   a step that also sends ATTITUDE_TARGET, which reports them). So while the client computes, the mock does the work
   that does not need its answer (those controllers, then, as it starts to wait, the next physics step, which flies the
-  motor commands they hold, and its disturbance), then polls the socket for up to ``LOCKSTEP_SPIN_S`` before sleeping
-  in ``select`` (a sleeping process takes tens of microseconds to wake; the client answers in about a hundred), as
-  long as the client's last answer came within that time (a slow client, or a busy machine, is waited for asleep). The
-  CSV rows of the steps flown wait in memory: for a client answering within the poll they are written
-  ``LOCKSTEP_LOG_ROWS`` at a time (their truth on arrays, then their formatting), in one pause; a slower client's wait
-  writes them a few at a time. Written a row per step between steps, they cost each step 8-16 us more (the row's truth
-  and formatting evict the step's own code from the caches: measured, docs/performance.md).
+  motor commands they hold, its disturbance, and the gyro's filters and the ATTITUDE frame of the state it reaches),
+  then polls the socket for up to ``LOCKSTEP_SPIN_S`` before sleeping in ``select`` (a sleeping process takes tens of
+  microseconds to wake; the client answers in about a hundred), as long as the client's last answer came within that
+  time (a slow client, or a busy machine, is waited for asleep). The CSV rows of the steps flown wait in memory: for a
+  client answering within the poll they are written ``LOCKSTEP_LOG_ROWS`` at a time (their truth on arrays, then their
+  formatting), in one pause; a slower client's wait writes them a few at a time. Written a row per step between steps,
+  they cost each step 8-16 us more (the row's truth and formatting evict the step's own code from the caches:
+  measured, docs/performance.md).
   In lockstep a new peer (the first datagram from an address) is greeted with a HEARTBEAT at once, as the boot
   HEARTBEAT greets the target, rather than at the next 1 Hz one.
 
@@ -316,6 +317,7 @@ class MockServer:
         self._pending: list[StepRecord] = []  #: steps flown whose CSV row is written while the client computes
         self._truthful: deque[StepRecord] = deque()  #: of those, the ones with their true d and Delta
         self._prepared = False  #: the next step's client-independent work is done
+        self._attitude_ahead: tuple | None = None  #: the next step's ATTITUDE packed ahead (``attitude_frame_ahead``)
         self._wake_r, self._wake_w = socket.socketpair()  #: request_stop wakes a sleeping loop through this pair
         self._wake_r.setblocking(False)
         self._wake_w.setblocking(False)
@@ -455,9 +457,7 @@ class MockServer:
         The CSV rows: with a poll (a client that answers within it) ``LOCKSTEP_LOG_ROWS`` at once; without, they
         yield to the client: written one by one while nothing has arrived, their truth computed ``TRUTH_CHUNK``
         rows at a time (the rest waits for the next idle moment, at most ``MAX_PENDING`` rows)."""
-        if not self._prepared:
-            self.vehicle.prepare_step()
-            self._prepared = True
+        self._prepare()
         pending, truthful = self._pending, self._truthful
         if spin_s > 0.0:
             if len(pending) + len(truthful) >= LOCKSTEP_LOG_ROWS:
@@ -480,6 +480,14 @@ class MockServer:
         left = poll(self._rlist, spin_s, timeout_s)
         if left is not None:
             select.select(self._rlist, [], [], left)
+
+    def _prepare(self) -> None:
+        """The next step's work that does not need the client's answer (once a step): ``MockVehicle.prepare_step``
+        and its ATTITUDE packed ahead."""
+        if not self._prepared:
+            self.vehicle.prepare_step()
+            self._prepared = True
+            self._attitude_ahead = self.codec.attitude_frame_ahead(self.vehicle)
 
     def _step(self) -> bool:
         """One physics step and its telemetry; True if an attitude message went out."""
@@ -586,7 +594,7 @@ class MockServer:
             if msg_id == MSG_ATTITUDE:
                 if not dests:
                     continue
-                data = self.codec.attitude_frame(v)
+                data = self.codec.attitude_frame(v, self._attitude_ahead)
                 if self._tx_ns is not None:
                     self._stamp(v.time_boot_ms)
                 sent = self._sendto(data, dests)

@@ -180,7 +180,7 @@ class MockVehicle:
         self._reported = self.state  #: the state ATTITUDE reports now (true attitude, the autopilot's gyro)
         self._tick_due = False  #: ``advance`` ran, ``finish_step`` not yet
         #: the physics step ``prepare_step`` computed ahead: (its state, held commands and motors; the plant's memo
-        #: before it; the state, applied torque and motors after it), or None
+        #: before it; the state, applied torque and motors after it; ``_sense_ahead``'s), or None
         self._ahead: tuple | None = None
         if self.armed:
             self.autopilot.reset(self.state)
@@ -200,7 +200,7 @@ class MockVehicle:
     @property
     def time_boot_ms(self) -> int:
         """Time since the last (re)boot [ms], as the uint32 of MAVLink."""
-        return round((self.step_index - self._boot_step) * self.dt_s * 1000.0) % (1 << 32)
+        return round((self.step_index - self._boot_step) * self.dt_s * 1000.0) % (1 << 32)  # as time_boot_ms_at
 
     @property
     def boot_mode(self) -> int:
@@ -386,9 +386,11 @@ class MockVehicle:
         """Whether the next incoming setpoint is lost (seeded; no draw when loss_ratio is 0)."""
         return self.settings.loss_ratio > 0.0 and bool(self._rng(2).random() < self.settings.loss_ratio)
 
-    def _measure(self) -> VehicleState:
-        """The reported state: delayed by latency_s, noise on the angles, angles in canonical ranges."""
-        old = self._history[0]
+    def _measure(self, old: VehicleState | None = None) -> VehicleState:
+        """The reported state: delayed by latency_s (``old``, the oldest state kept: ``_history[0]`` if None), noise
+        on the angles, angles in canonical ranges."""
+        if old is None:
+            old = self._history[0]
         euler = old.euler_rad
         if self.settings.noise_deg > 0.0:
             euler = euler + self._rng(0).normal(0.0, np.deg2rad(self.settings.noise_deg), 3)
@@ -447,10 +449,19 @@ class MockVehicle:
             self.state = VehicleState(state.euler_rad, np.zeros(3))  # on the ground: nothing moves
         self.rate_sp_rad_s, self.thrust, self.torque_nm = rate_sp, thrust, torque
         self.step_index += 1
-        self._sense()
         self._tick_due = True
-        self._history.append(self._reported)
-        self.measured = self._measure()
+        history = self._history
+        sensed = None if ahead is None else ahead[7]
+        if sensed is not None and sensed[0] == self.param_table.version:
+            # the gyro's filters after this state's sample, and what ATTITUDE reports, as prepare_step found them
+            self.autopilot.set_sense_state(sensed[3])
+            self._reported = sensed[1]
+            history.append(sensed[1])
+            self.measured = sensed[2]
+        else:
+            self._sense()
+            history.append(self._reported)
+            self.measured = self._measure()
         # t_s, euler_rad, body_rates_rad_s, rate_sp_rad_s, torque_nm, disturbance_nm, delta_rad_s2, armed, custom_mode
         record = StepRecord(
             t, state.euler_rad, state.body_rates_rad_s, rate_sp, torque, None, None, self.armed, self.custom_mode
@@ -543,7 +554,38 @@ class MockVehicle:
             memo = {"_last_disturbance": plant.get("_last_disturbance")}
             held, motors = self._held, self.airframe.motors
             new_state, torque, new_motors = self.airframe.advance(state, held[0], t, self.dt_s)
-            self._ahead = (state, held, motors, memo, new_state, torque, new_motors)
+            self._ahead = (state, held, motors, memo, new_state, torque, new_motors, self._sense_ahead(new_state))
+
+    def _sense_ahead(self, new_state: VehicleState) -> tuple | None:
+        """The sense of the state the prepared step reaches, computed ahead and undone (the autopilot is left as it
+        was): (the parameter version, the state ATTITUDE reports, the measured state, the autopilot's sense state
+        after it); None when it draws random numbers (gyro or attitude noise: their draws belong to the step) or
+        the autopilot has parameters to re-read. The history of reported states changes only in a step, so the
+        one measured from (its second entry, the first once the step appends) is the step's."""
+        if self.airframe.noisy or self.settings.noise_deg > 0.0:
+            return None
+        autopilot = self.autopilot
+        before = autopilot.sense_state()
+        if before is None:
+            return None
+        autopilot.sense(self.airframe.gyro(new_state))
+        reported = VehicleState(new_state.euler_rad, np.array(autopilot.reported_rates))
+        after = autopilot.sense_state()
+        autopilot.set_sense_state(before)
+        history = self._history
+        head = history[1] if len(history) > 1 else reported  # history[0] once ``reported`` is appended
+        return self.param_table.version, reported, self._measure(head), after
+
+    @property
+    def measured_ahead(self) -> VehicleState | None:
+        """The state the next step will report (``measured`` after it), when ``prepare_step`` computed it; else
+        None. The next step may still find it out of date (a command since) and measure afresh."""
+        ahead = self._ahead
+        return None if ahead is None or ahead[7] is None else ahead[7][2]
+
+    def time_boot_ms_at(self, step_index: int) -> int:
+        """``time_boot_ms`` at ``step_index`` (since the last (re)boot) [ms]."""
+        return round((step_index - self._boot_step) * self.dt_s * 1000.0) % (1 << 32)
 
     def due_messages(self) -> list[int]:
         """Message ids due at the current step (HEARTBEAT and SYS_STATUS at 1 Hz sim time, then the streams)."""

@@ -186,12 +186,32 @@ class Codec:
         mav = self.mav
         return mav.signing.secret_key is None and not mav.buf_len() and mav.callback is None
 
-    def attitude_frame(self, v: MockVehicle) -> bytes:
-        """``pack(attitude(v))``: the same bytes (and sequence number), without building a pymavlink message."""
-        if self.mav.signing.sign_outgoing:
+    def attitude_frame(self, v: MockVehicle, ahead: tuple | None = None) -> bytes:
+        """``pack(attitude(v))``: the same bytes (and sequence number), without building a pymavlink message;
+        ``ahead``'s frame (``attitude_frame_ahead``) when it is this one's: of ``v.measured``, its time and the
+        sequence number due."""
+        mav = self.mav
+        if mav.signing.sign_outgoing:
             return self.pack(self.attitude(v))
+        if ahead is not None and ahead[2] is v.measured and ahead[0] == mav.seq and ahead[1] == v.time_boot_ms:
+            mav.seq = (mav.seq + 1) % 256
+            return ahead[3]
         e, w = v.measured.euler_rad, v.measured.body_rates_rad_s
         return self._frame(MSG_ATTITUDE, v.time_boot_ms, *e.tolist(), *w.tolist())
+
+    def attitude_frame_ahead(self, v: MockVehicle) -> tuple | None:
+        """The next step's ATTITUDE frame packed ahead, from ``v.measured_ahead``, with the sequence number the
+        next frame takes: (sequence number, time_boot_ms, measured state, frame), or None (nothing measured
+        ahead, or signing). ``attitude_frame`` sends it if the step reports that state at that time and no other
+        frame went out first."""
+        m = v.measured_ahead
+        mav = self.mav
+        if m is None or mav.signing.sign_outgoing:
+            return None
+        seq, t_ms = mav.seq, v.time_boot_ms_at(v.step_index + 1)
+        unpacker, crc_extra = _FRAMES[MSG_ATTITUDE]
+        payload = unpacker.pack(t_ms, *m.euler_rad.tolist(), *m.body_rates_rad_s.tolist())
+        return seq, t_ms, m, mavframe.frame(MSG_ATTITUDE, payload, seq, mav.srcSystem, mav.srcComponent, crc_extra)
 
     def telemetry_frame(self, v: MockVehicle, msg_id: int) -> bytes | None:
         """``pack(telemetry(v, msg_id))``, through a fast frame for the streams (ATTITUDE, ATTITUDE_QUATERNION,

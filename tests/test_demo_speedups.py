@@ -276,16 +276,17 @@ def _same_vehicle(a: MockVehicle, b: MockVehicle) -> None:
 
 @pytest.mark.parametrize("flavor", [PX4, "ardupilot"])
 def test_the_physics_step_prepared_ahead_and_the_split_step_fly_as_the_step_alone(flavor):
-    """``prepare_step`` computes the physics step ahead (it flies the commands held since the last control tick),
-    and the server runs ``advance``, sends the ATTITUDE, then ``finish_step``: the same states, records, commands
-    and plant memo as ``step`` alone, to the bit, through arming and disarming, a reboot and a parameter change
-    between the preparation and the step, a preparation done twice and steps flown without one; on the demo's
-    airframe and on one with motor lag, damping, gyro noise, attitude noise and latency, and under a disturbance
-    that tells t + dt from the next step's t (they differ in the last bit now and then: the step's start takes
-    the d/J its last step kept for t + dt, and a preparation must not change which it takes)."""
+    """``prepare_step`` computes the physics step ahead (it flies the commands held since the last control tick)
+    and the gyro's filters and the measured state of the state it reaches, and the server runs ``advance``, sends
+    the ATTITUDE, then ``finish_step``: the same states, records, commands and plant memo as ``step`` alone, to the
+    bit, through arming and disarming, a reboot and a parameter change between the preparation and the step, a
+    preparation done twice and steps flown without one; on the demo's airframe, on one with damping, gyro noise,
+    attitude noise and latency (nothing sensed ahead), on one with latency alone, and under a disturbance that
+    tells t + dt from the next step's t (they differ in the last bit now and then: the step's start takes the d/J
+    its last step kept for t + dt, and a preparation must not change which it takes)."""
     cfg = load_config(None)
     noisy = dict(angular_damping_nm_s=0.02, gyro_noise_deg_s=(3.0, 2.0, 1.0), noise_deg=0.2, latency_s=0.008)
-    for extra in ({}, noisy, {"fine": True}):
+    for extra in ({}, noisy, dict(latency_s=0.012, angular_damping_nm_s=0.02), {"fine": True}):
         if extra.pop("fine", False):
             cfg = load_config(None)
             cfg["scenario"]["disturbance"] = ["0.05*sin(1000000000*t)", "0.04*cos(3000000000*t)", "0.01*sin(t)"]
@@ -313,7 +314,7 @@ def test_the_physics_step_prepared_ahead_and_the_split_step_fly_as_the_step_alon
                 elif k == 300:
                     v.reboot()
                     v.arm_disarm(1.0)
-                elif k == 400:
+                elif k == 401:
                     assert v.set_param(gain, 0.2)
             before = ahead._ahead
             a = plain.step()
@@ -410,19 +411,31 @@ def test_the_server_sends_the_same_bytes_with_the_controllers_after_the_attitude
         servers[how] = server
     rng = np.random.default_rng(2)
     peer = ("127.0.0.1", 14540)
+    gcs = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    interval = gcs.command_long_encode(1, 1, 511, 0, 83, 100000, 0, 0, 0, 0, 0).pack(gcs)  # answered: a COMMAND_ACK
+    gain = "MC_ROLLRATE_P" if flavor == PX4 else "ATC_RAT_RLL_P"
+    ahead_sent = 0
     for k in range(800):
         frame = codec.rates_command_frame(k, rng.uniform(-1.5, 1.5, 3), 0.5, k % 256, 255, 190)
         for how, server in servers.items():
+            if how == "split" and k % 5:
+                server._prepare()  # as the wait does: the step and its ATTITUDE ahead
             assert server.receive(frame, peer)
             if k == 2:
                 assert server.vehicle.command(176, (1, 6, 0) if flavor == PX4 else (1, 20, 0)) == 0
-            if how == "split" and k % 5:
-                server.vehicle.prepare_step()
+            elif k in (300, 301):  # a reply sent before the step: the ATTITUDE packed ahead has the wrong sequence
+                server.receive(interval, peer)
+            elif k == 502:  # a parameter changed: the gyro's filters are not taken from ahead
+                assert server.vehicle.set_param(gain, 0.2)
+            ahead = server._attitude_ahead
+            before = len(sent[how])
             server._step()
+            ahead_sent += ahead is not None and any(data is ahead[3] for data in sent[how][before:])
     assert servers["split"].vehicle.in_offboard and servers["split"].vehicle.armed
     ids = [data[7] for data in sent["split"]]
-    assert {0, 30, 31, 83} <= set(ids) and ids.count(30) == 2 * 800  # to the target and to the client
+    assert {0, 30, 31, 77, 83} <= set(ids) and ids.count(30) == 2 * 800  # to the target and to the client
     assert sent["split"] == sent["whole"]
+    assert ahead_sent > 500
 
 
 def test_the_rigid_bodys_disturbance_prepared_on_floats_flies_as_without():

@@ -225,6 +225,21 @@ class AttitudeControl:
         self.gyro_f = (f0.apply(gyro[0]), f1.apply(gyro[1]), f2.apply(gyro[2]))
         return self.gyro_f
 
+    def sense_state(self) -> tuple | None:
+        """What ``filter_gyro`` changes, for ``set_sense_state``; None when its next call would re-read changed
+        parameters first."""
+        if self._version != self.params.version:
+            return None
+        f0, f1, f2 = self.gyro_filters
+        return f0.state(), f1.state(), f2.state(), self.gyro_f
+
+    def set_sense_state(self, state: tuple) -> None:
+        f0, f1, f2 = self.gyro_filters
+        f0.set_state(state[0])
+        f1.set_state(state[1])
+        f2.set_state(state[2])
+        self.gyro_f = state[3]
+
     def update(self, body: tuple, q_sp, rates, dt_s: float) -> tuple[float, float, float]:
         """The rate PIDs' (roll, pitch, yaw) outputs for this step, at the body attitude (w, x, y, z), for the
         setpoint's attitude (w, x, y, z) or None (rates only) and body rates [rad/s] or None (zero); call

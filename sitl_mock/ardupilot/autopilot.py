@@ -113,6 +113,12 @@ class ArduPilotAutopilot(Autopilot):
     def sense(self, gyro: tuple) -> None:
         self.attitude_control.filter_gyro(gyro)
 
+    def sense_state(self) -> tuple | None:
+        return self.attitude_control.sense_state()
+
+    def set_sense_state(self, state: tuple) -> None:
+        self.attitude_control.set_sense_state(state)
+
     def act(self, vehicle, state: VehicleState, dt_s: float) -> tuple:
         ac = self.attitude_control
         p = self.params

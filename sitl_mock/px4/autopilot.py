@@ -122,6 +122,12 @@ class Px4Autopilot(Autopilot):
     def sense(self, gyro: tuple) -> None:
         self.control_loops.filter_gyro(gyro)
 
+    def sense_state(self) -> tuple | None:
+        return self.control_loops.sense_state()
+
+    def set_sense_state(self, state: tuple) -> None:
+        self.control_loops.set_sense_state(state)
+
     def act(self, vehicle, state: VehicleState, dt_s: float) -> tuple:
         """The rate setpoint of the tick: outside OFFBOARD (or before a setpoint) zero rates at MPC_THR_HOVER; body
         rates as sent; an attitude through ``attitude_rates``, unless body rates came with it and a message arrived

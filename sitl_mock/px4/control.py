@@ -125,6 +125,21 @@ class Px4Control:
         self.rate_f = w
         return w
 
+    def sense_state(self) -> tuple | None:
+        """What ``filter_gyro`` changes, for ``set_sense_state``; None when its next call would re-read changed
+        parameters first."""
+        if self._version != self.params.version:
+            return None
+        f0, f1, f2 = self.gyro_filters
+        return f0.state(), f1.state(), f2.state(), self.rate_f, self.accel
+
+    def set_sense_state(self, state: tuple) -> None:
+        f0, f1, f2 = self.gyro_filters
+        f0.set_state(state[0])
+        f1.set_state(state[1])
+        f2.set_state(state[2])
+        self.rate_f, self.accel = state[3], state[4]
+
     def attitude_rates(self, q: tuple, q_sp: tuple, yaw_rate_ff: float) -> tuple:
         """``AttitudeControl::update``: the rate setpoint [rad/s] for the attitude ``q`` and its setpoint (unit
         quaternions), plus ``yaw_rate_ff`` [rad/s] about the world z axis (NaN: none)."""
