@@ -359,8 +359,10 @@ def test_the_interface_mappings_setpoint_on_floats_is_the_array_path_to_the_bit(
         period = 0.004 if k % 97 else 0.008
         a = fast.setpoint(euler, rates, u, period)
         b = slow._setpoint_arrays(euler, rates, u, period)
+        b = (*b, slow._lag(b[1], period))
         assert all(np.array_equal(x, y, equal_nan=True) for x, y in zip(a, b)), k
-        c = values.setpoint_values(euler, rates, u, period)  # the client's: floats where it made floats
+        c = values.setpoint_values(euler, rates, u, period)  # the client's: floats where it made floats, then (M4)
+        c = (*c, values.lagged(c[1], period))
         assert all(np.array_equal(x, np.asarray(y), equal_nan=True) for x, y in zip(a, c)), k
         assert (c[1] is u) == (a[1] is u) and type(c[2]) is np.ndarray
         assert all(type(x) is np.ndarray and x.shape == (3,) for x in a)
@@ -382,7 +384,7 @@ def test_the_interface_mappings_setpoint_on_floats_is_the_array_path_to_the_bit(
     slow.reset()
     euler, rates, u = np.array([0.1, 0.2, 0.3]), np.zeros(3, dtype=np.float32), np.array([1.0, 2.0, 3.0])
     a, b = fast.setpoint(euler, rates, u, 0.004), slow._setpoint_arrays(euler, rates, u, 0.004)
-    assert all(np.array_equal(x, y) for x, y in zip(a, b))
+    assert all(np.array_equal(x, y) for x, y in zip(a, b)) and np.array_equal(a[2], slow._lag(b[1], 0.004))
 
 
 @pytest.mark.parametrize("flavor", [PX4, "ardupilot"])

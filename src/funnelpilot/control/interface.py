@@ -224,20 +224,20 @@ class InterfaceMapping:
         and the limits as tuples, as the client gives them; else through ``body_rate_setpoint``. The same
         arithmetic in the same order either way; u_applied is the law's u itself when nothing was clipped or
         slewed."""
-        omega_sp, u_applied, u_lagged = self.setpoint_values(euler_rad, body_rates_rad_s, u_rad_s2, period_s)
+        omega_sp, u_applied = self.setpoint_values(euler_rad, body_rates_rad_s, u_rad_s2, period_s)
         if type(omega_sp) is not np.ndarray:
             omega_sp = np.array(omega_sp)
         if type(u_applied) is not np.ndarray:
             u_applied = np.array(u_applied)
-        return omega_sp, u_applied, u_lagged
+        return omega_sp, u_applied, self.lagged(u_applied, period_s)
 
     def setpoint_values(
         self, euler_rad: np.ndarray, body_rates_rad_s: np.ndarray, u_rad_s2: np.ndarray, period_s: float
     ) -> tuple:
-        """``setpoint`` with omega_sp and u_applied as three floats each (a list or tuple) where they were computed
-        on floats (u_applied stays the law's u, an array, when nothing was clipped or slewed): for the client,
-        which sends the floats and logs them. u_L is an array (the controller contract's ``hold_input`` takes
-        one)."""
+        """``setpoint``'s (omega_sp, u_applied), as three floats each (a list or tuple) where they were computed
+        on floats (u_applied stays the law's u, an array, when nothing was clipped or slewed), without (M4): for
+        the client, which sends the setpoint first and then takes u_L of ``lagged`` (once per setpoint, in order)
+        for the USDE."""
         t_r, limit = self._t_r, self._limit
         if not (
             type(u_rad_s2) is np.ndarray
@@ -271,14 +271,12 @@ class InterfaceMapping:
                 applied = gamma_times(trig, (slewed[0] - w0) / t0, (slewed[1] - w1) / t1, (slewed[2] - w2) / t2)
                 omega_sp = slewed
             self._previous = tuple(slewed)
-        if applied is None:
-            return omega_sp, u_rad_s2, np.array(self._lag_floats(u0, u1, u2, period_s))
-        return omega_sp, applied, np.array(self._lag_floats(*applied, period_s))
+        return omega_sp, (u_rad_s2 if applied is None else applied)
 
     def _setpoint_arrays(
         self, euler_rad: np.ndarray, body_rates_rad_s: np.ndarray, u_rad_s2: np.ndarray, period_s: float
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``setpoint`` of other inputs than float (3,) arrays (or T_r, limits not tuples), through
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``setpoint_values`` of other inputs than float (3,) arrays (or T_r, limits not tuples), through
         ``body_rate_setpoint``."""
         omega_sp, u_applied = body_rate_setpoint(
             euler_rad, body_rates_rad_s, u_rad_s2, self._t_r, self._limit, self.pitch_limit_rad
@@ -299,11 +297,17 @@ class InterfaceMapping:
                 )
                 omega_sp = np.array(slewed)
             self._previous = tuple(slewed)
-        return omega_sp, u_applied, self._lag(u_applied, period_s)
+        return omega_sp, u_applied
+
+    def lagged(self, u_applied, period_s: float) -> np.ndarray:
+        """(M4), u_L [rad/s^2] for the USDE: ``u_applied`` [rad/s^2] (an array (3,), or three floats) through the
+        first-order lags in series, each advanced exactly over ``period_s`` with its input held."""
+        if type(u_applied) is np.ndarray:
+            u_applied = u_applied.tolist()
+        return np.array(self._lag_floats(*u_applied, period_s))
 
     def _lag(self, u: np.ndarray, period_s: float) -> np.ndarray:
-        """(M4): u through the first-order lags in series, each advanced exactly over ``period_s`` with its input
-        held."""
+        """``lagged`` of an array (3,)."""
         return np.array(self._lag_floats(*u.tolist(), period_s))
 
     def _lag_floats(self, x0: float, x1: float, x2: float, period_s: float) -> tuple[float, float, float]:

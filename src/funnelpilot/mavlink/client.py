@@ -875,9 +875,10 @@ class OffboardClient:
         except Exception as err:  # noqa: BLE001 - any law failure ends the flight as law-error
             raise _LawError(err) from err
         period = self._period_ms * 1e-3 if self._period_ms > 0 else 1.0 / s.attitude_rate_hz
-        omega_sp, u_applied, self._u_estimator = self._mapping.setpoint_values(  # floats where it made floats
+        omega_sp, u_applied = self._mapping.setpoint_values(  # floats where it made floats; (M4) after the send
             state.euler_rad, state.body_rates_rad_s, command.euler_accel_rad_s2, period
         )
+        self._u_period = period
         thrust = thrust_setpoint(state.euler_rad, s.hover_thrust, self._interface.tilt_compensation)
         return ref, omega_sp, u_applied, thrust
 
@@ -891,6 +892,7 @@ class OffboardClient:
         ``step_values``."""
         s = self.settings
         law = self._law
+        self._u_estimator = self._mapping.lagged(u_applied, self._u_period)  # (M4) of this step's setpoint
         hold_input = getattr(law, "hold_input", None)  # the law's USDE (baselines have none)
         if hold_input is not None:
             hold_input(self._u_estimator)  # (M2) the u the setpoint realises, through the autopilot's lags (M4)
@@ -1098,6 +1100,7 @@ class OffboardClient:
         self._interface = replace(self._interface, tilt_compensation=s.tilt_compensation)
         self._mapping = self._interface.mapping()
         self._u_estimator = np.zeros(3)  #: the u of (M4) the USDE holds after the last command [rad/s^2]
+        self._u_period = 1.0 / s.attitude_rate_hz  #: the period [s] the last setpoint was mapped for
         #: a longer step between two ATTITUDE is a gap [s]; 1 us over 3 periods, so that a step of exactly 3 periods
         #: in whole milliseconds (12 ms at 250 Hz) is none, whatever the rounding of its seconds
         self._gap_s = 3.0 / s.attitude_rate_hz + 1e-6
