@@ -20,7 +20,6 @@ from __future__ import annotations
 import numpy as np
 
 from funnelpilot.types import VehicleState
-from funnelpilot.vehicle.kinematics import euler_to_quaternion
 from sitl_mock.airframe import FRAMES
 from sitl_mock.ardupilot.attitude_control import AttitudeControl
 from sitl_mock.ardupilot.modes import (
@@ -41,6 +40,7 @@ from sitl_mock.protocol import (
     MAV_RESULT_DENIED,
     MAV_RESULT_FAILED,
 )
+from sitl_mock.quaternion import from_euler
 from sitl_mock.settings import ARDUPILOT, MockSettings
 
 #: GUID_OPTIONS bit 3: SET_ATTITUDE_TARGET thrust is thrust, not a climb rate.
@@ -110,17 +110,25 @@ class ArduPilotAutopilot(Autopilot):
             vehicle._event(f"guided timeout (no setpoint for {self.params['GUID_TIMEOUT']:g} s) -> level, yaw held")
         return self._hold_since_t is not None
 
-    def control(self, vehicle, state: VehicleState, gyro: tuple, dt_s: float) -> tuple:
+    def sense(self, gyro: tuple) -> None:
+        self.attitude_control.filter_gyro(gyro)
+
+    def sense_state(self) -> tuple | None:
+        return self.attitude_control.sense_state()
+
+    def set_sense_state(self, state: tuple) -> None:
+        self.attitude_control.set_sense_state(state)
+
+    def act(self, vehicle, state: VehicleState, dt_s: float) -> tuple:
         ac = self.attitude_control
         p = self.params
         hover = p["MOT_THST_HOVER"]
-        ac.filter_gyro(gyro)
         if not self.in_offboard(vehicle.custom_mode) or self._guided_hold(vehicle):
             q_sp, rates, thrust = ac.level_at_target_yaw(), None, hover
         else:
             target = vehicle.target
             q_sp, rates, thrust = target.attitude_q, target.body_rates_rad_s, target.thrust
-        body = tuple(euler_to_quaternion(state.euler_rad).tolist())
+        body = from_euler(*state.euler_rad.tolist())  # euler_to_quaternion's arithmetic, on floats
         rpy = ac.update(body, q_sp, rates, dt_s)
         throttle = boosted_throttle(thrust, body, p["ATC_ANGLE_BOOST"] != 0.0)
         motors, ac.limited = mix(self.columns, rpy, throttle, hover, p["MOT_YAW_HEADROOM"])
