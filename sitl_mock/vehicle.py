@@ -102,6 +102,10 @@ class DisturbanceSignal:
         self._scalar = tuple(e.scalar_function() for e in self._exprs)
         self._values: dict[float, np.ndarray] = {}
 
+    def floats(self, t_s: float) -> list[float]:
+        """d(t_s) as three floats: the values of ``self(t_s)`` (``RigidBody`` asks one vehicle's this way)."""
+        return scalar_values(self._exprs, self._scalar, float(t_s))
+
     def __call__(self, t_s: float | np.ndarray) -> np.ndarray:
         """d(t_s), (3,), or at an array of times (K,), (3, K) (the log's truth for several steps at once)."""
         if isinstance(t_s, np.ndarray):
@@ -172,6 +176,10 @@ class MockVehicle:
         self._rngs: tuple[np.random.Generator, ...] | None = None  #: (noise, outgoing loss, incoming loss), lazily
         self._held = _IDLE  #: (motor commands, rate setpoint [rad/s], thrust) the next physics step flies
         self._reported = self.state  #: the state ATTITUDE reports now (true attitude, the autopilot's gyro)
+        self._tick_due = False  #: ``advance`` ran, ``finish_step`` not yet
+        #: the step ``prepare_step`` had the plant compute ahead: (the state it starts from, the commands held, the
+        #: state it reaches, ``_sense_ahead``'s), or None
+        self._ahead: tuple | None = None
         if self.armed:
             self.autopilot.reset(self.state)
             self.plant.spin_at(self.autopilot.hover_thrust)  # the body held: the state is as it was
@@ -190,7 +198,7 @@ class MockVehicle:
     @property
     def time_boot_ms(self) -> int:
         """Time since the last (re)boot [ms], as the uint32 of MAVLink."""
-        return round((self.step_index - self._boot_step) * self.dt_s * 1000.0) % (1 << 32)
+        return round((self.step_index - self._boot_step) * self.dt_s * 1000.0) % (1 << 32)  # as time_boot_ms_at
 
     @property
     def translation(self) -> Translation:
@@ -382,9 +390,11 @@ class MockVehicle:
         """Whether the next incoming setpoint is lost (seeded; no draw when loss_ratio is 0)."""
         return self.settings.loss_ratio > 0.0 and bool(self._rng(2).random() < self.settings.loss_ratio)
 
-    def _measure(self) -> VehicleState:
-        """The reported state: delayed by latency_s, noise on the angles, angles in canonical ranges."""
-        old = self._history[0]
+    def _measure(self, old: VehicleState | None = None) -> VehicleState:
+        """The reported state: delayed by latency_s (``old``, the oldest state kept: ``_history[0]`` if None), noise
+        on the angles, angles in canonical ranges."""
+        if old is None:
+            old = self._history[0]
         euler = old.euler_rad
         if self.settings.noise_deg > 0.0:
             euler = euler + self._rng(0).normal(0.0, np.deg2rad(self.settings.noise_deg), 3)
@@ -407,19 +417,46 @@ class MockVehicle:
         The physics step flies the motor commands of the last control tick; the autopilot's controllers then run
         on the state reached and the setpoint at hand, and their commands are held over the next step. So a
         setpoint answering the ATTITUDE of step k moves the motors in step k + 1, as on PX4's lockstep SITL (and
-        within ArduPilot's one to two 400 Hz loops)."""
+        within ArduPilot's one to two 400 Hz loops).
+
+        ``advance`` then ``finish_step``: the server sends the step's ATTITUDE between the two (it reports the
+        physics and the filtered gyro, not the controllers' output)."""
+        record = self.advance(truth)
+        self.finish_step()
+        return record
+
+    def advance(self, truth: bool = False) -> StepRecord:
+        """The first part of ``step``: the failsafes, the physics step (the one ``prepare_step`` computed ahead, if
+        nothing it depends on changed since), and the gyro the autopilot reads of the state reached, so that
+        ``measured`` is the step's. ``finish_step`` (the controllers on the setpoint at hand) must follow before
+        anything else is asked of the vehicle."""
+        if self._tick_due:
+            self.finish_step()
         self.autopilot.failsafes(self)
         t = self.t_s
         state = self.state
-        motors, rate_sp, thrust = self._held
+        motors, rate_sp, thrust = held = self._held
+        ahead, self._ahead = self._ahead, None
         # disarmed, the motors stop: the rigid body is held still, an outside plant rests on the ground or falls
         step = self.plant.step(state, motors, t, self.dt_s) if self.armed else self.plant.rest(state, t, self.dt_s)
         self.state, torque = step.state, step.torque_nm
         self.rate_sp_rad_s, self.thrust, self.torque_nm = rate_sp, thrust, torque
         self.step_index += 1
-        self._control()
-        self._history.append(self._reported)
-        self.measured = self._measure()
+        self._tick_due = True
+        history = self._history
+        sensed = None
+        if ahead is not None and self.armed and ahead[0] is state and ahead[1] is held and ahead[2] is step.state:
+            sensed = ahead[3]  # the plant took the prepared step, and nothing the sense depends on changed since
+        if sensed is not None and sensed[0] == self.param_table.version:
+            # the gyro's filters after this state's sample, and what ATTITUDE reports, as prepare_step found them
+            self.autopilot.set_sense_state(sensed[3])
+            self._reported = sensed[1]
+            history.append(sensed[1])
+            self.measured = sensed[2]
+        else:
+            self._sense()
+            history.append(self._reported)
+            self.measured = self._measure()
         # t_s, euler_rad, body_rates_rad_s, rate_sp_rad_s, torque_nm, disturbance_nm, delta_rad_s2, armed, custom_mode,
         # body_accel_rad_s2
         record = StepRecord(
@@ -435,6 +472,13 @@ class MockVehicle:
             step.body_accel_rad_s2,
         )
         return self.with_truth(record) if truth else record
+
+    def finish_step(self) -> None:
+        """The second part of ``step`` (after ``advance``; nothing if it is done): the autopilot's controllers on the
+        state reached and the setpoint at hand, whose motor commands the next physics step flies."""
+        if self._tick_due:
+            self._tick_due = False
+            self._act()
 
     def with_truth(self, record: StepRecord) -> StepRecord:
         """``record`` with the true d(t) [N m] and lumped Delta [rad/s^2] of its step (pure: from the record's state
@@ -465,23 +509,71 @@ class MockVehicle:
     def _control(self) -> None:
         """The autopilot's control tick on the state just reached: the motor commands held over the next step, and
         the state ATTITUDE reports (the true attitude, the autopilot's filtered gyro)."""
+        self._tick_due = False
+        self._sense()
+        self._act()
+
+    def _sense(self) -> None:
+        """The first part of the control tick: the gyro sample and its filters (what ATTITUDE reports)."""
         state = self.state
         if self.armed:
-            gyro = self.plant.gyro(state)
-            motors, rate_sp, thrust, self.attitude_sp_q = self.autopilot.control(self, state, gyro, self.dt_s)
-            self._held = (motors, rate_sp, thrust)
+            self.autopilot.sense(self.plant.gyro(state))
             self._reported = VehicleState(state.euler_rad, np.array(self.autopilot.reported_rates))
         else:
-            self._held, self.attitude_sp_q = _IDLE, None
             self._reported = state
 
+    def _act(self) -> None:
+        """The rest of the control tick: the controllers on the setpoint at hand (after ``_sense``)."""
+        if self.armed:
+            motors, rate_sp, thrust, self.attitude_sp_q = self.autopilot.act(self, self.state, self.dt_s)
+            self._held = (motors, rate_sp, thrust)
+        else:
+            self._held, self.attitude_sp_q = _IDLE, None
+
     def prepare_step(self) -> None:
-        """Work of the next ``step`` that does not depend on the client, ``Plant.prepare`` (the rigid body: the
-        disturbance within the step; JSBSim: the step itself); call it while waiting for a setpoint. Optional: on
-        the rigid body ``step`` gives the same result without it; on JSBSim too, unless arming, disarming or a
-        reboot comes between: that acts from the step after."""
-        # the rigid body: d/J within the step; JSBSim: the step itself (the commands held, or disarmed)
-        self.plant.prepare(self.t_s, self.dt_s, self.state, self._held[0] if self.armed else None)
+        """Work of the next ``step`` that does not depend on the client, done ahead; call it while waiting for a
+        setpoint. Optional: ``step`` gives the same result without it (the rigid body: to the bit; JSBSim too,
+        unless arming, disarming, a reboot or new motor commands come between: those act from the step after).
+        ``Plant.prepare`` (the rigid body: the disturbance within the step and, armed, the step itself; JSBSim: the
+        step itself), then, armed, the autopilot's sense of the state it reaches, computed and undone."""
+        if self._tick_due:
+            self.finish_step()
+        self._ahead = None
+        held = self._held
+        new_state = self.plant.prepare(self.t_s, self.dt_s, self.state, held[0] if self.armed else None)
+        if self.armed and new_state is not None:
+            self._ahead = (self.state, held, new_state, self._sense_ahead(new_state))
+
+    def _sense_ahead(self, new_state: VehicleState) -> tuple | None:
+        """The sense of the state the prepared step reaches, computed ahead and undone (the autopilot is left as it
+        was): (the parameter version, the state ATTITUDE reports, the measured state, the autopilot's sense state
+        after it); None when it draws random numbers (gyro or attitude noise: their draws belong to the step) or
+        the autopilot has parameters to re-read. The history of reported states changes only in a step, so the
+        one measured from (its second entry, the first once the step appends) is the step's."""
+        if self.plant.noisy or self.settings.noise_deg > 0.0:
+            return None
+        autopilot = self.autopilot
+        before = autopilot.sense_state()
+        if before is None:
+            return None
+        autopilot.sense(self.plant.gyro(new_state))
+        reported = VehicleState(new_state.euler_rad, np.array(autopilot.reported_rates))
+        after = autopilot.sense_state()
+        autopilot.set_sense_state(before)
+        history = self._history
+        head = history[1] if len(history) > 1 else reported  # history[0] once ``reported`` is appended
+        return self.param_table.version, reported, self._measure(head), after
+
+    @property
+    def measured_ahead(self) -> VehicleState | None:
+        """The state the next step will report (``measured`` after it), when ``prepare_step`` computed it; else
+        None. The next step may still find it out of date (a command since) and measure afresh."""
+        ahead = self._ahead
+        return None if ahead is None or ahead[3] is None else ahead[3][2]
+
+    def time_boot_ms_at(self, step_index: int) -> int:
+        """``time_boot_ms`` at ``step_index`` (since the last (re)boot) [ms]."""
+        return round((step_index - self._boot_step) * self.dt_s * 1000.0) % (1 << 32)
 
     def due_messages(self) -> list[int]:
         """Message ids due at the current step (HEARTBEAT and SYS_STATUS at 1 Hz sim time, then the streams)."""

@@ -81,6 +81,13 @@ class _Sink:
                 self.sock.sendto(bytes(buf), self.addr)
 
 
+#: The parameters the fake answers: the interface's (their defaults) and the hover thrust the client reports.
+FAKE_PARAMS = {
+    "px4": {**INTERFACE_PARAMS["px4"], "MPC_THR_HOVER": 0.5},
+    "ardupilot": {**INTERFACE_PARAMS["ardupilot"], "MOT_THST_HOVER": 0.39},
+}
+
+
 class FakeAutopilot(threading.Thread):
     """A minimal PX4 / ArduPilot over UDP: streams ATTITUDE, answers commands, flies body-rate setpoints.
 
@@ -260,8 +267,8 @@ class FakeAutopilot(threading.Thread):
                 self._ack(msg.command, codec.MAV_RESULT_UNSUPPORTED)
         elif kind == "PARAM_REQUEST_READ" and msg.param_id == "GUID_OPTIONS":
             self.mav.send(self.mav.param_value_encode(b"GUID_OPTIONS", float(self.guid_options), 6, 900, 123))
-        elif kind == "PARAM_REQUEST_READ" and msg.param_id in INTERFACE_PARAMS[self.flavor]:
-            value = float(INTERFACE_PARAMS[self.flavor][msg.param_id])  # the autopilot's defaults
+        elif kind == "PARAM_REQUEST_READ" and msg.param_id in FAKE_PARAMS[self.flavor]:
+            value = float(FAKE_PARAMS[self.flavor][msg.param_id])  # the autopilot's defaults
             self.mav.send(self.mav.param_value_encode(msg.param_id.encode(), value, 9, 900, 124))
 
 

@@ -134,14 +134,23 @@ class Px4Autopilot(Autopilot):
                 vehicle._event(f"offboard lost (no setpoint for {loss_s:g} s) -> {name} (COM_OBL_RC_ACT {action})")
                 vehicle.custom_mode = custom_mode
 
-    def control(self, vehicle, state: VehicleState, gyro: tuple, dt_s: float) -> tuple:
+    def sense(self, gyro: tuple) -> None:
+        self.control_loops.filter_gyro(gyro)
+
+    def sense_state(self) -> tuple | None:
+        return self.control_loops.sense_state()
+
+    def set_sense_state(self, state: tuple) -> None:
+        self.control_loops.set_sense_state(state)
+
+    def act(self, vehicle, state: VehicleState, dt_s: float) -> tuple:
         """The rate setpoint of the tick: outside OFFBOARD (or before a setpoint sent in OFFBOARD) zero rates at
         MPC_THR_HOVER; body rates as sent (an ignored yaw rate: the filtered yaw rate of the tick the setpoint
         arrived, held); an attitude through ``attitude_rates``, unless body rates came with it and a message
         arrived since the last tick (both publish the rate setpoint: the receiver's is the newer; so PX4 v1.17
         SITL flies it, ``tests/test_mock_px4.py``)."""
         loops = self.control_loops
-        w = loops.filter_gyro(gyro)
+        w = loops.rate_f  # the gyro filtered by ``sense`` this tick
         target = self._flown
         q_sp = None
         if target is None or not self.in_offboard(vehicle.custom_mode):

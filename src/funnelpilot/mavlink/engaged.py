@@ -51,6 +51,7 @@ class EngagedStep:
         self.hover_thrust, self.tilt_compensation = float(hover_thrust), bool(tilt_compensation)
         self.u_estimator = np.zeros(3)  #: the u of (M4) the USDE holds after the last command [rad/s^2]
         self._ahead: tuple[float, Reference] | None = None  #: (t since engagement [s], reference) looked ahead
+        self._sent: tuple[Any, float] = (np.zeros(3), 0.0)  #: (u applied, period [s]) of the last setpoint
 
     def reference(self, t_rel: float) -> Reference:
         """r at ``t_rel`` [s] since engagement, its yaw offset added."""
@@ -87,9 +88,10 @@ class EngagedStep:
         ahead, self._ahead = self._ahead, None
         ref = ahead[1] if ahead is not None and ahead[0] == t_rel else self.reference(t_rel)
         command = self.law.step(t_s, state, ref)
-        omega_sp, u_applied, self.u_estimator = self.mapping.setpoint(
+        omega_sp, u_applied = self.mapping.setpoint_values(  # floats where it made floats; (M4) after the send
             state.euler_rad, state.body_rates_rad_s, command.euler_accel_rad_s2, period_s
         )
+        self._sent = (u_applied, period_s)
         return ref, omega_sp, u_applied, self.thrust(t_s, state)
 
     def thrust(self, t_s: float, state: VehicleState) -> float:
@@ -99,7 +101,8 @@ class EngagedStep:
 
     def hold_input(self) -> None:
         """After the command went out: feed the law's USDE the u the setpoint realises through the autopilot's lags
-        (M2, M4); baselines have no USDE."""
+        (M2, M4; the lags advanced once per setpoint, in order); baselines have no USDE."""
+        self.u_estimator = self.mapping.lagged(*self._sent)
         hold_input = getattr(self.law, "hold_input", None)
         if hold_input is not None:
             hold_input(self.u_estimator)
