@@ -75,9 +75,19 @@ class Airframe:
         )
         self.translation = rig_translation(settings.rig_height_m)  #: on the rig: never moves
         self.home = HOMES[settings.flavor]  #: the rig's foot: latitude, longitude [deg], ground above sea level [m]
+        #: the step ``prepare`` computed ahead: (its state, motor commands and motors; the body's memo before it;
+        #: the state, applied torque and motors after it), or None
+        self._ahead: tuple | None = None
+
+    @property
+    def noisy(self) -> bool:
+        """``gyro`` draws random numbers (gyro noise is set)."""
+        return self._noise is not None
 
     def rest(self, state: VehicleState, t_s: float, dt_s: float) -> Step:
-        """Disarmed: the motors stop and the body is held still (at its attitude, no rates, no torque)."""
+        """Disarmed: the motors stop and the body is held still (at its attitude, no rates, no torque); a step
+        computed ahead is dropped."""
+        self._drop_ahead()
         self.motors = (0.0, 0.0, 0.0, 0.0)
         self.state = VehicleState(state.euler_rad, np.zeros(3))
         return Step(self.state, np.zeros(3), None, None)
@@ -99,23 +109,71 @@ class Airframe:
 
     def step(self, state: VehicleState, motor_sp: tuple, t_s: float, dt_s: float) -> Step:
         """The state after one step of ``dt_s`` [s] from ``state`` at ``t_s`` with the motor commands ``motor_sp``
-        (four floats in [0, 1]), and the torque applied [N m] (after the damper and the plant's saturation)."""
+        (four floats in [0, 1]), and the torque applied [N m] (after the damper and the plant's saturation): the
+        step ``prepare`` computed, unless the state, the commands or the motors changed since (arming, a reboot;
+        then the body's memo of its last d/J is restored first, so that nothing done ahead shows)."""
+        ahead, self._ahead = self._ahead, None
+        if ahead is not None:
+            if ahead[0] is state and ahead[1] is motor_sp and ahead[2] is self.motors:
+                self.state, torque, self.motors = ahead[4], ahead[5], ahead[6]
+                return Step(self.state, torque, None, None)
+            self.body.__dict__.update(ahead[3])
+        self.state, torque, self.motors = self.advance(state, motor_sp, t_s, dt_s)
+        return Step(self.state, torque, None, None)
+
+    def prepare(
+        self, t_s: float, dt_s: float, state: VehicleState, motor_sp: tuple | None = None
+    ) -> VehicleState | None:
+        """The next step's work that does not depend on the client, done ahead: d/J within it
+        (``RigidBody.prepare_disturbance``) and, armed (``motor_sp``: the commands held), the step itself, which
+        ``step`` takes if nothing it depends on changed; the state it reaches (None: disarmed). ``step`` gives the
+        same result without it, to the bit."""
+        self._drop_ahead()  # prepared again: from the body's memo as the step before left it
+        body = self.body
+        body.prepare_disturbance(t_s, dt_s, state.body_rates_rad_s)
+        if motor_sp is None:
+            return None
+        memo = {"_last_disturbance": body.__dict__.get("_last_disturbance")}
+        motors = self.motors
+        new_state, torque, new_motors = self.advance(state, motor_sp, t_s, dt_s)
+        self._ahead = (state, motor_sp, motors, memo, new_state, torque, new_motors)
+        return new_state
+
+    def _drop_ahead(self) -> None:
+        """Forget the step computed ahead, the body's memo of its last d/J as it was before it."""
+        ahead, self._ahead = self._ahead, None
+        if ahead is not None:
+            self.body.__dict__.update(ahead[3])
+
+    def advance(
+        self, state: VehicleState, motor_sp: tuple, t_s: float, dt_s: float
+    ) -> tuple[VehicleState, np.ndarray, tuple]:
+        """``step`` without keeping the motors' outputs: (the state, the torque applied, the motor outputs after
+        their lag), for a step computed ahead (``prepare``). The body's memo of d/J changes as in ``step``."""
         k = 1.0 if self.tau_s <= 0.0 else min(dt_s / self.tau_s, 1.0)
         m = self.motors
-        m = self.motors = (
+        m = (
             m[0] + k * (motor_sp[0] - m[0]),
             m[1] + k * (motor_sp[1] - m[1]),
             m[2] + k * (motor_sp[2] - m[2]),
             m[3] + k * (motor_sp[3] - m[3]),
         )
-        tx, ty, tz = self.torque(m)
+        r, p, y = self.columns
+        g = self._gain
+        m0, m1, m2, m3 = m
+        tx = g[0] * (r[0] * m0 + r[1] * m1 + r[2] * m2 + r[3] * m3)  # ``torque``, inlined
+        ty = g[1] * (p[0] * m0 + p[1] * m1 + p[2] * m2 + p[3] * m3)
+        tz = g[2] * (y[0] * m0 + y[1] * m1 + y[2] * m2 + y[3] * m3)
         if self.damping:
             w0, w1, w2 = state.body_rates_rad_s.tolist()
             c = self.damping
             tx, ty, tz = tx - c * w0, ty - c * w1, tz - c * w2
-        torque = self.body.saturate(np.array((tx, ty, tz)))
-        self.state = self.body.step_applied(state, torque, t_s, dt_s)
-        return Step(self.state, torque, None, None)
+        body = self.body
+        limits = body.limit_floats
+        if limits is not None:  # ``body.saturate`` on floats: numpy's maximum, then minimum, NaN kept
+            (l0, l1, l2), (n0, n1, n2) = limits
+            tx, ty, tz = min(max(tx, n0), l0), min(max(ty, n1), l1), min(max(tz, n2), l2)
+        return body.step_floats(state, tx, ty, tz, t_s, dt_s), np.array((tx, ty, tz)), m
 
     def gyro(self, state: VehicleState) -> tuple[float, float, float]:
         """What the autopilot's gyro reads: the body rates [rad/s], plus noise when ``gyro_noise_deg_s`` is set."""
@@ -125,11 +183,6 @@ class Airframe:
         n0, n1, n2 = self._noise.standard_normal(3).tolist()
         s = self.gyro_noise_rad_s
         return (w0 + s[0] * n0, w1 + s[1] * n1, w2 + s[2] * n2)
-
-    def prepare(self, t_s: float, dt_s: float, state: VehicleState, motor_sp: tuple | None = None) -> None:
-        """Work of the next step that does not depend on the client: d/J within it (``prepare_disturbance``); the
-        step gives the same result without it."""
-        self.body.prepare_disturbance(t_s, dt_s, state.body_rates_rad_s)
 
     def truth(self, t_s, euler_rad, body_rates_rad_s, torque_nm, body_accel_rad_s2, disturbance_nm) -> tuple:
         """The true d [N m] and Delta [rad/s^2] of eq. (3) (``RigidBody.lumped_disturbance``) at ``t_s`` (a time, or

@@ -30,7 +30,6 @@ import math
 import numpy as np
 
 from funnelpilot.types import VehicleState
-from funnelpilot.vehicle.kinematics import euler_to_quaternion
 from sitl_mock.airframe import FRAMES
 from sitl_mock.ardupilot import spool as sp
 from sitl_mock.ardupilot.attitude_control import AttitudeControl
@@ -291,11 +290,19 @@ class ArduPilotAutopilot(Autopilot):
         if t - self._disarm_since >= delay - 1e-9:
             vehicle.disarm(f"DISARM_DELAY {delay:g} s on the ground")
 
-    def control(self, vehicle, state: VehicleState, gyro: tuple, dt_s: float) -> tuple:
+    def sense(self, gyro: tuple) -> None:
+        self.attitude_control.filter_gyro(gyro)
+
+    def sense_state(self) -> tuple | None:
+        return self.attitude_control.sense_state()
+
+    def set_sense_state(self, state: tuple) -> None:
+        self.attitude_control.set_sense_state(state)
+
+    def act(self, vehicle, state: VehicleState, dt_s: float) -> tuple:
         ac = self.attitude_control
         p = self.params
         hover = p["MOT_THST_HOVER"]
-        ac.filter_gyro(gyro)
         if not vehicle.on_rig:
             return self._vehicle_control(vehicle, state, dt_s)
         if not self.in_offboard(vehicle.custom_mode) or self._guided_hold(vehicle):
@@ -303,7 +310,7 @@ class ArduPilotAutopilot(Autopilot):
         else:
             target = vehicle.target
             q_sp, rates, thrust = target.attitude_q, target.body_rates_rad_s, target.thrust
-        body = tuple(euler_to_quaternion(state.euler_rad).tolist())
+        body = from_euler(*state.euler_rad.tolist())  # euler_to_quaternion's arithmetic, on floats
         rpy = ac.update(body, q_sp, rates, dt_s)
         throttle = boosted_throttle(thrust, body, p["ATC_ANGLE_BOOST"] != 0.0)
         motors, ac.limited = mix(self.columns, rpy, throttle, hover, p["MOT_YAW_HEADROOM"])

@@ -325,16 +325,17 @@ class JsbsimF450:
         ground, or falls)."""
         return self.step(state, _STOPPED, t_s, dt_s)
 
-    def prepare(self, t_s: float, dt_s: float, state: VehicleState, motor_sp: tuple | None = None) -> None:
+    def prepare(self, t_s: float, dt_s: float, state: VehicleState, motor_sp: tuple | None = None) -> VehicleState:
         """The next step computed ahead, while the mock waits for its client: it flies ``motor_sp`` (the commands
         held since the last control tick; None: disarmed, the ESCs at 0), whatever happens before ``step`` takes
         it (JSBSim's step cannot be undone: a command that changes the motors meanwhile, arming, disarming, a
-        reboot, acts from the step after). ``state`` and ``translation`` stay those of ``t_s`` until then."""
-        if self._ahead is not None:
-            return
-        self.translation  # noqa: B018 - read now: JSBSim's properties are the next step's once it ran
-        motor_sp = _STOPPED if motor_sp is None else motor_sp
-        self._ahead = (t_s, self._clip(motor_sp), self._advance(motor_sp, t_s, dt_s))
+        reboot, acts from the step after). ``state`` and ``translation`` stay those of ``t_s`` until then. The
+        state the step reaches."""
+        if self._ahead is None:
+            self.translation  # noqa: B018 - read now: JSBSim's properties are the next step's once it ran
+            motor_sp = _STOPPED if motor_sp is None else motor_sp
+            self._ahead = (t_s, self._clip(motor_sp), self._advance(motor_sp, t_s, dt_s))
+        return self._ahead[2].state
 
     @staticmethod
     def _clip(motor_sp: tuple) -> tuple[float, float, float, float]:
@@ -369,6 +370,11 @@ class JsbsimF450:
             run()
         self._fresh = False
         return Step(self._read(), *start)
+
+    @property
+    def noisy(self) -> bool:
+        """``gyro`` draws random numbers (gyro noise is set)."""
+        return self._noise is not None
 
     def gyro(self, state: VehicleState) -> tuple[float, float, float]:
         """What the autopilot's gyro reads: the body rates [rad/s], plus noise when ``gyro_noise_deg_s`` is set."""
