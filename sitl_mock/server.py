@@ -7,8 +7,15 @@ work); replies (COMMAND_ACK, PARAM_VALUE, ...) go to the sender. Clocks:
   times ``speed``;
 - lockstep: once setpoints flow (one arrived within ``lockstep_timeout_s`` of wall time) and an attitude stream is on,
   the mock sends an ATTITUDE (or, if ATTITUDE is off, ATTITUDE_QUATERNION) and then waits until a SET_ATTITUDE_TARGET
-  arrives before it steps on; if none comes within ``lockstep_timeout_s`` it falls back to the wall clock until the
-  next setpoint. A step's ATTITUDE reports its physics and the autopilot's filtered gyro, so it goes out before the
+  answers it before it steps on; if none comes within ``lockstep_timeout_s`` it falls back to the wall clock until the
+  next setpoint. A setpoint from a client that echoes the time_boot_ms it answers (as funnelpilot does) answers only
+  if it echoes the latest attitude message: an answer to an earlier one is flown, as any setpoint, but the step waits
+  on (else a burst of steps, e.g. on the wall clock before the lockstep took over, would leave its answers in flight
+  and every later step would fly a setpoint that many steps old: measured, 9 steps for a whole flight). A client is
+  taken to echo while its last ``ECHO_RUN`` setpoints each carried the time_boot_ms of one of the latest
+  ``LATE_ECHO_WINDOW`` attitude messages; the others (MAVSDK's time_boot_ms is its own clock, others send 0) answer
+  with every setpoint.
+  A step's ATTITUDE reports its physics and the autopilot's filtered gyro, so it goes out before the
   controllers run on the setpoint that answered (``MockVehicle.advance``, then ``finish_step``; the other way round on
   a step that also sends ATTITUDE_TARGET, which reports them). So while the client computes, the mock does the work
   that does not need its answer (those controllers, then, as it starts to wait, the next physics step, which flies the
@@ -86,6 +93,10 @@ LOCKSTEP_SPIN_S = 1e-3 if _CPUS > 1 else 0.0
 #: Messages that report only what ``MockVehicle.advance`` made (the physics and the filtered gyro): when nothing else
 #: is due, the step's controllers (``finish_step``) run after they are sent, while the client computes.
 _SENSED = frozenset({mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION})
+#: How many of the latest attitude messages' time_boot_ms a late answer is recognised by (``MockServer._answers``).
+LATE_ECHO_WINDOW = 256
+#: How many setpoints in a row must echo an attitude message's time_boot_ms for the client to be taken to echo.
+ECHO_RUN = 3
 #: Linux SO_TIMESTAMPNS / SCM_TIMESTAMPNS (not in Python's socket module): kernel receive times in nanoseconds.
 SO_TIMESTAMPNS = 35
 _TIMESPEC = struct.Struct("@qq")
@@ -317,7 +328,13 @@ class MockServer:
         self.address: Address = self.sock.getsockname()[:2]
         self.peer: Address | None = None  #: who last sent us a datagram
         self.stop_reason: str | None = None
-        self.setpoints = 0  #: SET_ATTITUDE_TARGET messages for us (lost ones included): the lockstep's counter
+        self.setpoints = 0  #: SET_ATTITUDE_TARGET messages for us (lost ones included)
+        self.answers = 0  #: of those, the ones that answer the latest attitude message (``_answers``): the lockstep's
+        self.late_answers = 0  #: setpoints echoing an earlier attitude message's time_boot_ms
+        #: time_boot_ms of the attitude messages sent, the latest last (``LATE_ECHO_WINDOW`` of them), and as a set
+        self._sent_ms: deque[int] = deque()
+        self._sent_set: set[int] = set()
+        self._echo_run = 0  #: the client's setpoints in a row that echoed a sent time_boot_ms
         self.lockstep_timeouts = 0
         self._last_setpoint_wall: float | None = None
         self._awaiting = False
@@ -399,6 +416,7 @@ class MockServer:
             f"sitl_mock: {v.flavor} stopped ({self.stop_reason}) t={v.t_s:.3f} s steps={v.step_index} "
             f"wall={wall_s:.2f} s setpoints={self.setpoints} obeyed={v.setpoints_obeyed} mode={v.mode_name} "
             f"armed={'yes' if v.armed else 'no'} lockstep_timeouts={self.lockstep_timeouts} "
+            f"late_answers={self.late_answers} "
             f"rejected={self.rejected + v.setpoints_rejected + v.params_rejected} bad_signature={self.bad_signature} "
             f"foreign={self.foreign} errors={self.errors} lost_out={self.lost_out} lost_in={self.lost_in} "
             f"{self.faults.summary()} reboots={v.reboots} obeyed_since_boot={v.obeyed_since_boot}"
@@ -430,7 +448,7 @@ class MockServer:
         """One pass of the loop: wait for the client, step in lockstep, or step on the wall clock."""
         if self._awaiting:
             waited = now - self._await_since
-            if self.setpoints > self._await_count:
+            if self.answers > self._await_count:
                 self._awaiting = False
                 # poll next time only for a client that answers within the poll (else it would only burn a CPU)
                 self._spin_s = LOCKSTEP_SPIN_S if waited < LOCKSTEP_SPIN_S else 0.0
@@ -446,7 +464,7 @@ class MockServer:
                 if self._step():
                     self._awaiting = True
                     self._await_since = time.monotonic()
-                    self._await_count = self.setpoints
+                    self._await_count = self.answers
                     break
                 if self._done():
                     break
@@ -508,6 +526,8 @@ class MockServer:
             self._reboot_t = v.t_s
             self.owner = None  # the rebooted autopilot has forgotten whom it obeyed
             v.reboot()
+            self._sent_ms.clear()  # time_boot_ms starts again: an echo of before is no longer recognised
+            self._sent_set.clear()
         record = v.advance()
         self._prepared = False
         due = v.due_messages()
@@ -619,7 +639,9 @@ class MockServer:
                 if data is None:
                     continue
                 sent = self._sendto(data, dests)
-            lock_sent = lock_sent or (sent and msg_id == lock_id)
+            if msg_id == lock_id and sent:
+                lock_sent = True
+                self._sent(v.time_boot_ms)
         return lock_sent
 
     def _send_statustexts(self, sender: Address | None = None) -> None:
@@ -654,7 +676,8 @@ class MockServer:
                 return
             except OSError:
                 return
-            if self.receive(data, addr[:2], ancillary if stamped else None) and self._awaiting:
+            got = self.receive(data, addr[:2], ancillary if stamped else None)
+            if got and self._awaiting and self.answers > self._await_count:
                 return  # the lockstep's answer: step now, read what else came after the step
 
     def receive(self, data: bytes, peer: Address, ancillary: list | None = None) -> bool:
@@ -763,6 +786,10 @@ class MockServer:
             return
         self.setpoints += 1
         self._last_setpoint_wall = time.monotonic()
+        if self._answers(msg.time_boot_ms):
+            self.answers += 1
+        else:
+            self.late_answers += 1
         if self.vehicle.drop_incoming():
             self.lost_in += 1
             return
@@ -771,6 +798,25 @@ class MockServer:
             self.vehicle.set_attitude_target(msg.type_mask, msg.q, rates, msg.thrust)
         else:
             self.vehicle.set_attitude_target(*setpoint_fields(msg))
+
+    def _sent(self, time_boot_ms: int) -> None:
+        """Remember the time_boot_ms of an attitude message sent (the lockstep's)."""
+        sent = self._sent_ms
+        if sent and sent[-1] == time_boot_ms:
+            return
+        sent.append(time_boot_ms)
+        self._sent_set.add(time_boot_ms)
+        if len(sent) > LATE_ECHO_WINDOW:
+            self._sent_set.discard(sent.popleft())
+
+    def _answers(self, time_boot_ms: int) -> bool:
+        """A setpoint of ``time_boot_ms`` answers the latest attitude message sent: it echoes that message's
+        time_boot_ms, or the client does not echo (see the module's docstring)."""
+        if time_boot_ms not in self._sent_set:
+            self._echo_run = 0
+            return True
+        self._echo_run += 1
+        return time_boot_ms == self._sent_ms[-1] or self._echo_run < ECHO_RUN
 
     def _ack(self, msg: Any, command: int, result: int, sender: Address) -> None:
         self._send(self.codec.command_ack(command, result, msg.get_srcSystem(), msg.get_srcComponent()), [sender])

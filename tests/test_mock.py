@@ -345,6 +345,33 @@ def test_lockstep_advances_only_with_commands(mock):
     assert set(np.diff([a.time_boot_ms for a in more])) == {DT_MS}
 
 
+def test_lockstep_drains_a_backlog_of_answers_to_earlier_attitude_messages(mock):
+    """A client that answers every ATTITUDE in the order it reads them, echoing their time_boot_ms, with a backlog
+    unread (a burst on the wall clock before the lockstep took over, a busy machine): its answers to earlier
+    ATTITUDEs are flown but do not step the sim, so the backlog drains and then each answer is to the latest one.
+    (Before, each late answer stepped the sim and the backlog stayed: a whole flight measured flew every setpoint
+    9 steps late.)"""
+    m = mock(PX4, "--speed", "5")
+    assert m.command(511, 30, DT_MS * 1000).result == 0
+    time.sleep(0.1)  # the wall clock at 5x: about 125 ATTITUDEs queue up unread
+    answered = []
+    for _ in range(400):
+        msg = m.recv("ATTITUDE")
+        m.setpoint(time_boot_ms=msg.time_boot_ms)
+        answered.append(msg.time_boot_ms)
+    assert set(np.diff(answered[-100:])) == {DT_MS}  # in step: each answer brought the next ATTITUDE only
+    after = []
+    deadline = time.monotonic() + 0.1  # less than the 0.2 s lockstep timeout
+    while (left := deadline - time.monotonic()) > 0:
+        msg = m.conn.recv_match(type="ATTITUDE", blocking=True, timeout=left)
+        if msg is not None:
+            after.append(msg.time_boot_ms)
+    assert after == [answered[-1] + DT_MS]  # no backlog left: the answer to the last, then the sim waits
+    summary = m.close()
+    late = int(re.search(r"late_answers=(\d+)", summary).group(1))
+    assert late > 0
+
+
 def test_constant_rate_setpoint_moves_the_attitude(mock):
     m = mock(PX4)
     for msg_id in (30, 83):
