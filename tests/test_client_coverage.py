@@ -30,6 +30,7 @@ from funnelpilot.control.usde import USDE
 from funnelpilot.mavlink import codec
 from funnelpilot.mavlink.client import OffboardClient
 from funnelpilot.mavlink.flight import AutopilotNotFoundError, ClientError, OffboardSettings, StopReason
+from funnelpilot.mavlink.height import VerticalSettings
 from funnelpilot.scenario import ReferenceSignal, build_law
 from funnelpilot.types import Reference
 from sitl_mock import process as mock_process
@@ -127,7 +128,8 @@ def fly(
             on_mock(address)
         law = law or build_law(cfg)
         reference = reference or ReferenceSignal(cfg["scenario"]["reference_deg"])
-        result = client.fly(law, reference, duration_s, autopilot=autopilot, arm=True, log_path=log)
+        vertical = VerticalSettings.from_config(cfg)
+        result = client.fly(law, reference, duration_s, autopilot=autopilot, arm=True, log_path=log, vertical=vertical)
     except ClientError as exc:
         error = exc
     finally:
@@ -315,13 +317,17 @@ def test_named_values_carry_the_delta_hat_and_margin_of_their_step(tmp_path):
 )
 def test_thrust_is_tilt_compensated_per_attitude(tmp_path, reference_deg, hover, tilt):
     """Every SET_ATTITUDE_TARGET's thrust is hover / max(cos(roll) cos(pitch), 0.5), clipped to [0, 1], of the
-    ATTITUDE it answers (the same time_boot_ms); hover thrust itself without tilt compensation."""
+    ATTITUDE it answers (the same time_boot_ms); hover thrust itself without tilt compensation. (The thrust of
+    ``vertical.mode: fixed-thrust``; the mock's rig streams LOCAL_POSITION_NED, where the height law would fly.)"""
+    cfg = load_config(None)
+    cfg["vertical"]["mode"] = "fixed-thrust"
     flight = fly(
         tmp_path,
         "px4",
         1.5,
         reference=constant_reference(*reference_deg),
         settings=dict(hover_thrust=hover, tilt_compensation=tilt),
+        cfg=cfg,
     )
     assert flight.result.stop_reason is StopReason.DURATION, flight.result.message
     att = attitude_by_ms(flight)

@@ -32,6 +32,14 @@ HOMES: dict[str, tuple[float, float, float]] = {
     "px4": (47.397742, 8.545594, 488.0),
     "ardupilot": (-35.363262, 149.165237, 584.0),
 }
+#: The rate loop's first-order time constant T_r [s] (roll, pitch, yaw) of each flavour flying an outside plant, as
+#: a client configures it (``offboard.rate_loop_time_constant_s``, (M1) of docs/derivation.md section 6): a body-rate
+#: step's size over the largest angular acceleration it reaches, in the air at hover thrust, identified by
+#: ``benchmarks/plant_rate_loop.py`` (``tests/test_plants.py`` identifies them again). ``funnelpilot demo --plant``
+#: flies the vehicle with its own, as a user flies a vehicle with the T_r identified on it.
+RATE_LOOP_S: dict[str, dict[str, tuple[float, float, float]]] = {
+    "jsbsim-f450": {"px4": (0.047, 0.047, 0.089), "ardupilot": (0.056, 0.056, 0.150)},
+}
 #: What a plant needs installed beyond the project's own dependencies: (module, the extra that installs it, the
 #: requirement, as pyproject.toml's extra has it)
 NEEDS: dict[str, tuple[str, str, str]] = {JSBSIM_F450: ("jsbsim", "plant", "jsbsim>=1.3.3")}

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import copy
 import csv
 import gc
 import json
@@ -29,7 +30,7 @@ from funnelpilot.plots import checked_plot_dir, write_plots
 from funnelpilot.scenario import DEG, FunnelSpec, ReferenceSignal, build_law
 from funnelpilot.vehicle.kinematics import body_to_euler_rates
 from sitl_mock import process as mock_process
-from sitl_mock.plants import PLANTS, require
+from sitl_mock.plants import PLANTS, RATE_LOOP_S, RIGID_BODY, require
 
 #: Stop reasons that end a flight as planned (exit status 0).
 CLEAN_STOPS = (StopReason.DURATION, StopReason.INTERRUPTED)
@@ -232,17 +233,37 @@ def takeoff_m(text: str) -> float:
     return value
 
 
+#: The demo on an outside plant: the take-off height [m] where the config's ``vertical.takeoff_m`` is unset, and the
+#: mock's sim seconds per wall second while the client sends nothing (the autopilot's own take-off and landing;
+#: lockstep paces the rest)
+DEMO_TAKEOFF_M = 5.0
+DEMO_WALL_SPEED = 10.0
+
+
+def whole_vehicle(cfg: dict[str, Any], flavor: str, plant: str) -> tuple[dict[str, Any], VerticalSettings]:
+    """The demo's config and flight phases on the outside plant ``plant``: the vehicle's own rate-loop time
+    constant (``sitl_mock.plants.RATE_LOOP_S``, as a user configures the T_r identified on a vehicle), a take-off
+    from the ground to ``vertical.takeoff_m`` (``DEMO_TAKEOFF_M`` if unset) and a landing at the end."""
+    cfg = copy.deepcopy(cfg)
+    cfg["offboard"]["rate_loop_time_constant_s"] = list(RATE_LOOP_S[plant][flavor])
+    takeoff = cfg["vertical"]["takeoff_m"] or DEMO_TAKEOFF_M
+    return cfg, VerticalSettings.from_config(cfg, takeoff_m=takeoff, land=True)
+
+
 def _start_mock(
     flavor: str, port: int, cfg: dict[str, Any], tmp: Path, how: str = "exec", plant: str | None = None
 ) -> subprocess.Popen | mock_process.ForkedMock:
     """The mock flying ``cfg``, handed over as JSON (the config the client validated, read without PyYAML), its
     CSV log at ``tmp``/mock.csv; ``how``: "exec" (``python -m sitl_mock``) or "fork" (this process forked, if it
-    runs a single thread; else as "exec"); ``plant``: the mock's ``--plant`` (None: the config's ``mock.plant``)."""
+    runs a single thread; else as "exec"); ``plant``: the mock's ``--plant`` (None: the config's ``mock.plant``);
+    on an outside plant the mock's wall clock runs at ``DEMO_WALL_SPEED`` while the client is silent."""
     scenario = tmp / "scenario.json"
     scenario.write_text(json.dumps(cfg))
     extra = ["--log", str(tmp / "mock.csv"), "--config", str(scenario)]
     if plant is not None:
         extra += ["--plant", plant]
+    if (cfg["mock"]["plant"] if plant is None else plant) != RIGID_BODY:
+        extra += ["--speed", f"{DEMO_WALL_SPEED:g}"]
     try:
         if how == "fork" and mock_process.can_fork():  # else (threads running) a new interpreter, as "exec"
             return mock_process.start_forked(flavor, port, *extra)
@@ -347,9 +368,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
         print(f"funnelpilot demo: --mock-start fork works on Linux only, not on {sys.platform}", file=sys.stderr)
         return 2
     cfg = load_config(args.config)
-    require(
-        cfg["mock"]["plant"] if args.plant is None else args.plant, "mock.plant" if args.plant is None else "--plant"
-    )
+    plant = cfg["mock"]["plant"] if args.plant is None else args.plant
+    require(plant, "mock.plant" if args.plant is None else "--plant")
+    vertical = None  # the rigid body: a vehicle on a test rig, armed in the air, no height to hold
+    if plant != RIGID_BODY:
+        cfg, vertical = whole_vehicle(cfg, args.flavor, plant)
     duration = args.duration if args.duration is not None else cfg["scenario"]["duration_s"]
     checked_plot_dir(args.plot)  # PlotError: refused by main, status 2
     try:
@@ -359,10 +382,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
         print(f"funnelpilot demo: {exc}", file=sys.stderr)
         return EXIT_USAGE
     with sigterm_ends_flight():
-        return _demo(args, cfg, duration)
+        return _demo(args, cfg, duration, vertical)
 
 
-def _demo(args: argparse.Namespace, cfg: dict[str, Any], duration: float) -> int:
+def _demo(args: argparse.Namespace, cfg: dict[str, Any], duration: float, vertical: VerticalSettings | None) -> int:
     """``cmd_demo`` within its SIGTERM handler: fly the mock, then the offline run, then the figures."""
     from funnelpilot import sim
 
@@ -375,7 +398,7 @@ def _demo(args: argparse.Namespace, cfg: dict[str, Any], duration: float) -> int
         try:
             mock = _start_mock(args.flavor, client.local_address()[1], cfg, Path(tmp), args.mock_start, args.plant)
             try:
-                result = client.fly(law, reference, duration, arm=True, log_path=args.log)
+                result = client.fly(law, reference, duration, arm=True, log_path=args.log, vertical=vertical)
             finally:
                 mock_line = mock_process.stop(mock)
         finally:
@@ -394,6 +417,8 @@ def _demo(args: argparse.Namespace, cfg: dict[str, Any], duration: float) -> int
             except KeyboardInterrupt:  # Ctrl-C or SIGTERM (Terminated) during the offline run
                 offline_note = "interrupted"
     flight = flight_summary(result, cfg)
+    plant = cfg["mock"]["plant"] if args.plant is None else args.plant
+    flight["plant"], flight["rate_loop_time_constant_s"] = plant, cfg["offboard"]["rate_loop_time_constant_s"]
     flight["wall_s"], flight["speedup_vs_realtime"] = wall, (sim_s / wall if wall > 0 else None)
     # the real-time factor of the flying itself: without the mock's start-up, the handshake and the hand-back
     engaged_sim_s = float(result.t[-1] - result.t[0]) if result.t.size > 1 else 0.0
@@ -409,6 +434,12 @@ def _demo(args: argparse.Namespace, cfg: dict[str, Any], duration: float) -> int
         print(jsonout.dumps({"flight": flight, "offline": offline}))
     else:
         print(f"funnelpilot demo: the USDE-funnel law flew the {args.flavor} mock over loopback UDP (lockstep)")
+        if vertical is not None:
+            t_r = "/".join(f"{x:g}" for x in cfg["offboard"]["rate_loop_time_constant_s"])
+            print(
+                f"plant {plant}: from the ground, a take-off to {vertical.takeoff_m:g} m and a landing; the vehicle's "
+                f"own rate-loop T_r {t_r} s (roll/pitch/yaw, sitl_mock.plants.RATE_LOOP_S)"
+            )
         print(result.summary())
         print(
             f"{sim_s:.1f} s flown in {wall:.2f} s wall, the mock's start-up included "
@@ -416,6 +447,8 @@ def _demo(args: argparse.Namespace, cfg: dict[str, Any], duration: float) -> int
             f"while engaged); mock: {mock_line}"
         )
         if offline is not None:
+            if vertical is not None:
+                print("(offline: the config's rigid-body model of eq. (1), not the plant flown: for reference)")
             print(side_by_side(flight, offline["controllers"]["usde-funnel"]))
         else:
             print(f"offline comparison skipped ({offline_note})")

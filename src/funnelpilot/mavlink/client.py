@@ -402,7 +402,7 @@ class OffboardClient(Handshake, HandBack):
     def _lift_off(self, t_s: float, state: VehicleState) -> bool:
         """The client's take-off: True once the vehicle lifted off (the height channel saw it), the attitude law
         started there (its reference time, the duration and the funnel from then)."""
-        if self._height.phase != "climb":
+        if self._height.phase not in ("climb", "flying"):  # still on the ground ramp
             return False
         self._t0 = t_s - self._flown_s
         self._step.t0_s = self._t0
@@ -473,7 +473,7 @@ class OffboardClient(Handshake, HandBack):
             if self._vertical.flies_height and not self._height_why and not self._height.engage(t_s):
                 self._height_why = "no LOCAL_POSITION_NED at engagement"
                 self._warn(f"the height law does not fly ({self._height_why}): the thrust is offboard.hover_thrust")
-            self._event(t_s, f"engaged in {self._offboard_mode_name()}")
+            self._event(t_s, f"engaged in {self._mode_name()}")
         self._phase = _Phase.ENGAGED
         if not self._armed:
             self._warn(f"engaged in {self._mode_name()} but the heartbeat shows the vehicle disarmed")

@@ -88,7 +88,8 @@ class Handshake(Session):
         if self._takeoff == "autopilot":
             self._autopilot_takeoff(arm)
             arm = False  # armed for the take-off
-            self._prestream()
+            if not codec.is_offboard_mode(self.autopilot, self._custom_mode):
+                self._prestream()  # PX4 (AUTO.LOITER): OFFBOARD needs the stream; ArduPilot's GUIDED would fly it
         if not codec.is_offboard_mode(self.autopilot, self._custom_mode):
             self._mode_before = self._custom_mode  # the one mode a HEARTBEAT built before the switch can show
             self._set_mode(self._offboard_mode(), "offboard")

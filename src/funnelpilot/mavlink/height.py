@@ -173,6 +173,7 @@ class HeightChannel:
             if (
                 self.phase == "climb"
                 and ref.rate_m_s == 0.0
+                and ref.height_m == self._climb_to  # the climb's end (its start has no rate either)
                 and abs(status["e_m"]) < CLIMB_DONE_GAMMA_SHARE * (self.settings.gamma_m)
             ):
                 self.phase, self._climbed_at = "flying", t_s
