@@ -16,8 +16,9 @@ UDP socket and answering at once: the lockstep's round trip without MAVLink, the
 demo's engaged step is printed as a multiple of it: this VM's speed swings by 1.5-2x within minutes, and the
 ratio moves much less than either figure.
 
-``--plant jsbsim-f450`` flies the mock's JSBSim plant instead of the rigid body (the demo's client holds no height
-yet: the figures are the lockstep's speed, not the flight's).
+``--plant jsbsim-f450`` flies the mock's JSBSim plant instead of the rigid body: the whole flight, from the ground
+(the autopilot's take-off and landing, on the mock's wall clock at 10x while the client is silent, are in the
+whole run's wall time; the engaged factor is the lockstep's speed with the outside plant, target >= 10).
 
 Run: ``.venv/bin/python benchmarks/demo_speed.py [--runs 5] [--flavor px4] [--mock-start fork|exec|both]
 [--plant rigid-body|jsbsim-f450]``.

@@ -563,7 +563,14 @@ class OffboardClient(Handshake, HandBack):
         self._commands_out += 1
 
     def _send_neutral(self, time_boot_ms: int, state: VehicleState | None) -> None:
+        """Zero rates at the hover thrust: the height law's estimate once it has one (an autopilot flies the last
+        thrust until its timeout, ArduPilot's GUIDED for GUID_TIMEOUT: a guess 20 % high climbs all that while),
+        else the configured (or the autopilot's) one; tilt compensated as configured."""
         thrust = self._hover_sent
+        estimate = self._height.hover_estimate()
+        low, high = self._vertical.thrust_limits
+        if math.isfinite(estimate) and low <= estimate <= high:
+            thrust = estimate
         if state is not None:
             thrust = thrust_setpoint(state.euler_rad, thrust, self._tilt_sent)
         self._send_rates(time_boot_ms, np.zeros(3), thrust)
