@@ -243,7 +243,8 @@ def test_demo_stopped_by_a_signal_compares_the_time_flown(tmp_path):
     assert demo.returncode == 0, stderr
     obj = json.loads(stdout)
     flown_s = obj["flight"]["steps"] / 250.0
-    assert obj["flight"]["stop_reason"] == "interrupted" and 5.0 < flown_s < 590.0
+    # in flight: a busy machine may have flown only a few seconds by then (3.2 s once, 60 s on a quiet one)
+    assert obj["flight"]["stop_reason"] == "interrupted" and 0.5 < flown_s < 590.0
     assert obj["offline"]["controllers"]["usde-funnel"]["funnel_held"] is True
     offline_end_s = obj["offline"]["definitions"]["precision_window_s"][1]  # the offline run's duration
     assert abs(offline_end_s - flown_s) < 0.05
