@@ -325,6 +325,18 @@ def test_message_interval_changes_attitude_rate(mock):
     assert ap.recv("ATTITUDE", timeout=1.0) is not None
 
 
+def attitudes_within(m, seconds: float) -> list[int]:
+    """time_boot_ms of the ATTITUDEs that come within ``seconds`` of wall time (less than the 0.2 s lockstep
+    timeout: a waiting sim sends nothing more)."""
+    seen = []
+    deadline = time.monotonic() + seconds
+    while (left := deadline - time.monotonic()) > 0:
+        msg = m.conn.recv_match(type="ATTITUDE", blocking=True, timeout=left)
+        if msg is not None:
+            seen.append(msg.time_boot_ms)
+    return seen
+
+
 def test_lockstep_advances_only_with_commands(mock):
     m = mock(PX4)
     assert m.command(511, 30, DT_MS * 1000).result == 0
@@ -332,13 +344,7 @@ def test_lockstep_advances_only_with_commands(mock):
     steps = np.diff([a.time_boot_ms for a in seen[20:]])
     assert set(steps) == {DT_MS}  # one physics step per command
     last = seen[-1].time_boot_ms
-    held = []
-    deadline = time.monotonic() + 0.1  # less than the 0.2 s lockstep timeout
-    while (left := deadline - time.monotonic()) > 0:
-        msg = m.conn.recv_match(type="ATTITUDE", blocking=True, timeout=left)
-        if msg is not None:
-            held.append(msg.time_boot_ms)
-    assert held == [last + DT_MS]  # the answer to our last command, then nothing: the sim waits
+    assert attitudes_within(m, 0.1) == [last + DT_MS]  # the answer to our last command, then nothing: the sim waits
     m.setpoint()
     more = m.fly(20)
     assert more[0].time_boot_ms == last + 2 * DT_MS
@@ -360,13 +366,7 @@ def test_lockstep_drains_a_backlog_of_answers_to_earlier_attitude_messages(mock)
         m.setpoint(time_boot_ms=msg.time_boot_ms)
         answered.append(msg.time_boot_ms)
     assert set(np.diff(answered[-100:])) == {DT_MS}  # in step: each answer brought the next ATTITUDE only
-    after = []
-    deadline = time.monotonic() + 0.1  # less than the 0.2 s lockstep timeout
-    while (left := deadline - time.monotonic()) > 0:
-        msg = m.conn.recv_match(type="ATTITUDE", blocking=True, timeout=left)
-        if msg is not None:
-            after.append(msg.time_boot_ms)
-    assert after == [answered[-1] + DT_MS]  # no backlog left: the answer to the last, then the sim waits
+    assert attitudes_within(m, 0.1) == [answered[-1] + DT_MS]  # no backlog left: the answer to the last, then a wait
     summary = m.close()
     late = int(re.search(r"late_answers=(\d+)", summary).group(1))
     assert late > 0
