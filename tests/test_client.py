@@ -88,11 +88,15 @@ FAKE_PARAMS = {
 }
 
 
-class FakeAutopilot(threading.Thread):
+class FakeAutopilot:
     """A minimal PX4 / ArduPilot over UDP: streams ATTITUDE, answers commands, flies body-rate setpoints.
 
     Plant: omega_dot = (omega_sp - omega) / T + d, Theta_dot = Gamma omega; omega_sp = 0 outside the offboard
     mode. Lockstep: after each ATTITUDE it waits (up to 50 ms) for a setpoint before the next physics step.
+
+    The fake owns its thread (``start``, ``join``, ``stop``) rather than being a ``threading.Thread``: a subclass
+    of the standard library's class shares its namespace, and Python 3.13's ``Thread`` keeps its own handle in
+    ``_handle``, the name of the fake's dispatch method (and its subclasses').
     """
 
     def __init__(
@@ -110,7 +114,7 @@ class FakeAutopilot(threading.Thread):
         boot_s: float = 7.0,
         position: bool = True,
     ) -> None:
-        super().__init__(daemon=True)
+        self._thread = threading.Thread(target=self.run, name=f"fake-{flavor}", daemon=True)
         self.flavor = flavor
         #: stream LOCAL_POSITION_NED when asked: a vehicle held at 10 m (its height does not move), as on a rig
         self.position = position
@@ -156,6 +160,12 @@ class FakeAutopilot(threading.Thread):
         """Run ``action(self)`` in the fake's loop once it has flown ``sim_s`` of sim time offboard and armed: at a
         sim time, whatever the machine's load (a test thread that waits for it may wake up late)."""
         self._scheduled.append((sim_s, action))
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def join(self, timeout: float | None = None) -> None:
+        self._thread.join(timeout)
 
     def stop(self) -> None:
         self.stopped.set()

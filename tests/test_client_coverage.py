@@ -450,15 +450,18 @@ def test_ardupilot_mode_taken_before_a_heartbeat_showed_guided_stops_at_once(tmp
 # ------------------------------------------------------------------------------------------ 8. TEMPORARILY_REJECTED
 
 
-class SetpointGate(threading.Thread):
+class SetpointGate:
     """A UDP relay between the client and the mock that holds back the client's SET_ATTITUDE_TARGET until its
     first DO_SET_MODE has passed: the PX4 mock, armed (``--armed``: disarmed, PX4 v1.17 takes any mode change as
     the pilot's intention), then refuses OFFBOARD by its own rule (no setpoint within COM_OF_LOSS_T:
     TEMPORARILY_REJECTED), and the setpoints that follow make the retry acceptable. (The mock has no option to
-    refuse the first N mode changes.)"""
+    refuse the first N mode changes.)
+
+    The relay owns its thread (``start``, ``stop``) rather than being a ``threading.Thread``, whose namespace a
+    newer Python may extend with a name of the relay's (3.13's ``Thread._handle``)."""
 
     def __init__(self, client_port: int) -> None:
-        super().__init__(daemon=True)
+        self._thread = threading.Thread(target=self.run, name="setpoint-gate", daemon=True)
         self.client = ("127.0.0.1", client_port)
         self.to_client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.to_mock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -494,9 +497,12 @@ class SetpointGate(threading.Thread):
                 self.open = True  # the datagrams after it: the mock reads this one first
         return True
 
+    def start(self) -> None:
+        self._thread.start()
+
     def stop(self) -> None:
         self.stopped.set()
-        self.join(2.0)
+        self._thread.join(2.0)
         self.to_client.close()
         self.to_mock.close()
 

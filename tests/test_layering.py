@@ -64,3 +64,39 @@ def test_mock_never_imports_the_controller():
     for path in files:
         bad = {n for n in imports(path) if n.startswith("funnelpilot.control") or n.startswith("funnelpilot.mavlink")}
         assert not bad, f"{path.name} imports {bad}"
+
+
+#: Standard-library modules whose classes are made to be subclassed but keep private state of their own in the
+#: subclass's namespace, under names that change from one Python to the next (3.13's ``threading.Thread._handle``
+#: took the name of the fake autopilot's dispatch method): own an instance (``threading.Thread(target=...)``)
+#: instead of subclassing.
+STDLIB_BASES = ("threading", "socketserver", "asyncio", "multiprocessing")
+
+
+def _stdlib_bases(path: Path) -> list[str]:
+    tree = ast.parse(path.read_text())
+    imported = {}  # a local name: the module it came from (``from threading import Thread``, ``import asyncio as a``)
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            imported |= {(a.asname or a.name).split(".")[0]: a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            imported |= {a.asname or a.name: node.module for a in node.names}
+    found = []
+    for node in ast.walk(tree):
+        if not isinstance(node, ast.ClassDef):
+            continue
+        for base in node.bases:
+            root = base
+            while isinstance(root, ast.Attribute):
+                root = root.value
+            module = imported.get(root.id, "") if isinstance(root, ast.Name) else ""
+            if module.split(".")[0] in STDLIB_BASES:
+                found.append(f"{path.relative_to(ROOT)}:{node.lineno} class {node.name}({ast.unparse(base)})")
+    return found
+
+
+def test_no_class_subclasses_a_stdlib_thread_server_or_event_loop_class():
+    files = [p for d in ("src", "sitl_mock", "tests", "benchmarks") for p in sorted((ROOT / d).rglob("*.py"))]
+    assert len(files) > 50
+    found = [hit for path in files for hit in _stdlib_bases(path)]
+    assert not found, found
