@@ -7,6 +7,7 @@ while first. The client and the mock wait this way (an I/O helper of the shells:
 
 from __future__ import annotations
 
+import os
 import select
 import time
 from collections.abc import Sequence
@@ -22,6 +23,7 @@ def poll(fds: Sequence, spin_s: float, timeout_s: float) -> float | None:
     while True:
         if select.select(fds, (), (), 0.0)[0]:
             return None
+        os.sched_yield()  # a third process wanting this core gets it (else two pollers on two cores starve it)
         now = time.perf_counter()
         if now >= end:
             break
