@@ -148,7 +148,7 @@ def strict_json(text: str) -> dict:
 def test_shared_log_replays_to_csv_json_and_plots(fmt, tmp_path, capfd):
     name, duration, signal = SHARED[fmt]
     path = shared_path("logs", name)
-    rc, out, err = run(capfd, path, "--out", tmp_path, "--plot", "--json")
+    rc, out, err = run(capfd, path, "--out", tmp_path, "--plot", "--json", "--segments", "all")
     assert rc == 0, err
     assert "Traceback" not in err
     doc = strict_json(out)
@@ -189,7 +189,7 @@ def test_shared_logs_give_one_table(tmp_path, capfd):
 
 def test_ulog_torque_input(tmp_path, capfd):
     path = shared_path("logs", SHARED["ulog"][0])
-    rc, out, err = run(capfd, path, "--out", tmp_path, "--json", "--input", "torque")
+    rc, out, err = run(capfd, path, "--out", tmp_path, "--json", "--input", "torque", "--segments", "all")
     assert rc == 0, err
     (entry,) = strict_json(out)["logs"]
     assert entry["input_kind"] == "torque" and entry["input_signal"] == "vehicle_torque_setpoint.xyz"

@@ -19,6 +19,7 @@ from funnelpilot.replay.estimate import DEFAULT_TARGET_ERROR, Settings, estimate
 from funnelpilot.replay.output import UNITS, out_stem, summary_entry, summary_table, write_csv, write_figures
 from funnelpilot.replay.readers import FORMATS, read_log
 from funnelpilot.replay.record import ReplayError
+from funnelpilot.replay.segments import SEGMENT_CHOICES
 
 PROG = "funnelpilot replay"
 RATE_RANGE_HZ = (1.0, 2000.0)
@@ -54,6 +55,13 @@ def add_command(subparsers: Any) -> argparse.ArgumentParser:
         metavar="RAD_S2",
         help="target estimation error for the suggested k [rad/s^2] (default: %(default)s)",
     )
+    p.add_argument(
+        "--segments",
+        default="airborne",
+        choices=SEGMENT_CHOICES,
+        help="which flight segments the figures, plots and suggestions use: the armed and airborne ones (default) or"
+        " all (the whole log)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_replay)
     return p
@@ -81,7 +89,7 @@ def replay_one(path: str, args: argparse.Namespace, cfg: dict[str, Any], setting
             bar.update(max(int(80 * fraction) - bar.n, 0))
 
     try:
-        record = read_log(path, args.format, args.rate, args.input, progress)
+        record = read_log(path, args.format, args.rate, args.input, progress, args.segments)
         law = None
         if args.what_if:
             from funnelpilot.scenario import build_law

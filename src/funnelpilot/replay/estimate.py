@@ -114,6 +114,9 @@ class Estimate:
     law_u: np.ndarray | None = None
     law_margin: np.ndarray | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+    #: per flight segment (``segment_summaries``) and the vehicle learned from the log (identify.py)
+    segments: list[dict[str, Any]] = field(default_factory=list)
+    vehicle: dict[str, Any] | None = None
 
 
 def segments(record: LogRecord) -> list[tuple[int, int]]:
@@ -237,14 +240,19 @@ def moving_average(x: np.ndarray, width: int) -> np.ndarray:
     return (out / norm[:, None]).reshape(x.shape)
 
 
-def delta_dot_bound(record: LogRecord, delta_hat: np.ndarray, k_s: float) -> np.ndarray:
-    """The DELTA_DOT_PERCENTILE percentile of |dDelta_hat/dt| per axis [rad/s^3], NaN without enough samples."""
+def delta_dot_bound(
+    record: LogRecord, delta_hat: np.ndarray, k_s: float, within: tuple[int, int] | None = None
+) -> np.ndarray:
+    """The DELTA_DOT_PERCENTILE percentile of |dDelta_hat/dt| per axis [rad/s^3], NaN without enough samples;
+    over the grid indices [a, b) of ``within`` only, when given."""
     width = max(3, int(round(SMOOTH_S * record.rate_hz)))
     settle = int(np.ceil(SETTLE_K * k_s * record.rate_hz))
     dt = 1.0 / record.rate_hz
     pieces = []
     for start, stop in segments(record):
-        first = start + settle
+        first = start + settle  # the estimator's start-up, at the start of its run only
+        if within is not None:
+            first, stop = max(first, within[0]), min(stop, within[1])
         if stop - first < 2 * width:
             continue
         smooth = moving_average(delta_hat[first:stop], width)
@@ -356,14 +364,17 @@ def reference_for(record: LogRecord, what_if: bool) -> tuple[str, np.ndarray, np
     return None
 
 
-def estimate(record: LogRecord, settings: Settings, what_if_law: Any = None) -> Estimate:
-    """Run the USDE over ``record``; with ``what_if_law`` (a fresh ``UsdeFunnelLaw``) also the whole law."""
-    omega2 = body_to_euler_rates(record.euler_rad.T, record.body_rates_rad_s.T, settings.pitch_limit_rad).T
-    u, note = euler_input(record, settings)
-    delta_hat = run_usde(record, omega2, u, settings.k_s)
-    bound = delta_dot_bound(record, delta_hat, settings.k_s)
+def axis_summary(
+    record: LogRecord, delta_hat: np.ndarray, settings: Settings, within: tuple[int, int] | None = None
+) -> tuple[dict[str, dict[str, float | None]], float | None, bool]:
+    """Per axis delta_hat_rms, delta_hat_max [rad/s^2], delta_dot_bound [rad/s^3] and suggested_k [s] over the
+    valid points (of the grid indices [a, b) of ``within``); the suggested k and whether it was clipped."""
+    valid = record.valid.copy()
+    if within is not None:
+        valid[: within[0]] = False
+        valid[within[1] :] = False
+    bound = delta_dot_bound(record, delta_hat, settings.k_s, within)
     per_axis_k, k, clipped = suggest_k(bound, settings.target_error_rad_s2)
-    valid = record.valid
     axes: dict[str, dict[str, float | None]] = {}
     for i, axis in enumerate(AXES):
         d = delta_hat[valid, i]
@@ -373,10 +384,51 @@ def estimate(record: LogRecord, settings: Settings, what_if_law: Any = None) -> 
             "delta_dot_bound": _none_if_nan(float(bound[i])),
             "suggested_k": _none_if_nan(float(per_axis_k[i])),
         }
+    return axes, k, clipped
+
+
+def segment_summaries(record: LogRecord, delta_hat: np.ndarray, settings: Settings) -> list[dict[str, Any]]:
+    """The JSON's ``segments``: each flight segment's start_s, end_s, mode, armed, airborne, whether it was used,
+    and for a used one its samples and per-axis summary (``axis_summary``)."""
+    out = []
+    t = record.t_s
+    for seg, used in zip(record.segments, record.segment_used):
+        entry: dict[str, Any] = {
+            "start_s": round(seg.start_s, 6),
+            "end_s": round(seg.end_s, 6),
+            "duration_s": round(seg.duration_s, 6),
+            "mode": seg.mode,
+            "armed": seg.armed,
+            "airborne": seg.airborne,
+            "used": bool(used),
+        }
+        if used:
+            a, b = int(np.searchsorted(t, seg.start_s)), int(np.searchsorted(t, seg.end_s, side="right"))
+            entry["samples"] = int(np.count_nonzero(record.valid[a:b]))
+            entry["axes"], entry["suggested_k"], entry["suggested_k_clipped"] = axis_summary(
+                record, delta_hat, settings, (a, b)
+            )
+        out.append(entry)
+    return out
+
+
+def estimate(record: LogRecord, settings: Settings, what_if_law: Any = None, learn: bool = True) -> Estimate:
+    """Run the USDE over ``record``; with ``what_if_law`` (a fresh ``UsdeFunnelLaw``) also the whole law; with
+    ``learn`` also the vehicle's rate loop, hover thrust and noise floor (identify.py)."""
+    omega2 = body_to_euler_rates(record.euler_rad.T, record.body_rates_rad_s.T, settings.pitch_limit_rad).T
+    u, note = euler_input(record, settings)
+    delta_hat = run_usde(record, omega2, u, settings.k_s)
+    axes, k, clipped = axis_summary(record, delta_hat, settings)
+    valid = record.valid
     nan = ~valid
     omega2[nan] = np.nan
     u[nan] = np.nan
     est = Estimate(omega2, u, delta_hat, axes, k, clipped, note, settings)
+    est.segments = segment_summaries(record, delta_hat, settings)
+    if learn:
+        from funnelpilot.replay.identify import learn as learn_vehicle
+
+        est.vehicle = learn_vehicle(record)
     ref = reference_for(record, what_if_law is not None)
     if ref is not None:
         est.reference_signal, est.reference = ref[0], ref[1]

@@ -96,11 +96,80 @@ def summary_entry(record: LogRecord, est: Estimate) -> dict[str, Any]:
         "target_error_rad_s2": est.settings.target_error_rad_s2,
         "reference_signal": est.reference_signal,
         "funnel": est.funnel,
+        "segments_choice": record.segments_choice,
+        "used_s": round(record.samples / record.rate_hz, 3),
+        "segments": est.segments,
+        "vehicle": est.vehicle,
+        "missing": record.missing,
         "notes": record.notes,
     }
     if est.what_if is not None:
         entry["what_if"] = est.what_if
     return entry
+
+
+def segment_lines(entry: dict[str, Any]) -> list[str]:
+    """The table's lines of a log's flight segments: start..end [s from the grid's start], mode, state."""
+    t0 = entry["t_start_s"]
+    parts = []
+    for s in entry.get("segments", []):
+        state = "airborne" if s["airborne"] else ("armed, on the ground" if s["armed"] else "disarmed")
+        parts.append(
+            f"{s['start_s'] - t0:.1f}-{s['end_s'] - t0:.1f} s {s['mode']} {state}" + (" [used]" if s["used"] else "")
+        )
+    if not parts:
+        return []
+    head = f"  segments ({entry['segments_choice']}; {entry['used_s']:.1f} s used, from the grid's start): "
+    return [head + "; ".join(parts)]
+
+
+def vehicle_lines(vehicle: dict[str, Any] | None) -> list[str]:
+    """The table's lines of the vehicle learned from a log: rate loop per axis, hover thrust, noise floor."""
+    if not vehicle:
+        return []
+    lines = []
+    rl = vehicle["rate_loop"]
+    if not rl.get("fitted"):
+        lines.append(f"  rate loop: {rl['note']}")
+    else:
+        cells = []
+        for a in AXES:
+            f = rl["axes"][a]
+            if f["time_constant_s"] is None:
+                cells.append(f"{a} - ({f['note']})")
+                continue
+            sh = f["shaping"]
+            shaped = (
+                f"; shaped: A {sh['accel_limit_rad_s2']:.3g} rad/s^2, T {sh['time_constant_s']:.3f} s, "
+                f"delay {sh['delay_s']:.3f} s"
+                if sh.get("shows")
+                else ""
+            )
+            cells.append(
+                f"{a} T {f['time_constant_s']:.3f} s delay {f['delay_s']:.3f} s R^2 {f['r2']:.2f} ({f['quality']}"
+                f"{shaped})"
+            )
+        lines.append(f"  rate loop ({rl['setpoint_signal']} -> {rl['rates_signal']}): " + "; ".join(cells))
+        if rl.get("note"):
+            lines.append(f"    {rl['note']}")
+    h = vehicle["hover"]
+    param = h["parameter"]
+    beside = "" if not param or param["value"] is None else f" vs {param['name']} {param['value']:.3f}"
+    if h.get("autopilot_estimate"):
+        beside += f", the autopilot's estimate {h['autopilot_estimate']['median']:.3f}"
+    if h["hover_thrust"] is not None:
+        found = f"{h['hover_thrust']:.3f} ({h['thrust_signal']}, {h['hover_s']:.1f} s of hover)"
+        lines.append(f"  hover thrust {found}{beside}")
+    else:
+        lines.append(f"  hover thrust: - ({h['note']}){beside}")
+    n = vehicle["noise"]
+    if n["sigma_rad"] is not None:
+        sig = "/".join(f"{n['sigma_rad'][a] / DEG:.3f}" for a in AXES)
+        lines.append(
+            f"  attitude noise floor r/p/y {sig} deg ({n['signal']} at {n['rate_hz']:.0f} Hz): funnel gamma >= "
+            f"{n['gamma_min_deg']:.2f} deg"
+        )
+    return lines
 
 
 def _f(x: float | None, spec: str) -> str:
@@ -149,6 +218,10 @@ def summary_table(entries: list[dict[str, Any]]) -> str:
             w = e["what_if"]
             rms = "/".join(_f(w["law_u_rms"][a], ".3g") for a in AXES)
             lines.append(f"  what-if: law u RMS r/p/y {rms} rad/s^2; law funnel restarts {w['law_funnel_restarts']}")
+        lines += segment_lines(e)
+        lines += vehicle_lines(e.get("vehicle"))
+        for missing in e.get("missing", []):
+            lines.append(f"  - missing {missing}")
         for note in e["notes"]:
             lines.append(f"  - {note}")
     return "\n".join(lines)
@@ -157,7 +230,8 @@ def summary_table(entries: list[dict[str, Any]]) -> str:
 def write_figures(record: LogRecord, est: Estimate, out: Path) -> list[Path]:
     """PNGs: attitude (with the reference), body rates (with the rate setpoint), input u, Delta_hat, funnel margin.
 
-    Time axis relative to the grid's start; gaps shaded grey.
+    Time axis relative to the grid's start; gaps shaded grey, the flight segments left out (on the ground,
+    disarmed) shaded sand.
     """
     plt = _plt()
     out.mkdir(parents=True, exist_ok=True)
@@ -175,6 +249,9 @@ def write_figures(record: LogRecord, est: Estimate, out: Path) -> list[Path]:
         fig.suptitle(f"{title} - {Path(record.path).name}")
         axs[-1].set_xlabel(f"t - {record.t_s[0]:.2f} s [s]")
         for ax in axs:
+            for seg, used in zip(record.segments, record.segment_used):
+                if not used:
+                    ax.axvspan(seg.start_s - record.t_s[0], seg.end_s - record.t_s[0], color="#f3e6d0", lw=0)
             for a, b in record.gaps:
                 ax.axvspan(a - record.t_s[0], b - record.t_s[0], color="0.85", lw=0)
             ax.grid(True, lw=0.3)

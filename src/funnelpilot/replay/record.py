@@ -12,7 +12,11 @@ A reader returns a ``RawLog``: each signal (attitude, body rates, the commanded 
 - a gap is an interval between two samples of one stream longer than ``GAP_PERIODS`` times the larger of the grid
   period and that stream's median sample interval (a stream logged at 10 Hz is not one long gap on a 100 Hz grid).
   Grid points inside a gap are marked invalid, the next valid point starts a new segment and the estimator is
-  restarted there: nothing is integrated across a gap.
+  restarted there: nothing is integrated across a gap;
+- the flight segments (segments.py) are cut from the reader's ``FlightLog``; with ``segments="airborne"`` the grid
+  points outside the armed and airborne segments (and, for a command sent to the vehicle, outside the modes that
+  fly it) are marked invalid as gaps are, so the estimate, the figures and the suggestions see the flight only.
+  ``segments="all"`` keeps every point, as before segments existed.
 """
 
 from __future__ import annotations
@@ -21,7 +25,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from funnelpilot.vehicle.kinematics import wrap_pi
+from funnelpilot.replay.segments import SEGMENT_CHOICES, FlightLog, FlightSegment, flight_segments, segment_mask
+from funnelpilot.vehicle.kinematics import euler_to_body_rates, wrap_pi
 
 AXES = ("roll", "pitch", "yaw")
 INPUT_KINDS = ("rate_setpoint", "torque", "none")
@@ -42,7 +47,9 @@ class Stream:
     """One 3-vector signal as logged: ``t_s`` (N,) [s], ``values`` (N, 3) in SI units.
 
     ``signal`` names the message and fields used (e.g. "ATTITUDE.roll/pitch/yaw"); ``angles`` means Euler angles
-    [rad] (unwrapped before interpolating); ``hold`` means a command, resampled with a zero-order hold.
+    [rad] (unwrapped before interpolating); ``hold`` means a command, resampled with a zero-order hold;
+    ``flown_in`` names the modes in which the vehicle flies this command (a setpoint sent to it: its offboard
+    modes), None for the autopilot's own setpoints, flown in every mode.
     """
 
     signal: str
@@ -50,6 +57,7 @@ class Stream:
     values: np.ndarray
     angles: bool = False
     hold: bool = False
+    flown_in: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
         self.t_s = np.asarray(self.t_s, dtype=float).reshape(-1)
@@ -59,25 +67,64 @@ class Stream:
 
 
 @dataclass
+class Series:
+    """One scalar signal as logged: ``t_s`` (N,) [s], ``values`` (N,) in the unit its name says."""
+
+    signal: str
+    t_s: np.ndarray
+    values: np.ndarray
+
+    def __post_init__(self) -> None:
+        self.t_s = np.asarray(self.t_s, dtype=float).reshape(-1)
+        self.values = np.asarray(self.values, dtype=float).reshape(-1)
+        if self.values.shape[0] != self.t_s.shape[0]:
+            raise ValueError(f"{self.signal}: {self.t_s.shape[0]} times but {self.values.shape[0]} samples")
+
+
+@dataclass
+class VehicleSignals:
+    """What a log holds about the vehicle beyond its attitude (identify.py reads it).
+
+    ``thrust``: the collective thrust or throttle command, normalized 0..1; ``climb_rate``: vertical speed, up
+    [m/s]; ``hover_estimate``: the autopilot's own running hover-thrust estimate (PX4 hover_thrust_estimate,
+    ArduPilot CTUN.ThH), normalized; ``params``: the parameters the log holds (name -> value, the autopilot's
+    units); ``autopilot``: "px4", "ardupilot" or "" when unknown; ``vehicle``: what the log says it is.
+    """
+
+    thrust: Series | None = None
+    climb_rate: Series | None = None
+    hover_estimate: Series | None = None
+    params: dict[str, float] = field(default_factory=dict)
+    autopilot: str = ""
+    vehicle: str = ""
+
+
+@dataclass
 class RawLog:
     """What a reader found in one log, before resampling.
 
     ``inputs`` holds the usable commanded inputs by kind ("rate_setpoint": body rates [rad/s], "torque":
     normalized torque [-1, 1]) in the order the reader prefers them; ``no_input_reason`` says why there is none.
     ``skipped_bytes`` counts the bytes of the file that were not part of a decoded message (how, per format, is in
-    the reader's note); ``messages`` the messages decoded.
+    the reader's note); ``messages`` the messages decoded. ``body_rates`` None: the log has none, the attitude is
+    differentiated (``rates_from_attitude``). ``flight``: the armed / in-air / mode changes (segments.py), None
+    when the log says nothing about them. ``missing``: one sentence per signal the log lacks, naming what was
+    looked for.
     """
 
     path: str
     format: str
     attitude: Stream
-    body_rates: Stream
+    body_rates: Stream | None
     inputs: dict[str, Stream] = field(default_factory=dict)
     reference: Stream | None = None
     skipped_bytes: int = 0
     messages: int = 0
     notes: list[str] = field(default_factory=list)
     no_input_reason: str = "the log has no commanded input"
+    flight: FlightLog | None = None
+    vehicle: VehicleSignals = field(default_factory=VehicleSignals)
+    missing: list[str] = field(default_factory=list)
 
 
 @dataclass
@@ -110,6 +157,17 @@ class LogRecord:
     reference_euler_rad: np.ndarray | None = None
     reference_signal: str | None = None
     stream_rates_hz: dict[str, float] = field(default_factory=dict)
+    #: the flight segments over the grid's span, whether each is used, and the ``--segments`` choice
+    segments: list[FlightSegment] = field(default_factory=list)
+    segment_used: list[bool] = field(default_factory=list)
+    segments_choice: str = "all"
+    #: the attitude as logged (cleaned, at the log's own rate): the noise floor is read from it
+    attitude_stream: Stream | None = None
+    #: the rate setpoint [rad/s] (T, 3) on the grid when the log has one (whatever the input used), and its signal
+    rate_setpoint: np.ndarray | None = None
+    rate_setpoint_signal: str | None = None
+    vehicle: VehicleSignals = field(default_factory=VehicleSignals)
+    missing: list[str] = field(default_factory=list)
 
     @property
     def duration_s(self) -> float:
@@ -211,13 +269,62 @@ def choose_input(raw: RawLog, wanted: str = "auto") -> tuple[str, Stream | None,
     return wanted, raw.inputs[wanted], raw.inputs[wanted].signal
 
 
-def resample(raw: RawLog, rate_hz: float = 100.0, input_kind: str = "auto") -> LogRecord:
-    """Clean the streams of ``raw``, put them on one grid at ``rate_hz`` [Hz] and mark the gaps (module docstring)."""
+def rates_from_attitude(attitude: Stream) -> Stream:
+    """Body rates [rad/s] from a (cleaned) attitude stream: the Euler angles unwrapped and differentiated
+    (central differences on the log's own times), then omega = Gamma^-1(Theta) Theta_dot. Nothing faster than half
+    the attitude's own rate can show in them."""
+    t = attitude.t_s
+    euler = np.unwrap(attitude.values, axis=0)
+    euler_rates = np.gradient(euler, t, axis=0) if t.size > 1 else np.zeros_like(euler)
+    body = euler_to_body_rates(attitude.values.T, euler_rates.T).T
+    return Stream(f"d/dt {attitude.signal} (attitude differentiated)", t, body)
+
+
+#: The modes in which a rate setpoint sent to the vehicle over MAVLink is flown (its offboard modes).
+OFFBOARD_MODES = ("OFFBOARD", "GUIDED", "GUIDED_NOGPS")
+
+
+def choose_segments(
+    raw: RawLog, grid: np.ndarray, rate_hz: float, input_stream: Stream | None, choice: str
+) -> tuple[list[FlightSegment], list[bool], list[str]]:
+    """The flight segments over the grid, whether each is used for ``choice`` ("airborne": armed and airborne,
+    and in a mode that flies the input when it is a command sent to the vehicle; "all": every one), and notes."""
+    if choice not in SEGMENT_CHOICES:
+        raise ReplayError(f"--segments must be one of {', '.join(SEGMENT_CHOICES)}, got {choice!r}")
+    segments = flight_segments(raw.flight, float(grid[0]), float(grid[-1]))
+    notes = list(raw.flight.notes) if raw.flight is not None else ["no arming or landed state in the log"]
+    if choice == "all":
+        return segments, [True] * len(segments), notes
+    keep = [s.airborne for s in segments]
+    flown_in = None if input_stream is None else input_stream.flown_in
+    if flown_in is not None:
+        flying = [k and (s.mode in flown_in or s.mode == "unknown") for s, k in zip(segments, keep)]
+        if any(flying) and flying != keep:
+            notes.append(
+                f"the input {input_stream.signal} is a command sent to the vehicle, flown only in "
+                f"{'/'.join(flown_in)}: the airborne segments in other modes are left out"
+            )
+            keep = flying
+    enough = [k and s.duration_s * rate_hz >= MIN_SAMPLES for s, k in zip(segments, keep)]
+    if not any(enough):
+        notes.append(
+            "no armed and airborne segment of at least "
+            f"{MIN_SAMPLES} samples in the log: the whole log is replayed (as --segments all)"
+        )
+        return segments, [True] * len(segments), notes
+    return segments, enough, notes
+
+
+def resample(raw: RawLog, rate_hz: float = 100.0, input_kind: str = "auto", segments: str = "airborne") -> LogRecord:
+    """Clean the streams of ``raw``, put them on one grid at ``rate_hz`` [Hz], mark the gaps and, with ``segments``
+    "airborne", the points outside the flight (module docstring)."""
     if not (rate_hz > 0 and np.isfinite(rate_hz)):
         raise ReplayError(f"--rate must be a positive number of Hz, got {rate_hz!r}")
     kind, input_stream, input_signal = choose_input(raw, input_kind)
     notes = list(raw.notes)
-    named = {"attitude": raw.attitude, "body rates": raw.body_rates}
+    named = {"attitude": raw.attitude}
+    if raw.body_rates is not None:
+        named["body rates"] = raw.body_rates
     if input_stream is not None:
         named["input"] = input_stream
     used: dict[str, Stream] = {}
@@ -230,12 +337,23 @@ def resample(raw: RawLog, rate_hz: float = 100.0, input_kind: str = "auto") -> L
                 "a flight log"
             )
         used[name] = cleaned
+    if raw.body_rates is None:
+        used["body rates"] = rates_from_attitude(used["attitude"])
+        hz = 1.0 / median_period(used["attitude"].t_s)
+        notes.append(
+            f"body rates: the attitude differentiated ({used['body rates'].signal}), limited by the attitude's "
+            f"{hz:.1f} Hz: nothing above {hz / 2:.1f} Hz shows in them"
+        )
     reference = None
     if raw.reference is not None:
         reference, more = clean(raw.reference)
         notes += more
         if reference.t_s.size < 2:
             reference = None
+    setpoint = raw.inputs.get("rate_setpoint")
+    if setpoint is not None:
+        setpoint = used["input"] if setpoint is input_stream else clean(setpoint)[0]
+        setpoint = setpoint if setpoint.t_s.size >= 2 else None
     t0 = max(s.t_s[0] for s in used.values())
     t1 = min(s.t_s[-1] for s in used.values())
     first = min(s.t_s[0] for s in used.values())
@@ -260,6 +378,15 @@ def resample(raw: RawLog, rate_hz: float = 100.0, input_kind: str = "auto") -> L
     valid = np.ones(n, dtype=bool)
     for a, b in gaps:
         valid[(grid > a) & (grid < b)] = False
+    flight, keep, flight_notes = choose_segments(raw, grid, rate_hz, input_stream, segments)
+    notes += flight_notes
+    if not all(keep):
+        valid &= segment_mask(grid, flight, keep)
+        used_s = sum(s.duration_s for s, k in zip(flight, keep) if k)
+        notes.append(
+            f"{sum(keep)} of {len(flight)} flight segment(s) used ({used_s:.1f} of {grid[-1] - grid[0]:.1f} s; "
+            "--segments all replays everything); the estimator restarts where one starts after an unused one"
+        )
     segment_start = valid & ~np.concatenate(([False], valid[:-1]))
     if gaps:
         notes.append(
@@ -288,8 +415,16 @@ def resample(raw: RawLog, rate_hz: float = 100.0, input_kind: str = "auto") -> L
         segment_start=segment_start,
         gaps=gaps,
         attitude_signal=raw.attitude.signal,
-        rates_signal=raw.body_rates.signal,
+        rates_signal=used["body rates"].signal,
         reference_euler_rad=ref,
         reference_signal=None if ref is None else reference.signal,
         stream_rates_hz=rates_hz,
+        segments=flight,
+        segment_used=keep,
+        segments_choice=segments,
+        attitude_stream=used["attitude"],
+        rate_setpoint=None if setpoint is None else interpolate(setpoint, grid),
+        rate_setpoint_signal=None if setpoint is None else setpoint.signal,
+        vehicle=raw.vehicle,
+        missing=list(raw.missing),
     )
