@@ -539,9 +539,9 @@ def parse_json(text: str, source: str) -> Any:
         raise ConfigError(f"{source}: malformed JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}") from None
 
 
-def load_config(path: str | Path | None = None) -> dict[str, Any]:
-    """Read and validate a YAML config (a ``.json`` file is read as JSON); ``None`` or a bundled name ("demo",
-    "paper") loads the packaged one."""
+def read_config_data(path: str | Path | None = None) -> tuple[Any, str, str]:
+    """The parsed, not yet validated, data of a config (``load_config``'s ``path``), its name and its source (the
+    path, or "bundled demo")."""
     if path is None or str(path) in BUNDLED:
         from importlib import resources  # here, not at start-up: it imports tempfile, shutil, bz2... (about 5 ms)
 
@@ -557,7 +557,13 @@ def load_config(path: str | Path | None = None) -> dict[str, Any]:
         except UnicodeDecodeError as exc:
             raise ConfigError(f"{path}: not a text file (byte {exc.start})") from None
         name, source, is_json = p.stem, str(path), p.suffix.lower() == ".json"
-    data = parse_json(text, source) if is_json else parse_yaml(text, source)
+    return (parse_json(text, source) if is_json else parse_yaml(text, source)), name, source
+
+
+def load_config(path: str | Path | None = None) -> dict[str, Any]:
+    """Read and validate a YAML config (a ``.json`` file is read as JSON); ``None`` or a bundled name ("demo",
+    "paper") loads the packaged one."""
+    data, name, source = read_config_data(path)
     try:
         return validate(data, name)
     except ConfigError as exc:

@@ -12,14 +12,17 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import yaml
+
 from funnelpilot import jsonout
-from funnelpilot.config import ConfigError, load_config
+from funnelpilot.config import ConfigError, load_config, read_config_data, validate
 from funnelpilot.plots import PlotError, check_output_dir, require_matplotlib
 from funnelpilot.replay.estimate import DEFAULT_TARGET_ERROR, Settings, estimate
 from funnelpilot.replay.output import UNITS, out_stem, summary_entry, summary_table, write_csv, write_figures
 from funnelpilot.replay.readers import FORMATS, read_log
 from funnelpilot.replay.record import ReplayError
 from funnelpilot.replay.segments import SEGMENT_CHOICES
+from funnelpilot.replay.suggest import suggested_config
 
 PROG = "funnelpilot replay"
 RATE_RANGE_HZ = (1.0, 2000.0)
@@ -61,6 +64,12 @@ def add_command(subparsers: Any) -> argparse.ArgumentParser:
         choices=SEGMENT_CHOICES,
         help="which flight segments the figures, plots and suggestions use: the armed and airborne ones (default) or"
         " all (the whole log)",
+    )
+    p.add_argument(
+        "--suggest-config",
+        default=None,
+        metavar="OUT.yaml",
+        help="write a config for fly from the vehicle learned from the log (one log; docs/replay.md)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_replay)
@@ -129,6 +138,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
         settings = Settings.from_config(cfg, args.target_error)
     except ValueError as exc:
         return _fail(str(exc))
+    if args.suggest_config is not None and len(args.logs) != 1:
+        return _fail(f"--suggest-config learns from one log, got {len(args.logs)}")
     entries, errors = [], []
     for path in args.logs:
         try:
@@ -141,6 +152,12 @@ def cmd_replay(args: argparse.Namespace) -> int:
         except Exception as exc:  # a log no reader anticipated: one line, never a traceback
             errors.append({"path": path, "error": f"{type(exc).__name__}: {exc}"})
             _fail(f"{path}: cannot replay this log ({type(exc).__name__}: {exc})")
+    if args.suggest_config is not None and entries:
+        try:
+            write_suggestion(args.suggest_config, args.config, cfg, entries[0])
+        except OSError as exc:
+            return _fail(f"--suggest-config {args.suggest_config}: cannot write it: {exc.strerror or exc}", 1)
+        entries[0]["suggested_config"] = args.suggest_config
     if args.json:
         print(jsonout.dumps({"logs": entries, "errors": errors, "units": UNITS}))
     elif entries:
@@ -149,6 +166,14 @@ def cmd_replay(args: argparse.Namespace) -> int:
             written = [e["csv"]] + e.get("plots", [])
             print(f"wrote {', '.join(written)}")
     return 2 if errors else 0
+
+
+def write_suggestion(out: str, config: str | None, cfg: dict[str, Any], entry: dict[str, Any]) -> None:
+    """Write ``--suggest-config``'s file (suggest.py) after checking that it validates as a config."""
+    data, name, source = read_config_data(config)
+    text = suggested_config(data, source, cfg, entry)
+    validate(yaml.safe_load(text), Path(out).stem)  # a ConfigError here is a bug of the writer: let it show
+    Path(out).write_text(text)
 
 
 def main(argv: list[str] | None = None) -> int:
