@@ -32,10 +32,15 @@ _SHORT_NOTE = {
 }
 
 
-def out_stem(record: LogRecord) -> str:
+def stem_of(path: str) -> str:
     """File stem for a log's outputs: its name with the suffix kept (a.tlog -> a_tlog), so a.tlog and a.bin differ."""
-    p = Path(record.path)
+    p = Path(path)
     return p.stem + ("_" + p.suffix.lstrip(".") if p.suffix else "")
+
+
+def out_stem(record: LogRecord) -> str:
+    """``stem_of`` the record's log."""
+    return stem_of(record.path)
 
 
 def csv_columns(record: LogRecord, est: Estimate) -> tuple[list[str], list[np.ndarray]]:
@@ -227,7 +232,7 @@ def summary_table(entries: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def write_figures(record: LogRecord, est: Estimate, out: Path) -> list[Path]:
+def write_figures(record: LogRecord, est: Estimate, out: Path, stem: str | None = None) -> list[Path]:
     """PNGs: attitude (with the reference), body rates (with the rate setpoint), input u, Delta_hat, funnel margin.
 
     Time axis relative to the grid's start; gaps shaded grey, the flight segments left out (on the ground,
@@ -235,7 +240,7 @@ def write_figures(record: LogRecord, est: Estimate, out: Path) -> list[Path]:
     """
     plt = _plt()
     out.mkdir(parents=True, exist_ok=True)
-    stem = out_stem(record)
+    stem = stem or out_stem(record)
     t = record.t_s - record.t_s[0]
     nan = ~record.valid
 
