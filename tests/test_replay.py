@@ -158,6 +158,8 @@ def test_shared_log_replays_to_csv_json_and_plots(fmt, tmp_path, capfd):
     assert entry["samples"] > 0.9 * duration * entry["rate_hz"]
     assert entry["input_signal"].startswith(signal)
     assert set(entry["axes"]) == {"roll", "pitch", "yaw"}
+    assert entry["segments"] and all({"start_s", "end_s", "mode", "airborne"} <= set(s) for s in entry["segments"])
+    assert entry["segments_choice"] == "all" and all(s["used"] for s in entry["segments"])
     for axis in entry["axes"].values():
         assert axis["delta_hat_rms"] > 0 and axis["delta_hat_max"] >= axis["delta_hat_rms"]
         assert axis["delta_dot_bound"] > 0

@@ -57,7 +57,13 @@ def disturbance(cfg: dict[str, Any]) -> Callable[[float], np.ndarray]:
         return Signal3(sc["disturbance_deg_s2"], "scenario.disturbance_deg_s2", DEG)
     if sc["disturbance"] is not None:
         return Signal3(sc["disturbance"], "scenario.disturbance")
-    return lambda t_s: np.zeros(3)
+    return no_disturbance
+
+
+def no_disturbance(t_s: float | np.ndarray) -> np.ndarray:
+    """Zero, shaped as ``Signal3`` gives it: (3,) at one time, (3, N) on N times (the simulator evaluates its
+    signals on the whole grid at once)."""
+    return np.zeros((3, *np.shape(t_s)))
 
 
 def build_plant(cfg: dict[str, Any], inertia_uncertainty=None, dist=None):
