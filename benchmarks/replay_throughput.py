@@ -7,7 +7,8 @@ Bare reads:
 - ULog: ``pyulog.ULog(path)`` (every topic) and, stricter, ``ULog(path, message_name_filter_list=<the replay's
   topics>)``;
 - DataFlash: ``mavutil.mavlink_connection(path)`` and ``recv_msg()`` until the end and, stricter,
-  ``recv_match(type=[ATT, RATE, IMU])`` (only the messages the replay uses).
+  ``recv_match(type=<the replay's message types>)`` (only the messages the replay uses: since issue 18 also CTUN,
+  EV, ARM, MODE, STAT, PARM, MSG and the PID messages, for the flight segments and the vehicle).
 
 Each timing is the best of ``--repeat`` runs. Prints the ratio replay / bare read; target <= 2 (against the stricter
 read where there is one). Run: ``.venv/bin/python benchmarks/replay_throughput.py``.
@@ -18,11 +19,13 @@ from __future__ import annotations
 import argparse
 import contextlib
 import io
+import os
 import tempfile
 import time
 from pathlib import Path
 
-LOGS = Path(__file__).resolve().parents[1].parent / "shared" / "logs"
+#: ../shared beside the clone, or $FUNNELPILOT_SHARED (a git worktree elsewhere), as the tests find it
+LOGS = Path(os.environ.get("FUNNELPILOT_SHARED") or Path(__file__).resolve().parents[1].parent / "shared") / "logs"
 SHARED = ("px4-sitl-takeoff-loiter-land.ulg", "arducopter-hexa-loiter.bin", "ardusub-dive.tlog")
 
 
@@ -39,9 +42,12 @@ def bare_mavlink(path: Path) -> int:
 def bare_dataflash_filtered(path: Path) -> int:
     from pymavlink import mavutil
 
+    from funnelpilot.replay.readers import DATAFLASH_FIELDS
+
     conn = mavutil.mavlink_connection(str(path))
     n = 0
-    while conn.recv_match(type=["ATT", "RATE", "IMU"], strict=True) is not None:
+    wanted = [t for t in DATAFLASH_FIELDS if t != "IMU"]  # IMU only for a log without RATE
+    while conn.recv_match(type=wanted, strict=True) is not None:
         n += 1
     return n
 

@@ -50,10 +50,27 @@ AIRBORNE_ALT_M = 0.5
 VEHICLE_TYPES = {"ArduCopter": 2, "APM:Copter": 2, "ArduPlane": 1, "APM:Plane": 1, "ArduSub": 12, "ArduRover": 10}
 
 
+#: DataFlash format characters of plain numbers (no multiplier, no text): read from the message's elements as they
+#: are, which is what ``DFMessage.__getattr__`` returns for them, without its per-field work.
+_PLAIN = set("fdQqBbHhIi")
+
+
+def _fields(msg) -> list[tuple[str, int, bool]]:
+    """(field, index, plain) of the DATAFLASH_FIELDS of ``msg``'s type that its format has."""
+    fmt = msg.fmt
+    out = []
+    for f in DATAFLASH_FIELDS[msg.get_type()]:
+        i = fmt.colhash.get(f)
+        if i is not None:
+            out.append((f, i, fmt.msg_fmts[i] in _PLAIN and fmt.msg_mults[i] is None))
+    return out
+
+
 def _rows(log, names: list[str], size: int, progress: Progress | None, buf: io.StringIO) -> dict:
     """{name: [{field: value}]} for the message types ``names`` present in the DataFlash ``log``."""
     rows: dict[str, list] = {name: [] for name in names}
     wanted = [name for name in names if name in log.name_to_id]
+    layout: dict[tuple[str, int], list] = {}
     n = 0
     try:
         while wanted:
@@ -62,8 +79,12 @@ def _rows(log, names: list[str], size: int, progress: Progress | None, buf: io.S
                 break
             name = msg.get_type()
             if name in rows:
-                columns = msg.fmt.columns
-                rows[name].append({f: getattr(msg, f) for f in DATAFLASH_FIELDS[name] if f in columns})
+                key = (name, id(msg.fmt))  # a format may be redefined part way
+                fields = layout.get(key)
+                if fields is None:
+                    fields = layout[key] = _fields(msg)
+                el = msg._elements
+                rows[name].append({f: (el[i] if plain else getattr(msg, f)) for f, i, plain in fields})
             n += 1
             if progress is not None and n % 2048 == 0:
                 progress(0.5 + 0.5 * log.offset / max(size, 1))

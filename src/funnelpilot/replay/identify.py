@@ -42,9 +42,9 @@ from funnelpilot.replay.record import AXES, LogRecord, Series
 from funnelpilot.units import DEG
 
 #: Longest delay searched [s], and the step of the coarse search over it [s] (then refined between neighbours).
-MAX_DELAY_S, DELAY_STEP_S = 0.3, 0.01
-#: Range of T searched [s] (the lower end in grid periods).
-T_MIN_PERIODS, T_MAX_S = 0.2, 3.0
+MAX_DELAY_S, DELAY_STEP_S = 0.5, 0.01
+#: Range of T searched [s] (the lower end in grid periods); the bracket around the equation-error start [x, /].
+T_MIN_PERIODS, T_MAX_S, T_BRACKET = 0.2, 3.0, 4.0
 #: Runs of valid points shorter than this are left out of the fit [s].
 MIN_RUN_S = 1.0
 #: A fit needs at least this much data [s] and a setpoint that moves by this much (standard deviation) [rad/s].
@@ -53,8 +53,11 @@ MIN_FIT_S, MIN_EXCITATION_RAD_S = 2.0, 0.02
 GOOD_R2, FAIR_R2 = 0.8, 0.5
 #: Shaping shows when the slew-limited model cuts the squared error by this share; the data it is fitted on [s]; the
 #: slew limits tried, as shares of the linear model's ACCEL_PERCENTILE percentile of |d omega/dt|.
-SHAPING_GAIN, SHAPING_MAX_S, ACCEL_PERCENTILE = 0.2, 30.0, 99.5
-SLEW_SHARES = (0.1, 0.2, 0.35, 0.5, 0.7, 1.0)
+SHAPING_GAIN, SHAPING_MAX_S, ACCEL_PERCENTILE = 0.2, 15.0, 99.5
+SLEW_SHARES = (0.1, 0.2, 0.35, 0.5, 0.7, 1.0, math.inf)  # inf: the linear model itself
+#: The small-signal T tried, as shares of the linear fit's (a slewed loop fits a longer T than its own).
+SLEW_T_STEP = 20.0**0.1  # x1.35
+SLEW_T_SHARES = (*(0.05 * SLEW_T_STEP**i for i in range(10)), 1.0, 1.2)  # 0.05 .. 1 .. 1.2
 #: Hover: |climb rate| [m/s] and tilt [deg] below these, a thrust above THRUST_MIN, at least HOVER_MIN_S [s], and
 #: not within HOVER_MARGIN_S [s] of a take-off or a landing (spool-up, ground effect, a land detector's lag).
 HOVER_CLIMB_M_S, HOVER_TILT_DEG, THRUST_MIN, HOVER_MIN_S, HOVER_MARGIN_S = 0.3, 15.0, 0.05, 2.0, 2.0
@@ -151,9 +154,10 @@ def _best_t(pieces: list[_Piece], delay: float, t_lo: float, t_hi: float, iterat
     return math.exp(log_t), cost
 
 
-def _arx_delay(pieces: list[_Piece], max_m: int) -> int:
-    """The delay [periods] of the best one-step fit y[n+1] - y[n] = c (u[n-m] - y[n]) over m = 0..max_m."""
-    best, best_m = math.inf, 0
+def _arx(pieces: list[_Piece], max_m: int) -> tuple[int, float]:
+    """The delay [periods] of the best one-step fit y[n+1] - y[n] = c (u[n-m] - y[n]) over m = 0..max_m, and its T
+    = -1 / ln(1 - c) [periods] (biased low by the rate's noise: only a start for the output-error fit)."""
+    best, best_m, best_c = math.inf, 0, 0.5
     for m in range(max_m + 1):
         num = den = dd = 0.0
         for p in pieces:
@@ -165,11 +169,14 @@ def _arx_delay(pieces: list[_Piece], max_m: int) -> int:
             dd += float(dy @ dy)
         sse = dd - num * num / den if den > 0 else dd
         if sse < best:
-            best, best_m = sse, m
-    return best_m
+            best, best_m, best_c = sse, m, (num / den if den > 0 else 0.5)
+    c = min(max(best_c, 1e-6), 1.0 - 1e-9)
+    return best_m, -1.0 / math.log(1.0 - c)
 
 
-def fit_rate_loop(u: np.ndarray, y: np.ndarray, mask: np.ndarray, h_s: float) -> dict[str, Any]:
+def fit_rate_loop(
+    u: np.ndarray, y: np.ndarray, mask: np.ndarray, h_s: float, judge_shaping: bool = True
+) -> dict[str, Any]:
     """The first order with delay of one axis (module docstring) from setpoint ``u`` and rate ``y`` (T,) [rad/s]
     on a grid of period ``h_s`` [s], over the points where ``mask`` holds. Keys: time_constant_s, delay_s, r2,
     nrmse, fit_s, excitation_rad_s, quality (good/fair/poor, or None when not fitted), note, shaping (``shaping``),
@@ -200,12 +207,15 @@ def fit_rate_loop(u: np.ndarray, y: np.ndarray, mask: np.ndarray, h_s: float) ->
         return out
     t_lo, t_hi = T_MIN_PERIODS, T_MAX_S / h_s
     step = max(1, int(round(DELAY_STEP_S / h_s)))
-    start = _arx_delay(pieces, max_m)
+    start, t_arx = _arx(pieces, max_m)
+    b_lo, b_hi = max(t_lo, t_arx / T_BRACKET), min(t_hi, t_arx * T_BRACKET)  # around the start, widened if met
     candidates = sorted({min(max(start + k * step, 0), max_m) for k in range(-2, 3)})
-    m_best = min(candidates, key=lambda m: _best_t(pieces, float(m), t_lo, t_hi, 16)[1])
+    m_best = min(candidates, key=lambda m: _best_t(pieces, float(m), b_lo, b_hi, 10)[1])
     lo, hi = max(m_best - step, 0.0), min(m_best + step, float(max_m))
-    delay, _ = _golden(lambda d: _best_t(pieces, d, t_lo, t_hi, 16)[1], lo, hi, 10)
-    t_best, sse = _best_t(pieces, delay, t_lo, t_hi)
+    delay, _ = _golden(lambda d: _best_t(pieces, d, b_lo, b_hi, 10)[1], lo, hi, 8)
+    t_best, sse = _best_t(pieces, delay, b_lo, b_hi, 18)
+    if t_best < 1.01 * b_lo or t_best > 0.99 * b_hi:
+        t_best, sse = _best_t(pieces, delay, t_lo, t_hi)
     yy = np.concatenate([p.y[p.first :] for p in pieces])
     sst = float(np.sum((yy - yy.mean()) ** 2))
     r2 = 1.0 - sse / sst if sst > 0 else 0.0
@@ -230,43 +240,40 @@ def fit_rate_loop(u: np.ndarray, y: np.ndarray, mask: np.ndarray, h_s: float) ->
         note="; ".join(notes),
         model=model,
     )
-    if quality == "poor":
+    if not judge_shaping:
+        out["shaping"] = {"shows": None, "note": "the setpoint is the autopilot's own target, after any shaping"}
+    elif quality == "poor":
         out["shaping"] = {"shows": None, "note": "the first-order fit is poor: shaping not judged"}
     else:
         out["shaping"] = shaping(pieces, model, t_best, delay, h_s, max_m, step)
     return out
 
 
-def _slew_cost(pieces: list[_Piece], t_periods: float, delay: float, step_limit: float) -> float:
-    """Squared error of the first order with its change per period clipped to +-``step_limit`` [rad/s] (a
-    sequential loop on floats: the clip has no closed form)."""
-    alpha = math.exp(-1.0 / t_periods)
+def _slew_costs(pieces: list[_Piece], t_periods, delays, limits) -> np.ndarray:
+    """Squared errors (P,) of the first order with its change per period clipped to +-limit [rad/s], for P sets of
+    (T [periods], delay [periods], limit): one loop over time (the clip has no closed form), the sets side by
+    side."""
+    t_periods, delays, limits = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (t_periods, delays, limits)))
+    alpha = np.exp(-1.0 / t_periods)
     gain = 1.0 - alpha
-    total = 0.0
+    total = np.zeros(alpha.size)
+    low = -limits
+    step, err = np.empty(alpha.size), np.empty(alpha.size)
+    minimum, maximum, subtract, multiply = np.minimum, np.maximum, np.subtract, np.multiply
     for p in pieces:
-        xs = _inputs(p.u, alpha, delay, p.first).tolist()
+        x = np.array([_inputs(p.u, a, d, p.first) for a, d in zip(alpha.tolist(), delays.tolist())]).T.copy()
         ys = p.y[p.first :].tolist()
-        y = ys[0]
-        for k, x in enumerate(xs):
-            dy = x - gain * y
-            y += step_limit if dy > step_limit else (-step_limit if dy < -step_limit else dy)
-            e = ys[k + 1] - y
-            total += e * e
+        y = np.full(alpha.size, ys[0])
+        for k in range(x.shape[0]):  # ufuncs into buffers: this loop is the cost of the check
+            multiply(gain, y, out=step)
+            subtract(x[k], step, out=step)
+            minimum(step, limits, out=step)
+            maximum(step, low, out=step)
+            y += step
+            subtract(ys[k + 1], y, out=err)
+            multiply(err, err, out=err)
+            total += err
     return total
-
-
-def _slew_fit(keep: list[_Piece], peak: float, delay: float, h_s: float) -> tuple[float, float, float]:
-    """(squared error, slew limit A [rad/s^2], T [periods]) of the best slew-limited first order at ``delay``."""
-    t_lo, t_hi = T_MIN_PERIODS, T_MAX_S / h_s
-    best = (math.inf, 0.0, 1.0)
-    for share in SLEW_SHARES:
-        limit = share * peak
-        log_t, cost = _golden(
-            lambda lt, lim=limit: _slew_cost(keep, math.exp(lt), delay, lim * h_s), math.log(t_lo), math.log(t_hi), 10
-        )
-        if cost < best[0]:
-            best = (cost, limit, math.exp(log_t))
-    return best
 
 
 def shaping(
@@ -274,8 +281,9 @@ def shaping(
 ) -> dict[str, Any]:
     """Whether the slew-limited first order (module docstring) fits clearly better than the linear one: shows,
     sse_ratio (slew-limited over linear, on the same data), the slew limit A [rad/s^2], and the small-signal
-    time_constant_s and delay_s [s] of the slew-limited model (its delay searched again, at the step of the
-    linear search: a slew the linear model cannot follow shows there as a longer delay)."""
+    time_constant_s and delay_s [s] of the slew-limited model (its delay searched again: a slew the linear model
+    cannot follow shows there as a longer delay). A grid of A (shares of the linear model's largest
+    accelerations) and T (shares of the linear T), then the delay, then the grid again at that delay."""
     keep, total = [], 0
     for p in pieces:  # the first SHAPING_MAX_S of the fit's data
         room = int(SHAPING_MAX_S / h_s) - total
@@ -290,16 +298,30 @@ def shaping(
     linear = _cost(keep, t_periods, delay)
     if not keep or peak <= 0 or linear <= 0:
         return {"shows": None}
-    cost, limit, t_slew = _slew_fit(keep, peak, delay, h_s)
-    delays = [float(m) for m in range(0, max_m + 1, step)]
-    d_slew = min(delays, key=lambda d: _slew_cost(keep, t_slew, d, limit * h_s))
+    shares, scales = np.meshgrid(np.array(SLEW_SHARES) * peak * h_s, t_periods * np.array(SLEW_T_SHARES))
+    limits, ts = shares.ravel(), np.maximum(scales.ravel(), T_MIN_PERIODS)
+
+    def best_at(d: float) -> tuple[float, float, float]:
+        costs = _slew_costs(keep, ts, d, limits)
+        j = int(np.argmin(costs))
+        return float(costs[j]), float(limits[j]), float(ts[j])
+
+    cost, limit, t_slew = best_at(delay)
+    delays = np.arange(0, max_m + 1, step, dtype=float)
+    d_slew = float(delays[int(np.argmin(_slew_costs(keep, t_slew, delays, limit)))])
     if d_slew != delay:
-        cost, limit, t_slew = min((cost, limit, t_slew), _slew_fit(keep, peak, d_slew, h_s))
+        cost, limit, t_slew = min((cost, limit, t_slew), best_at(d_slew))
+    else:
+        d_slew = delay
+    fine = t_slew * SLEW_T_STEP ** np.linspace(-1.0, 1.0, 9)  # T between the grid's neighbours of the best
+    costs = _slew_costs(keep, np.maximum(fine, T_MIN_PERIODS), d_slew, limit)
+    if costs.min() < cost:
+        cost, t_slew = float(costs.min()), float(max(fine[int(np.argmin(costs))], T_MIN_PERIODS))
     ratio = cost / linear
     return {
         "shows": bool(ratio <= 1.0 - SHAPING_GAIN),
         "sse_ratio": ratio,
-        "accel_limit_rad_s2": limit,
+        "accel_limit_rad_s2": limit / h_s,
         "time_constant_s": t_slew * h_s,
         "delay_s": d_slew * h_s,
     }
@@ -324,8 +346,13 @@ def rate_loop(record: LogRecord) -> dict[str, Any]:
             f"the rate or the setpoint is logged at {slowest:.1f} Hz: a T or delay below ~{1 / slowest:.3f} s is "
             "not resolved"
         )
+    k = max(1, int(record.rate_hz / slowest + 1e-6)) if slowest else 1  # the fit at the log's own rate
+    if k > 1:
+        out["fit_rate_hz"] = record.rate_hz / k
+    sent = record.rate_setpoint_sent
     for i, axis in enumerate(AXES):
-        fit = fit_rate_loop(record.rate_setpoint[:, i], record.body_rates_rad_s[:, i], record.valid, h)
+        u, w = record.rate_setpoint[::k, i], record.body_rates_rad_s[::k, i]
+        fit = fit_rate_loop(u, w, record.valid[::k], h * k, judge_shaping=sent)
         fit.pop("model")
         limit = params.get(ACCEL_PARAMS[i])
         if limit is not None and fit["shaping"].get("shows") is not None:

@@ -8,13 +8,22 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from funnelpilot.replay.dataflash import read_dataflash
+from funnelpilot.replay.dataflash import DATAFLASH_FIELDS, read_dataflash
 from funnelpilot.replay.logio import Progress
 from funnelpilot.replay.record import LogRecord, ReplayError, resample
 from funnelpilot.replay.tlog import read_tlog
-from funnelpilot.replay.ulog import read_ulog
+from funnelpilot.replay.ulog import ULOG_TOPICS, read_ulog
 
-__all__ = ["FORMATS", "detect_format", "read_dataflash", "read_log", "read_tlog", "read_ulog"]
+__all__ = [
+    "DATAFLASH_FIELDS",
+    "FORMATS",
+    "ULOG_TOPICS",
+    "detect_format",
+    "read_dataflash",
+    "read_log",
+    "read_tlog",
+    "read_ulog",
+]
 
 FORMATS = ("tlog", "ulog", "dataflash")
 ULOG_MAGIC = b"ULog\x01\x12\x35"

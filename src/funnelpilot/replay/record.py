@@ -21,6 +21,7 @@ A reader returns a ``RawLog``: each signal (attitude, body rates, the commanded 
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -166,6 +167,8 @@ class LogRecord:
     #: the rate setpoint [rad/s] (T, 3) on the grid when the log has one (whatever the input used), and its signal
     rate_setpoint: np.ndarray | None = None
     rate_setpoint_signal: str | None = None
+    #: the rate setpoint is a command sent to the vehicle (flown only in its offboard modes), not its own target
+    rate_setpoint_sent: bool = False
     vehicle: VehicleSignals = field(default_factory=VehicleSignals)
     missing: list[str] = field(default_factory=list)
 
@@ -207,7 +210,7 @@ def clean(stream: Stream) -> tuple[Stream, list[str]]:
     if duplicates or unordered:
         notes.append(f"{stream.signal}: {duplicates} duplicate timestamps dropped, {unordered} samples out of order")
         t, v = t[keep], v[keep]
-    return Stream(stream.signal, t, v, stream.angles, stream.hold), notes
+    return dataclasses.replace(stream, t_s=t, values=v), notes
 
 
 def median_period(t_s: np.ndarray) -> float:
@@ -425,6 +428,7 @@ def resample(raw: RawLog, rate_hz: float = 100.0, input_kind: str = "auto", segm
         attitude_stream=used["attitude"],
         rate_setpoint=None if setpoint is None else interpolate(setpoint, grid),
         rate_setpoint_signal=None if setpoint is None else setpoint.signal,
+        rate_setpoint_sent=setpoint is not None and setpoint.flown_in is not None,
         vehicle=raw.vehicle,
         missing=list(raw.missing),
     )
