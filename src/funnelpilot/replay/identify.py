@@ -15,11 +15,12 @@ Over the grid points the replay uses (the armed and airborne segments, outside g
   neighbours of the best gives the delay; T by golden section in log T for each delay. Fit quality: R^2 of the
   simulated response and NRMSE = |omega - omega_model| / |omega - mean|.
 - **Shaping**: an autopilot that slews the setpoint before its rate loop (ArduPilot's ``input_shaping_ang_vel``
-  at ATC_ACCEL_*_MAX) makes large steps slower than small ones, which a linear model cannot fit. The same model
-  with the acceleration clipped to +-A, fitted for A and T (``SHAPING_MAX_S`` of data; its delay searched again),
-  shows it when it cuts the squared error by ``SHAPING_GAIN`` or more; then A is what the autopilot lets through
-  and its T the small-signal response (what the client's mapping meets, since it slews its setpoint itself).
-  Not judged where the linear fit is poor.
+  at ATC_ACCEL_*_MAX) makes large steps slower than small ones, which a linear model cannot fit; so do actuators
+  that saturate (a quadrotor's yaw, which gets what roll and pitch leave), and the check cannot tell the two
+  apart. The same model with the acceleration clipped to +-A, fitted for A and T (``SHAPING_MAX_S`` of data; its
+  delay searched again), shows it when it cuts the squared error by ``SHAPING_GAIN`` or more; then A is what gets
+  through and its T the small-signal response (what the client's mapping meets, since it slews its setpoint
+  itself). Judged only for a command sent to the vehicle, and not where the linear fit is poor.
 - **The hover thrust**: the median of thrust x cos(roll) cos(pitch) (the vertical share; both autopilots and the
   client divide the thrust by the tilt) where the vehicle hovers: |climb rate| below ``HOVER_CLIMB_M_S``, tilt
   below ``HOVER_TILT_DEG``, ``HOVER_MARGIN_S`` away from a take-off or a landing; beside the autopilot's parameter

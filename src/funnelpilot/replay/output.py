@@ -145,7 +145,7 @@ def vehicle_lines(vehicle: dict[str, Any] | None) -> list[str]:
                 continue
             sh = f["shaping"]
             shaped = (
-                f"; shaped: A {sh['accel_limit_rad_s2']:.3g} rad/s^2, T {sh['time_constant_s']:.3f} s, "
+                f"; slew-limited: A {sh['accel_limit_rad_s2']:.3g} rad/s^2, T {sh['time_constant_s']:.3f} s, "
                 f"delay {sh['delay_s']:.3f} s"
                 if sh.get("shows")
                 else ""
