@@ -266,9 +266,9 @@ def _flight(rows: dict, vehicle: str) -> FlightLog | None:
     elif _has(ctun, ("Alt",)):
         flight.airborne = changes(_times(ctun), [float(m["Alt"]) > AIRBORNE_ALT_M for m in ctun])
         flight.sources["airborne"] = f"CTUN.Alt above {AIRBORNE_ALT_M:g} m"
-        flight.notes.append(f"in-air state: no land events (EV) in the log; CTUN.Alt above {AIRBORNE_ALT_M:g} m")
+        flight.missing.append(f"in-air state: no land events (EV) in the log; CTUN.Alt above {AIRBORNE_ALT_M:g} m")
     elif flight.armed:
-        flight.notes.append("in-air state: no EV, STAT or CTUN in the log; airborne taken as armed")
+        flight.missing.append("in-air state: no EV, STAT or CTUN in the log; airborne taken as armed")
     modes = rows["MODE"]
     if _has(modes, ("ModeNum",)) or _has(modes, ("Mode",)):
         table = mavutil.mode_mapping_bynumber(VEHICLE_TYPES.get(vehicle, 2)) or {}
@@ -279,7 +279,7 @@ def _flight(rows: dict, vehicle: str) -> FlightLog | None:
     if not (flight.armed or flight.airborne or flight.modes):
         return None
     if not flight.armed:
-        flight.notes.append("arming: no ARM or EV ARMED/DISARMED in the log; taken as armed throughout")
+        flight.missing.append("arming: no ARM or EV ARMED/DISARMED in the log; taken as armed throughout")
     return flight
 
 

@@ -295,7 +295,7 @@ def choose_segments(
     if choice not in SEGMENT_CHOICES:
         raise ReplayError(f"--segments must be one of {', '.join(SEGMENT_CHOICES)}, got {choice!r}")
     segments = flight_segments(raw.flight, float(grid[0]), float(grid[-1]))
-    notes = list(raw.flight.notes) if raw.flight is not None else ["no arming or landed state in the log"]
+    notes = list(raw.flight.notes) if raw.flight is not None else []
     if choice == "all":
         return segments, [True] * len(segments), notes
     keep = [s.airborne for s in segments]
@@ -430,5 +430,12 @@ def resample(raw: RawLog, rate_hz: float = 100.0, input_kind: str = "auto", segm
         rate_setpoint_signal=None if setpoint is None else setpoint.signal,
         rate_setpoint_sent=setpoint is not None and setpoint.flown_in is not None,
         vehicle=raw.vehicle,
-        missing=list(raw.missing),
+        missing=list(raw.missing) + flight_missing(raw),
     )
+
+
+def flight_missing(raw: RawLog) -> list[str]:
+    """The flight-state channels the log lacks, one sentence each."""
+    if raw.flight is None:
+        return ["flight states: no arming, landed or mode messages in the log; taken as armed and airborne throughout"]
+    return list(raw.flight.missing)

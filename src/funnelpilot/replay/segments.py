@@ -24,13 +24,15 @@ SEGMENT_CHOICES = ("airborne", "all")
 @dataclass
 class FlightLog:
     """A log's flight states as change events ``(t_s, value)``, sorted by time; ``sources`` names the messages read
-    per channel ("armed", "airborne", "mode"), ``notes`` says what was missing or assumed."""
+    per channel ("armed", "airborne", "mode"), ``missing`` one sentence per channel the log lacks (naming what was
+    looked for and what is assumed), ``notes`` anything else worth saying."""
 
     armed: list[tuple[float, bool]] = field(default_factory=list)
     airborne: list[tuple[float, bool]] = field(default_factory=list)
     modes: list[tuple[float, str]] = field(default_factory=list)
     sources: dict[str, str] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    missing: list[str] = field(default_factory=list)
 
 
 @dataclass(frozen=True)

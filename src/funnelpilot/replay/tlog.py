@@ -271,7 +271,7 @@ def _flight(seen: _Messages, src: tuple[int, int], clock: _Clock) -> tuple[Fligh
     flight.modes = changes(t, [b[5] for b in beats])
     flight.sources.update(armed="HEARTBEAT.base_mode (armed bit)", mode="HEARTBEAT.custom_mode")
     autopilot_id, vehicle_type = beats[-1][4], beats[-1][3]
-    ess = [r for key in (src, (src[0], 1)) for r in seen.ess.get(key, []) if r[1] != 0]
+    ess = [r for key in dict.fromkeys((src, (src[0], 1))) for r in seen.ess.get(key, []) if r[1] != 0]
     if ess:
         t_ess = clock.boot(np.array([r[0] for r in ess]))
         flight.airborne = changes(t_ess, [r[1] in IN_AIR_STATES for r in ess])
@@ -282,7 +282,7 @@ def _flight(seen: _Messages, src: tuple[int, int], clock: _Clock) -> tuple[Fligh
         if vehicle_type == MAV_TYPE_SUBMARINE:
             flight.notes.append("a submarine: 'airborne' is in the water with the thrusters armed (system_status)")
     else:
-        flight.notes.append("in-air state: no EXTENDED_SYS_STATE.landed_state in the log; airborne taken as armed")
+        flight.missing.append("in-air state: no EXTENDED_SYS_STATE.landed_state in the log; airborne taken as armed")
     flight.notes.append("flight states from HEARTBEAT (about 1 Hz): segment bounds known to about 1 s")
     return flight, AUTOPILOTS.get(autopilot_id, "")
 

@@ -216,11 +216,11 @@ def _flight(topics: dict) -> FlightLog | None:
         flight.airborne = changes(_stamp(land), [not bool(x) for x in land.data["landed"]])
         flight.sources["airborne"] = "vehicle_land_detected.landed"
     elif flight.armed:
-        flight.notes.append("in-air state: no vehicle_land_detected in the log; airborne taken as armed")
+        flight.missing.append("in-air state: no vehicle_land_detected in the log; airborne taken as armed")
     if not (flight.armed or flight.modes or flight.airborne):
         return None
     if not flight.armed:
-        flight.notes.append("arming: no vehicle_status or actuator_armed in the log; taken as armed throughout")
+        flight.missing.append("arming: no vehicle_status or actuator_armed in the log; taken as armed throughout")
     return flight
 
 
