@@ -4,8 +4,10 @@ with one process, with ``--jobs`` processes, and through a local Dask cluster of
 (``fleet.run_dask``, ``--dask local``; its start-up counted, and also given on its own).
 
 Prints logs per second of each and the ratios; targets: ``--jobs 2`` at least 1.7x ``--jobs 1``, Dask within 20 % of
-``--jobs 2``. The machine's load average is printed beside them: another process on the cores takes from the
-parallel runs first. Run: ``python benchmarks/replay_fleet.py [--copies 200] [--jobs 2]``.
+``--jobs 2``. Beside them the CPU time the run used (this process and its reaped workers, ``os.times``) and the
+cores that makes over its wall time, with the machine's load average: another process on the cores takes from the
+parallel runs first, and shows as fewer cores used than jobs. Run:
+``python benchmarks/replay_fleet.py [--copies 200] [--jobs 2]``.
 """
 
 from __future__ import annotations
@@ -43,15 +45,21 @@ def make_fleet(folder: Path, copies: int) -> list[str]:
     return paths
 
 
-def timed(run, paths: list[str], out: Path) -> tuple[float, int]:
-    """(wall time [s], logs replayed) of one fleet run writing into ``out``."""
+def cpu_s() -> float:
+    """CPU time [s] of this process and of its children that have ended (workers, Dask's nannies and theirs)."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
+def timed(run, paths: list[str], out: Path) -> tuple[float, int, float]:
+    """(wall time [s], logs replayed, CPU time [s]) of one fleet run writing into ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     done = []
-    t0 = time.perf_counter()
+    c0, t0 = cpu_s(), time.perf_counter()
     results = run(lambda i, r: done.append(i))
     wall = time.perf_counter() - t0
     assert len(done) == len(paths)
-    return wall, sum(1 for r in results if "entry" in r)
+    return wall, sum(1 for r in results if "entry" in r), cpu_s() - c0
 
 
 def dask_startup(jobs: int) -> float:
@@ -91,9 +99,9 @@ def main() -> None:
         except ImportError:
             startup = None
             print("dask.distributed is not installed (pip install 'funnelpilot[fleet]'): no Dask run")
-        print(f"{'run':<28} {'wall [s]':>9} {'logs/s':>8} {'replayed':>9}")
-        for label, (wall, ok) in runs.items():
-            print(f"{label:<28} {wall:>9.2f} {len(paths) / wall:>8.2f} {ok:>9d}")
+        print(f"{'run':<28} {'wall [s]':>9} {'logs/s':>8} {'replayed':>9} {'CPU [s]':>8} {'cores used':>11}")
+        for label, (wall, ok, cpu) in runs.items():
+            print(f"{label:<28} {wall:>9.2f} {len(paths) / wall:>8.2f} {ok:>9d} {cpu:>8.1f} {cpu / wall:>11.2f}")
         one, many = runs["--jobs 1"][0], runs[f"--jobs {args.jobs}"][0]
         print(f"--jobs {args.jobs} / --jobs 1: {one / many:.2f}x (target >= 1.7x)")
         if startup is not None:

@@ -9,7 +9,8 @@
 - flight states ``ARM`` ArmState and ``EV`` ARMED/DISARMED (10/11), in the air from ``EV`` NOT_LANDED/LAND_COMPLETE
   (28/18), else ``STAT`` isFlying (Plane), else ``CTUN`` Alt above ``AIRBORNE_ALT_M``; the mode ``MODE`` ModeNum
   (names from pymavlink's table of the vehicle in ``MSG``);
-- thrust ``CTUN`` ThO, hover estimate CTUN ThH, climb rate CTUN CRt, parameters ``PARM``.
+- thrust ``CTUN`` ThO, hover estimate CTUN ThH, climb rate CTUN CRt, parameters ``PARM`` (as DFReader keeps
+  them while it parses them).
 
 Skipped bytes = file size - sum over the indexed messages of their length.
 """
@@ -38,7 +39,7 @@ DATAFLASH_FIELDS = {
     "ARM": ("TimeUS", "ArmState"),
     "MODE": ("TimeUS", "Mode", "ModeNum"),
     "STAT": ("TimeUS", "isFlying"),
-    "PARM": ("TimeUS", "Name", "Value"),
+    "PARM": (),  # parsed for DFReader's own ``params`` (its _add_msg keeps them), not kept here
     "MSG": ("TimeUS", "Message"),
 }
 PID_AXES = ("PIDR", "PIDP", "PIDY")
@@ -78,7 +79,7 @@ def _rows(log, names: list[str], size: int, progress: Progress | None, buf: io.S
             if msg is None:
                 break
             name = msg.get_type()
-            if name in rows:
+            if name in rows and DATAFLASH_FIELDS[name]:
                 key = (name, id(msg.fmt))  # a format may be redefined part way
                 fields = layout.get(key)
                 if fields is None:
@@ -128,6 +129,7 @@ def read_dataflash(path: str, progress: Progress | None = None) -> RawLog:
             log.rewind()
             rows.update(_rows(log, ["IMU"], size, None, buf))
         units = {n: log.formats[log.name_to_id[n]] for n in ("CTUN",) if n in log.name_to_id}
+        params = {str(k): float(v) for k, v in getattr(log, "params", {}).items()}
     if progress is not None:
         progress(1.0)
     skipped = max(size - indexed, 0)
@@ -150,7 +152,7 @@ def read_dataflash(path: str, progress: Progress | None = None) -> RawLog:
     _inputs(raw, rows, pid)
     vehicle = _vehicle_name(rows["MSG"])
     raw.flight = _flight(rows, vehicle)
-    raw.vehicle = _vehicle(rows, units.get("CTUN"), vehicle)
+    raw.vehicle = _vehicle(rows, units.get("CTUN"), vehicle, params)
     if raw.vehicle.thrust is None:
         raw.missing.append("thrust: no CTUN.ThO in the log")
     return raw
@@ -283,9 +285,8 @@ def _flight(rows: dict, vehicle: str) -> FlightLog | None:
     return flight
 
 
-def _vehicle(rows: dict, ctun_fmt, vehicle: str) -> VehicleSignals:
+def _vehicle(rows: dict, ctun_fmt, vehicle: str, params: dict[str, float]) -> VehicleSignals:
     ctun = rows["CTUN"]
-    params = {str(m["Name"]): float(m["Value"]) for m in rows["PARM"] if "Name" in m and "Value" in m}
     thrust = hover = climb = None
     multicopter = vehicle not in ("ArduPlane", "ArduRover")
     if multicopter and _has(ctun, ("ThO",)) and len(ctun) >= 2:

@@ -50,6 +50,9 @@ T_MIN_PERIODS, T_MAX_S, T_BRACKET = 0.2, 3.0, 4.0
 MIN_RUN_S = 1.0
 #: A fit needs at least this much data [s] and a setpoint that moves by this much (standard deviation) [rad/s].
 MIN_FIT_S, MIN_EXCITATION_RAD_S = 2.0, 0.02
+#: Below this rate [Hz] of the logged rate or setpoint the rate loop is not fitted: a multicopter's T (0.02-0.1 s)
+#: is shorter than two of its periods.
+MIN_FIT_RATE_HZ = 20.0
 #: Fit quality labels by R^2.
 GOOD_R2, FAIR_R2 = 0.8, 0.5
 #: Shaping shows when the slew-limited model cuts the squared error by this share; the data it is fitted on [s]; the
@@ -347,6 +350,13 @@ def rate_loop(record: LogRecord) -> dict[str, Any]:
             f"the rate or the setpoint is logged at {slowest:.1f} Hz: a T or delay below ~{1 / slowest:.3f} s is "
             "not resolved"
         )
+    if slowest and slowest < MIN_FIT_RATE_HZ:
+        out.update(
+            fitted=False,
+            note=f"the rate or the setpoint is logged at {slowest:.1f} Hz, below {MIN_FIT_RATE_HZ:g} Hz: "
+            "too slow to resolve a rate loop (a multicopter's T is 0.02-0.1 s): not fitted",
+        )
+        return out
     k = max(1, int(record.rate_hz / slowest + 1e-6)) if slowest else 1  # the fit at the log's own rate
     if k > 1:
         out["fit_rate_hz"] = record.rate_hz / k
