@@ -84,10 +84,14 @@ def test_a_fleet_prints_json_lines(fleet, tmp_path, capfd):
     assert rows == [json.loads(line) for line in (tmp_path / "fleet.jsonl").read_text().splitlines()]
 
 
-def test_a_fleet_on_a_local_dask_cluster(fleet, tmp_path, capfd):
-    pytest.importorskip("dask.distributed", reason="the fleet extra (dask[distributed]) is not installed")
-    out = tmp_path / "out"
-    rc = main([str(fleet / "logs"), "--dask", "local", "--jobs", "1", "--out", str(out), "--no-progress"])
+def test_a_fleet_on_a_dask_cluster_at_an_address(fleet, tmp_path, capfd):
+    """``--dask ADDRESS``: a cluster started apart (here in this process, one worker thread, so that the test does
+    not wait for worker processes to import everything; ``--dask local`` starts worker processes, as
+    benchmarks/replay_fleet.py measures)."""
+    distributed = pytest.importorskip("dask.distributed", reason="the fleet extra (dask[distributed]) is not installed")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as c:
+        out = tmp_path / "out"
+        rc = main([str(fleet / "logs"), "--dask", c.scheduler_address, "--out", str(out), "--no-progress"])
     _, err = capfd.readouterr()
     assert rc == 2, err
     logs = [fleet / "logs" / n for n in ("a/flight.tlog", "b/flight.tlog", "c.tlog", "broken.tlog")]

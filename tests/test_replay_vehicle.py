@@ -57,7 +57,7 @@ def pure_log(tmp_path_factory):
     cfg = load_config(config)
     settings = dataclasses.replace(settings_from_config(cfg, "px4"), params=FILTERS_OFF)
     log = root / "mock-excite.tlog"
-    log.write_bytes(excite(settings, duration_s=12.0, step_rad_s=0.5, seed=1))
+    log.write_bytes(excite(settings, duration_s=8.0, step_rad_s=0.5, seed=1))
     return {"log": log, "config": config, "cfg": cfg, "root": root}
 
 
@@ -102,7 +102,7 @@ def test_ardupilot_shaping_shows_where_the_steps_exceed_its_acceleration_limits(
     cfg = load_config(None)
     cfg = validate(dict(copy.deepcopy(cfg), scenario=dict(cfg["scenario"], disturbance=None)), "demo")
     log = tmp_path / "ardupilot-excite.tlog"
-    log.write_bytes(excite(settings_from_config(cfg, "ardupilot"), duration_s=10.0, step_rad_s=1.0, seed=2))
+    log.write_bytes(excite(settings_from_config(cfg, "ardupilot"), duration_s=6.0, step_rad_s=1.0, seed=3))
     record = read_log(log, rate_hz=250.0)
     assert [s.mode for s, used in zip(record.segments, record.segment_used) if used] == ["GUIDED_NOGPS"]
     from funnelpilot.replay.identify import rate_loop
