@@ -5,7 +5,8 @@ The known answer: the mock's own identification flight (``sitl_mock.excite``: it
 in its offboard mode, logged through its own codec) with a PX4 rate loop of P only, no gyro or yaw-torque filter
 and no motor lag. Its closed rate loop is then exactly first order, T = J / (a P) per axis (J the true inertia, a
 the torque per unit), with one 4 ms period of delay (a setpoint moves the motors one step after the ATTITUDE it
-answers): roll/pitch 0.033 / (3 x 0.15) = 0.0733 s, yaw 0.061 / (1 x 0.2) = 0.305 s. Measured: within 3 %.
+answers): roll/pitch 0.033 / (3 x 0.15) = 0.0733 s, yaw 0.061 / (1 x 0.2) = 0.305 s. Measured on 8 s: -3.2, -2.5,
+-0.6 %, delays 3.4-3.8 ms.
 """
 
 from __future__ import annotations
