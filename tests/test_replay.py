@@ -148,7 +148,7 @@ def strict_json(text: str) -> dict:
 def test_shared_log_replays_to_csv_json_and_plots(fmt, tmp_path, capfd):
     name, duration, signal = SHARED[fmt]
     path = shared_path("logs", name)
-    rc, out, err = run(capfd, path, "--out", tmp_path, "--plot", "--json")
+    rc, out, err = run(capfd, path, "--out", tmp_path, "--plot", "--json", "--segments", "all")
     assert rc == 0, err
     assert "Traceback" not in err
     doc = strict_json(out)
@@ -158,6 +158,8 @@ def test_shared_log_replays_to_csv_json_and_plots(fmt, tmp_path, capfd):
     assert entry["samples"] > 0.9 * duration * entry["rate_hz"]
     assert entry["input_signal"].startswith(signal)
     assert set(entry["axes"]) == {"roll", "pitch", "yaw"}
+    assert entry["segments"] and all({"start_s", "end_s", "mode", "airborne"} <= set(s) for s in entry["segments"])
+    assert entry["segments_choice"] == "all" and all(s["used"] for s in entry["segments"])
     for axis in entry["axes"].values():
         assert axis["delta_hat_rms"] > 0 and axis["delta_hat_max"] >= axis["delta_hat_rms"]
         assert axis["delta_dot_bound"] > 0
@@ -189,7 +191,7 @@ def test_shared_logs_give_one_table(tmp_path, capfd):
 
 def test_ulog_torque_input(tmp_path, capfd):
     path = shared_path("logs", SHARED["ulog"][0])
-    rc, out, err = run(capfd, path, "--out", tmp_path, "--json", "--input", "torque")
+    rc, out, err = run(capfd, path, "--out", tmp_path, "--json", "--input", "torque", "--segments", "all")
     assert rc == 0, err
     (entry,) = strict_json(out)["logs"]
     assert entry["input_kind"] == "torque" and entry["input_signal"] == "vehicle_torque_setpoint.xyz"
