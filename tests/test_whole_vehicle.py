@@ -74,8 +74,10 @@ def fly_f450(flavor: str, *fly_args: str, bind_port: int | None = None) -> tuple
 def test_demo_on_the_f450_takes_off_holds_the_funnel_and_the_height_lands_and_disarms(flavor, factor, tmp_path):
     hover = hover_command(flavor)
     config = config_file(tmp_path, hover_thrust=round(factor * hover, 3))
+    plots = ["--plot", str(tmp_path / "figs")] if (flavor, factor) == ("px4", 1.3) else []  # once: the figures
     out = subprocess.run(
-        cli_argv("demo", "--json", "--duration", "8", "--plant", JSBSIM_F450, "--flavor", flavor, "--config", config),
+        cli_argv("demo", "--json", "--duration", "8", "--plant", JSBSIM_F450, "--flavor", flavor, "--config", config)
+        + plots,
         capture_output=True,
         text=True,
         timeout=180,
@@ -96,6 +98,10 @@ def test_demo_on_the_f450_takes_off_holds_the_funnel_and_the_height_lands_and_di
     phases = flight["phases"]
     assert "on the ground" in phases[0] and "by the autopilot" in phases[0]
     assert any("engaged in" in p for p in phases) and phases[-1].endswith("on the ground, disarmed"), phases
+    if plots:
+        assert {p.name for p in (tmp_path / "figs").glob("*.png")} == {
+            "demo_attitude.png", "demo_funnel.png", "demo_disturbance.png", "demo_rate_commands.png", "demo_height.png"
+        }  # fmt: skip
 
 
 @pytest.mark.parametrize("flavor", FLAVORS)

@@ -328,7 +328,34 @@ def demo_figures(result: FlightResult, delta: np.ndarray | None, cfg: dict[str, 
         ax.set_ylabel(f"{'pqr'[i]}_sp [deg/s]")
     paths.append(_save(fig, out / "demo_rate_commands.png"))
     plt.close(fig)
+    if result.height.shape[0] > 1 and np.ptp(result.height[:, 1]) > 0:  # the height law flew a plant that moves
+        paths.append(height_figure(result, out / "demo_height.png"))
     return paths
+
+
+def height_figure(result: FlightResult, path: Path) -> Path:
+    """The height law's flight: height and reference [m], the error inside its funnel [m], the thrust sent;
+    against the time since engagement [s]."""
+    from funnelpilot.plots import _plt, _save, _three
+
+    plt = _plt()
+    rows = result.height
+    t = rows[:, 0] - result.t0_s
+    fig, axs = _three(plt, "demo - the height held by the client (LOCAL_POSITION_NED)")
+    axs[0].plot(t, rows[:, 2], "k--", lw=1, label="reference")
+    axs[0].plot(t, rows[:, 1], lw=1.2, label="height")
+    axs[0].set_ylabel("height [m]")
+    axs[0].legend(loc="upper right", fontsize=8)
+    axs[1].fill_between(t, -rows[:, 4], rows[:, 4], color="0.9", label="funnel")
+    axs[1].plot(t, rows[:, 3], lw=1.2, label="e")
+    axs[1].set_ylabel("e [m]")
+    axs[1].legend(loc="upper right", fontsize=8)
+    axs[2].plot(t, rows[:, 7], lw=1)
+    axs[2].set_ylabel("thrust [0..1]")
+    axs[2].set_xlabel("t since engagement [s]")
+    saved = _save(fig, path)
+    plt.close(fig)
+    return saved
 
 
 def side_by_side(flight: dict[str, Any], offline: dict[str, Any]) -> str:

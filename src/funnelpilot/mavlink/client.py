@@ -735,6 +735,7 @@ class OffboardClient(Handshake, HandBack):
             rate_limit_rad_s=tuple(self._rate_limit),
             interface=list(self._interface.sources),
             vertical=self._vertical_figures(),
+            height=np.array(self._height.rows, dtype=float).reshape(-1, 8),
             phases=list(self._events),
         )
 

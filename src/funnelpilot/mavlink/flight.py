@@ -215,6 +215,10 @@ class FlightResult:
     #: the vertical channel's figures (``HeightChannel.figures``: height_rms_m, height_max_error_m, thrust_min,
     #: thrust_max, hover_thrust_estimate, ...), its mode and the autopilot's own hover thrust parameter
     vertical: dict[str, Any] = field(default_factory=dict)
+    #: the height law's samples (K, 8): autopilot time [s], height [m], its reference [m], e [m], theta_b [m],
+    #: Delta_hat [m/s^2], u_z [m/s^2], the thrust sent after it [0..1] (nan before the next command); (0, 8) if it
+    #: did not fly
+    height: np.ndarray = field(default_factory=lambda: np.zeros((0, 8)))
     #: what the flight went through, in order, each "t=... s <event>" on the autopilot's clock (take-off, lift-off,
     #: climb done, engaged, landing, disarmed)
     phases: list[str] = field(default_factory=list)
