@@ -19,12 +19,14 @@ def fly(
     h0: float = 0.0,
     takeoff: bool = False,
     a_d=lambda t: 0.0,
+    vz_bias_m_s: float = 0.0,
     attitude_hz: float = 250.0,
     position_hz: float = 50.0,
     motor_tau_s: float = 0.03,
 ):
     """A point mass on a ground at h = 0 (held there while the thrust is below the weight), the channel asked for
-    the thrust at ``attitude_hz`` and fed the height at ``position_hz``. Returns the (t, h, thrust) trace."""
+    the thrust at ``attitude_hz`` and fed the height at ``position_hz`` (its climb rate ``vz_bias_m_s`` off, as an
+    estimator's may be). Returns the (t, h, thrust) trace."""
     dt = 0.001
     h, v, thrust, command = h0, 0.0, 0.0, 0.0
     every_att, every_pos = round(1 / (attitude_hz * dt)), round(1 / (position_hz * dt))
@@ -37,7 +39,7 @@ def fly(
     for i in range(1, round(seconds / dt)):
         t = i * dt
         if i % every_pos == 0:
-            channel.on_height(t, h, v)
+            channel.on_height(t, h, v + vz_bias_m_s)
         if i % every_att == 0:
             command = channel.thrust(t, 1.0, 1.0, neutral=0.5)
             trace.append((t, h, command))
@@ -88,6 +90,19 @@ def test_hold_at_engagement_in_the_air_rejects_a_downdraft():
     figures = channel.figures(after_s=5.0)
     assert figures["height_max_error_m"] < 0.2
     assert figures["hover_thrust_estimate"] == pytest.approx(0.45, rel=0.03)
+
+
+@pytest.mark.parametrize("bias", [0.0, 0.2, -0.25])
+def test_a_climb_rate_biased_against_the_heights_own_derivative_does_not_move_the_height_held(bias):
+    """PX4 1.17 SITL's EKF2 reported +0.15-0.29 m/s of climb while its height fell: the channel learns the bias
+    against the height's derivative (complementary filter, CLIMB_BIAS_TAU_S) and the law holds the height as with
+    an exact climb rate (without it, it settled about bias / k_theta low)."""
+    channel = HeightChannel(VerticalSettings(), hover_guess=0.5, compensate_tilt=True)
+    fly(channel, hover_true=0.42, seconds=15.0, h0=5.0, vz_bias_m_s=bias)
+    assert channel.climb_bias_m_s == pytest.approx(bias, abs=0.01)
+    figures = channel.figures(after_s=8.0)
+    assert figures["climb_rate_bias_m_s"] == channel.climb_bias_m_s
+    assert figures["height_max_error_m"] < 0.03, figures
 
 
 def test_a_reference_expression_and_a_climb_rate_are_followed_from_the_engagement_height():

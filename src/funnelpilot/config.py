@@ -234,6 +234,14 @@ SCHEMA: dict[str, dict[str, Any]] = {
             choices=("auto", "autopilot", "client"),
         ),
         "land": Param("bool", False, "", "at the end of the flight descend and disarm (--land)"),
+        "height_wait_s": Param(
+            "float",
+            60.0,
+            "s",
+            "with a take-off and no LOCAL_POSITION_NED yet: how long to wait for it (an autopilot's estimator "
+            "coming up: ArduPilot 4.5 SITL streams none for its first 30-40 s) before refusing (on-ground)",
+            low=0.0,
+        ),
         "phase_rate_m_s": Param(
             "float",
             0.7,

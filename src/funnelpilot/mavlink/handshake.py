@@ -152,6 +152,10 @@ class Handshake(Session):
         self._height_why = ""
         if not v.flies_height:
             return
+        if self._position_t is None and v.takeoff_m is not None and v.height_wait_s > 0.0:
+            self._event(self._attitude_t, f"no LOCAL_POSITION_NED yet: up to {v.height_wait_s:g} s for the estimator")
+            if self._pump_until(lambda: self._position_t is not None, v.height_wait_s):
+                self._event(self._attitude_t, "LOCAL_POSITION_NED heard")
         if self._position_t is None:
             self._height_why = "no LOCAL_POSITION_NED from the autopilot (no position estimate?)"
             self._warn(f"the height law does not fly ({self._height_why}): the thrust is offboard.hover_thrust")

@@ -37,6 +37,10 @@ CLIMB_ACCEL_M_S2 = 0.5
 #: The take-off's climb is done when the reference has reached the take-off height and |e| is below this share of
 #: the funnel's gamma.
 CLIMB_DONE_GAMMA_SHARE = 1.0
+#: The time constant [s] over which the climb rate's bias against the height's own derivative is learned (the
+#: complementary filter of ``on_height``): PX4 1.17 SITL's EKF2 reported a climb of +0.15-0.29 m/s for 12 s while
+#: its height fell 0.33 m, and the height law, flying that vz, settled 0.3-0.4 m low.
+CLIMB_BIAS_TAU_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -60,6 +64,7 @@ class VerticalSettings:
     takeoff_by: str = "auto"  #: "auto" | "autopilot" | "client"
     land: bool = False
     phase_rate_m_s: float = 0.7
+    height_wait_s: float = 60.0  #: with a take-off: how long to wait for the first LOCAL_POSITION_NED [s]
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -81,6 +86,8 @@ class VerticalSettings:
         for key in ("position_rate_hz", "position_timeout_s", "phase_rate_m_s"):
             if not 0.0 < getattr(self, key) < math.inf:
                 raise ValueError(f"vertical.{key} must be a finite number > 0, got {getattr(self, key)!r}")
+        if not 0.0 <= self.height_wait_s < math.inf:
+            raise ValueError(f"vertical.height_wait_s must be a finite number >= 0, got {self.height_wait_s!r}")
         HeightLaw(**self.law_settings())  # validates the law's settings
 
     def law_settings(self) -> dict[str, float]:
@@ -119,7 +126,7 @@ class VerticalSettings:
 #: The ``vertical`` keys that are fields of ``VerticalSettings`` by the same name.
 _FLAT_KEYS = (
     "mode", "height_m", "climb_rate_m_s", "position_rate_hz", "position_timeout_s", "takeoff_m", "takeoff_by", "land",
-    "phase_rate_m_s",
+    "phase_rate_m_s", "height_wait_s",
 )  # fmt: skip
 #: (field, key of vertical.funnel)
 _FUNNEL_KEYS = (("alpha_m", "alpha_m"), ("l_per_s", "l"), ("gamma_m", "gamma_m"))
@@ -150,7 +157,9 @@ class HeightChannel:
         self._ground_m = 0.0
         self._climbed_at: float | None = None
         self._rate_integral = (0.0, 0.0)  #: climb-rate mode: (t since start [s], height climbed [m])
+        self._raw: tuple[float, float, float] | None = None  #: the last sample as it came (t, h, climb rate)
         self.rows: list[tuple[float, ...]] = []  #: per height sample: t, h, h_ref, e, theta_b, Delta_hat, u_z, thrust
+        self.climb_bias_m_s = 0.0  #: the climb rate's bias against the height's derivative (``on_height``) [m/s]
 
     # ----------------------------------------------------------------------------------------- inputs
 
@@ -161,6 +170,14 @@ class HeightChannel:
             return
         if self.sample is not None and t_s <= self.sample[0]:
             return
+        if self._raw is not None:  # the bias: the mean climb rate over the interval less the height's change rate
+            t0, h0, v0 = self._raw
+            dt = t_s - t0
+            if dt > 0.0:
+                bias = 0.5 * (v0 + climb_m_s) - (height_m - h0) / dt
+                self.climb_bias_m_s += dt / (CLIMB_BIAS_TAU_S + dt) * (bias - self.climb_bias_m_s)
+        self._raw = (t_s, height_m, climb_m_s)
+        climb_m_s -= self.climb_bias_m_s  # the climb rate the law flies: without the bias the height disowns
         self.sample = (t_s, height_m, climb_m_s)
         if self.phase == "ground-ramp" and (
             height_m - self._ground_m >= LIFTOFF_RISE_M or climb_m_s >= LIFTOFF_CLIMB_M_S
@@ -297,6 +314,7 @@ class HeightChannel:
             "funnel_ratio_max": float(np.max(np.abs(late[:, 3]) / late[:, 4])) if len(late) else math.nan,
             "restarts": int(self.law.restarts),
             "samples": len(rows),
+            "climb_rate_bias_m_s": self.climb_bias_m_s,
         }
         if len(late):
             recent = late[late[:, 0] >= late[-1, 0] - 2.0]
