@@ -49,11 +49,13 @@ def assert_held(flight: dict) -> None:
     assert flight["engaged"] and flight["funnel_held"] and max(ratio) < 1.0, ratio
 
 
-def fly_f450(flavor: str, *fly_args: str, bind_port: int | None = None) -> tuple[subprocess.CompletedProcess, str]:
+def fly_f450(
+    flavor: str, *fly_args: str, bind_port: int | None = None, mock_args: tuple[str, ...] = ()
+) -> tuple[subprocess.CompletedProcess, str]:
     """``funnelpilot fly --json`` against the mock on the F450 (lockstep; 10x on the wall clock); (the run, the
     mock's summary line)."""
     port = free_udp_port()
-    extra = ["--plant", JSBSIM_F450, "--speed", "10"]
+    extra = ["--plant", JSBSIM_F450, "--speed", "10", *mock_args]
     if bind_port is not None:
         extra += ["--bind", f"127.0.0.1:{bind_port}"]
     mock = start_mock(flavor, port, *extra)
@@ -119,6 +121,26 @@ def test_the_clients_own_take_off_engages_the_law_at_lift_off_and_lands(flavor, 
     assert "take-off to 2 m by the client" in phases and "lift-off at thrust" in phases, phases
     assert flight["vertical"]["takeoff"] == "client" and flight["vertical"]["height_rms_m"] < 0.3
     assert phases.endswith("on the ground, disarmed") and "armed=no" in line, (phases, line)
+
+
+def test_the_take_off_waits_for_the_autopilots_first_position():
+    """ArduPilot 4.5 SITL streams no LOCAL_POSITION_NED until its EKF has a position (30-40 s after boot): with
+    --takeoff the client waits for it (``vertical.height_wait_s``) rather than refuse, then takes off. The mock's
+    estimator comes up 15 s (of its time) after boot here."""
+    run, line = fly_f450(
+        "ardupilot",
+        "--arm",
+        "--takeoff",
+        "2",
+        "--land",
+        "--duration",
+        "2",
+        mock_args=("--mock", "position_estimate_after_s=15"),
+    )
+    assert run.returncode == 0, run.stderr
+    phases = " | ".join(json.loads(run.stdout)["flight"]["phases"])
+    assert "no LOCAL_POSITION_NED yet" in phases and "LOCAL_POSITION_NED heard" in phases, phases
+    assert "by the autopilot" in phases and phases.endswith("on the ground, disarmed"), phases
 
 
 def test_the_shared_ground_flight_cannot_happen_on_the_mock():
