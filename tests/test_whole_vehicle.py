@@ -126,7 +126,8 @@ def test_the_clients_own_take_off_engages_the_law_at_lift_off_and_lands(flavor, 
 def test_the_take_off_waits_for_the_autopilots_first_position():
     """ArduPilot 4.5 SITL streams no LOCAL_POSITION_NED until its EKF has a position (30-40 s after boot): with
     --takeoff the client waits for it (``vertical.height_wait_s``) rather than refuse, then takes off. The mock's
-    estimator comes up 15 s (of its time) after boot here."""
+    estimator comes up 60 s (of its time) after boot here: well after the client connected, which may take a few
+    seconds of wall time on a busy machine (the mock runs at 10x until then)."""
     run, line = fly_f450(
         "ardupilot",
         "--arm",
@@ -135,7 +136,7 @@ def test_the_take_off_waits_for_the_autopilots_first_position():
         "--land",
         "--duration",
         "2",
-        mock_args=("--mock", "position_estimate_after_s=15"),
+        mock_args=("--mock", "position_estimate_after_s=60"),
     )
     assert run.returncode == 0, run.stderr
     phases = " | ".join(json.loads(run.stdout)["flight"]["phases"])
