@@ -97,6 +97,7 @@ def test_waiting_for_a_forked_mock_times_out_while_it_runs_and_returns_at_its_ex
 
 def test_demo_start_takes_a_new_interpreter_while_threads_run(tmp_path):
     cfg = load_config(None)
+    could_fork = mock_process.can_fork()  # False where the test runner has threads of its own (pytest-xdist on 3.10)
     release = threading.Event()
     worker = threading.Thread(target=release.wait, daemon=True)
     worker.start()
@@ -113,4 +114,4 @@ def test_demo_start_takes_a_new_interpreter_while_threads_run(tmp_path):
         release.set()
         worker.join(5)
     assert line.startswith("sitl_mock: px4 stopped (SIGTERM)")
-    assert mock_process.can_fork()
+    assert mock_process.can_fork() == could_fork  # the thread gone, as it was before
