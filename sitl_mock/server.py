@@ -329,8 +329,7 @@ class MockServer:
         self.peer: Address | None = None  #: who last sent us a datagram
         self.stop_reason: str | None = None
         self.setpoints = 0  #: SET_ATTITUDE_TARGET messages for us (lost ones included)
-        self.answers = 0  #: of those, the ones that answer the latest attitude message (``_answers``): the lockstep's
-        self.late_answers = 0  #: setpoints echoing an earlier attitude message's time_boot_ms
+        self.late_answers = 0  #: setpoints echoing an earlier attitude message's time_boot_ms (``_answers``)
         #: time_boot_ms of the attitude messages sent, the latest last (``LATE_ECHO_WINDOW`` of them), and as a set
         self._sent_ms: deque[int] = deque()
         self._sent_set: set[int] = set()
@@ -786,9 +785,7 @@ class MockServer:
             return
         self.setpoints += 1
         self._last_setpoint_wall = time.monotonic()
-        if self._answers(msg.time_boot_ms):
-            self.answers += 1
-        else:
+        if not self._answers(msg.time_boot_ms):
             self.late_answers += 1
         if self.vehicle.drop_incoming():
             self.lost_in += 1
@@ -808,6 +805,11 @@ class MockServer:
         self._sent_set.add(time_boot_ms)
         if len(sent) > LATE_ECHO_WINDOW:
             self._sent_set.discard(sent.popleft())
+
+    @property
+    def answers(self) -> int:
+        """The setpoints that answered the latest attitude message sent: the lockstep's counter."""
+        return self.setpoints - self.late_answers
 
     def _answers(self, time_boot_ms: int) -> bool:
         """A setpoint of ``time_boot_ms`` answers the latest attitude message sent: it echoes that message's

@@ -11,6 +11,7 @@ import json
 import math
 import subprocess
 import time
+from collections.abc import Callable
 
 import pytest
 import yaml
@@ -50,14 +51,12 @@ def assert_held(flight: dict) -> None:
 
 
 def fly_f450(
-    flavor: str, *fly_args: str, bind_port: int | None = None, mock_args: tuple[str, ...] = ()
+    flavor: str, *fly_args: str, mock_args: tuple[str, ...] = (), after: Callable[[], None] | None = None
 ) -> tuple[subprocess.CompletedProcess, str]:
     """``funnelpilot fly --json`` against the mock on the F450 (lockstep; 10x on the wall clock); (the run, the
-    mock's summary line)."""
+    mock's summary line). ``after()`` runs once the client has exited, the mock still running."""
     port = free_udp_port()
     extra = ["--plant", JSBSIM_F450, "--speed", "10", *mock_args]
-    if bind_port is not None:
-        extra += ["--bind", f"127.0.0.1:{bind_port}"]
     mock = start_mock(flavor, port, *extra)
     try:
         run = subprocess.run(
@@ -66,6 +65,8 @@ def fly_f450(
             text=True,
             timeout=180,
         )
+        if after is not None:
+            after()
     finally:
         line = mock_process.stop(mock)
     return run, line
@@ -157,44 +158,37 @@ def test_the_shared_ground_flight_cannot_happen_on_the_mock():
     assert "armed=no" in line and "obeyed=0" in line, line
 
 
+def watch_heights(port: int, span_ms: int, wall_s: float = 3.0) -> list[tuple[int, float, float]]:
+    """(time_boot_ms, height [m], climb rate [m/s]) of the mock's LOCAL_POSITION_NED at ``port`` over ``span_ms`` of
+    its time (at most ``wall_s`` of wall time), heard as a GCS: the mock streams to the last sender."""
+    watch = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255, source_component=190)
+    heights: list[tuple[int, float, float]] = []
+    try:
+        deadline = time.monotonic() + wall_s
+        while time.monotonic() < deadline and not (heights and heights[-1][0] - heights[0][0] >= span_ms):
+            watch.mav.heartbeat_send(6, 8, 0, 0, 0)
+            msg = watch.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.05)
+            if msg is not None:
+                heights.append((msg.time_boot_ms, -msg.z, -msg.vz))
+    finally:
+        watch.close()
+    return heights
+
+
 @pytest.mark.parametrize("flavor", FLAVORS)
 def test_the_hand_back_leaves_the_vehicle_hovering(flavor):
     """After a flight in the air (the autopilot's take-off, no --land), the hand-back's mode holds the vehicle where
     it is: no descent on a stick at its bottom (there is no RC). Watched over the mock's own stream, 4 s of its
     time after the client left."""
     bind = free_udp_port()
-    port = free_udp_port()
-    mock = start_mock(flavor, port, "--plant", JSBSIM_F450, "--speed", "10", "--bind", f"127.0.0.1:{bind}")
-    try:
-        run = subprocess.run(
-            cli_argv("fly", "--url", f"udpin:127.0.0.1:{port}", "--autopilot", flavor, "--json", "--arm")
-            + ["--takeoff", "4", "--duration", "2"],
-            capture_output=True,
-            text=True,
-            timeout=120,
-        )
-        assert run.returncode == 0, run.stderr
-        watch = mavutil.mavlink_connection(f"udpout:127.0.0.1:{bind}", source_system=255, source_component=190)
-        try:
-            heights, modes = [], set()
-            deadline = time.monotonic() + 3.0
-            t_first = None
-            while time.monotonic() < deadline:
-                watch.mav.heartbeat_send(6, 8, 0, 0, 0)  # a GCS: the mock streams to the last sender
-                msg = watch.recv_match(type=["LOCAL_POSITION_NED", "HEARTBEAT"], blocking=True, timeout=0.05)
-                if msg is None:
-                    continue
-                if msg.get_type() == "HEARTBEAT" and msg.get_srcSystem() == 1:
-                    modes.add(msg.custom_mode)
-                elif msg.get_type() == "LOCAL_POSITION_NED":
-                    t_first = msg.time_boot_ms if t_first is None else t_first
-                    heights.append((msg.time_boot_ms, -msg.z, -msg.vz))
-                    if msg.time_boot_ms - t_first >= 4000:
-                        break
-        finally:
-            watch.close()
-    finally:
-        line = mock_process.stop(mock)
+    heights: list[tuple[int, float, float]] = []
+    run, line = fly_f450(
+        flavor,
+        *("--arm", "--takeoff", "4", "--duration", "2"),
+        mock_args=("--bind", f"127.0.0.1:{bind}"),
+        after=lambda: heights.extend(watch_heights(bind, 4000)),
+    )
+    assert run.returncode == 0, run.stderr
     flight = json.loads(run.stdout)["flight"]
     assert flight["handback"].startswith("hold:") and "accepted" in flight["handback"], flight["handback"]
     assert heights and heights[-1][0] - heights[0][0] >= 4000, (len(heights), line)

@@ -397,6 +397,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
     plant = cfg["mock"]["plant"] if args.plant is None else args.plant
     require(plant, "mock.plant" if args.plant is None else "--plant")
+    cfg["mock"]["plant"] = plant  # the one plant: the mock reads it from the config it is handed
     vertical = None  # the rigid body: a vehicle on a test rig, armed in the air, no height to hold
     if plant != RIGID_BODY:
         cfg, vertical = whole_vehicle(cfg, args.flavor, plant)
@@ -423,7 +424,7 @@ def _demo(args: argparse.Namespace, cfg: dict[str, Any], duration: float, vertic
         gc.freeze()  # as in cmd_fly: a full collection in flight stalled the loop for 15 ms once a demo
         wall0 = time.perf_counter()  # the demo's wall time: from starting the mock to its exit
         try:
-            mock = _start_mock(args.flavor, client.local_address()[1], cfg, Path(tmp), args.mock_start, args.plant)
+            mock = _start_mock(args.flavor, client.local_address()[1], cfg, Path(tmp), args.mock_start)
             try:
                 result = client.fly(law, reference, duration, arm=True, log_path=args.log, vertical=vertical)
             finally:
@@ -444,7 +445,7 @@ def _demo(args: argparse.Namespace, cfg: dict[str, Any], duration: float, vertic
             except KeyboardInterrupt:  # Ctrl-C or SIGTERM (Terminated) during the offline run
                 offline_note = "interrupted"
     flight = flight_summary(result, cfg)
-    plant = cfg["mock"]["plant"] if args.plant is None else args.plant
+    plant = cfg["mock"]["plant"]
     flight["plant"], flight["rate_loop_time_constant_s"] = plant, cfg["offboard"]["rate_loop_time_constant_s"]
     flight["wall_s"], flight["speedup_vs_realtime"] = wall, (sim_s / wall if wall > 0 else None)
     # the real-time factor of the flying itself: without the mock's start-up, the handshake and the hand-back

@@ -473,11 +473,7 @@ class OffboardClient(Handshake, HandBack):
             if self._vertical.flies_height and not self._height_why and not self._height.engage(t_s):
                 self._height_why = "no LOCAL_POSITION_NED at engagement"
                 self._warn(f"the height law does not fly ({self._height_why}): the thrust is offboard.hover_thrust")
-            # the mode engaged in: the heartbeat's where it shows an offboard one, else the one the ACK accepted
-            mode = self._custom_mode
-            if not codec.is_offboard_mode(self.autopilot, mode):
-                mode = self._offboard_mode()
-            self._event(t_s, f"engaged in {codec.mode_name(self.autopilot, mode)}")
+            self._event(t_s, f"engaged in {codec.mode_name(self.autopilot, self._flown_mode())}")
         self._phase = _Phase.ENGAGED
         if not self._armed:
             self._warn(f"engaged in {self._mode_name()} but the heartbeat shows the vehicle disarmed")

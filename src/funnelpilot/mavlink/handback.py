@@ -80,12 +80,8 @@ class HandBack(Session):
 
     def _exit_hold(self) -> None:
         """``phases.handback_modes``: the first mode accepted of those that hold without RC sticks, or LAND."""
-        # the mode flown: the vehicle's, where the heartbeat shows an offboard one (ArduPilot flies GUIDED after its
-        # own take-off; a DO_SET_MODE to the mode it is in changes nothing there), else the one asked for
-        flown = self._custom_mode
-        if not codec.is_offboard_mode(self.autopilot, flown):
-            flown = self._offboard_mode()
-        plan = handback_modes(self.autopilot, flown, self._has_position())
+        # a DO_SET_MODE to the mode flown changes nothing there: ``handback_modes`` leaves it out
+        plan = handback_modes(self.autopilot, self._flown_mode(), self._has_position())
         name, tried = self._ask_modes(plan.modes)
         if name == "":  # left alone (``_handback`` says why)
             return

@@ -249,6 +249,13 @@ class Handshake(Session):
             return codec.PX4_OFFBOARD
         return codec.ARDUPILOT_MODE_NUMBERS[self.settings.ardupilot_mode]
 
+    def _flown_mode(self) -> int:
+        """The mode flown: the heartbeat's where it shows an offboard one (ArduPilot flies GUIDED after its own
+        take-off; a HEARTBEAT may still show the mode from before an accepted switch), else the one asked for."""
+        if codec.is_offboard_mode(self.autopilot, self._custom_mode):
+            return self._custom_mode
+        return self._offboard_mode()
+
     def _wait_heartbeat(self) -> None:
         s = self.settings
         if not self._pump_until(lambda: self.autopilot is not None, s.heartbeat_timeout_s):
